@@ -1,0 +1,50 @@
+"""Zenoh session configuration: peer, client or router mode with explicit endpoints, multicast scouting off by default."""
+
+from __future__ import annotations
+
+import json
+import socket
+from dataclasses import dataclass, field
+from typing import Literal
+
+import zenoh
+
+Mode = Literal["peer", "client", "router"]
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How one process joins the bus. With neither listen nor connect it listens on a free loopback port."""
+
+    mode: Mode = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    multicast: bool = False
+    lease_ms: int = 2000
+    extra: dict = field(default_factory=dict)
+
+    def to_zenoh(self) -> zenoh.Config:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", json.dumps(self.mode))
+        listen = list(self.listen) or ([] if self.mode == "client" else ["tcp/127.0.0.1:0"])
+        if self.mode != "client":
+            conf.insert_json5("listen/endpoints", json.dumps(listen))
+        conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast))
+        conf.insert_json5("scouting/gossip/enabled", json.dumps(self.multicast))
+        conf.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
+        conf.insert_json5("transport/link/tx/keep_alive", json.dumps(4))
+        for key, value in self.extra.items():
+            conf.insert_json5(key, json.dumps(value))
+        return conf
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that nothing listens on right now (for tests and the one-machine launcher)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def loopback_endpoint(port: int | None = None) -> str:
+    return f"tcp/127.0.0.1:{port if port is not None else free_port()}"

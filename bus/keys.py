@@ -1,0 +1,92 @@
+"""The one place that names every key expression on the bus.
+
+Every key starts with ``hrteam/<team>/`` so that several teams can share a network without crosstalk.
+"""
+
+from __future__ import annotations
+
+import re
+
+_NAME = re.compile(r"^[A-Za-z0-9_.:-]+$")
+ROOT = "hrteam"
+
+
+def _check(*parts: str) -> None:
+    for p in parts:
+        if not _NAME.match(p):
+            raise ValueError(f"not a valid key chunk: {p!r}")
+
+
+class Keys:
+    """Key expressions for one team."""
+
+    def __init__(self, team: str) -> None:
+        _check(team)
+        self.team = team
+        self.prefix = f"{ROOT}/{team}"
+
+    # world -> everyone
+    def world_state(self) -> str:
+        return f"{self.prefix}/world/state"
+
+    # robot -> world: pick-and-place commands, and the world's replies
+    def world_command(self, robot: str) -> str:
+        _check(robot)
+        return f"{self.prefix}/world/command/{robot}"
+
+    def world_commands(self) -> str:
+        return f"{self.prefix}/world/command/*"
+
+    def world_reply(self, robot: str) -> str:
+        _check(robot)
+        return f"{self.prefix}/world/reply/{robot}"
+
+    # teammate <-> teammate: node status, claims, claim replies, releases
+    def status(self, agent: str) -> str:
+        _check(agent)
+        return f"{self.prefix}/peer/status/{agent}"
+
+    def statuses(self) -> str:
+        return f"{self.prefix}/peer/status/*"
+
+    def claim(self, agent: str) -> str:
+        _check(agent)
+        return f"{self.prefix}/peer/claim/{agent}"
+
+    def claims(self) -> str:
+        return f"{self.prefix}/peer/claim/*"
+
+    def claim_reply(self, to: str, sender: str) -> str:
+        _check(to, sender)
+        return f"{self.prefix}/peer/reply/{to}/{sender}"
+
+    def claim_replies_to(self, to: str) -> str:
+        _check(to)
+        return f"{self.prefix}/peer/reply/{to}/*"
+
+    def release(self, agent: str) -> str:
+        _check(agent)
+        return f"{self.prefix}/peer/release/{agent}"
+
+    def releases(self) -> str:
+        return f"{self.prefix}/peer/release/*"
+
+    # teammate -> recorder: every node state change
+    def event(self, agent: str) -> str:
+        _check(agent)
+        return f"{self.prefix}/event/{agent}"
+
+    def events(self) -> str:
+        return f"{self.prefix}/event/*"
+
+    # liveliness tokens: one per live process
+    def alive(self, agent: str) -> str:
+        _check(agent)
+        return f"{self.prefix}/alive/{agent}"
+
+    def alive_all(self) -> str:
+        return f"{self.prefix}/alive/*"
+
+    def agent_of_alive(self, key: str) -> str:
+        """The agent name a liveliness key announces."""
+        return key.rsplit("/", 1)[-1]

@@ -1,0 +1,140 @@
+"""One Zenoh session per process, bridged into asyncio.
+
+zenoh-python 1.x calls back on its own threads; every delivery is handed to the owning event loop with
+``call_soon_threadsafe`` so that teammates are plain single-threaded asyncio code. Payloads are validated
+against their pydantic schema on arrival: a malformed or unexpected message is logged and dropped.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable
+from typing import TypeVar
+
+import zenoh
+from pydantic import BaseModel, ValidationError
+
+from bus.config import BusConfig
+from bus.keys import Keys
+
+M = TypeVar("M", bound=BaseModel)
+log = logging.getLogger("hrteam.bus")
+
+MAX_PAYLOAD = 4 * 1024 * 1024
+
+
+class Bus:
+    """A process's bus connection: typed publish and subscribe, liveliness, always closed on exit."""
+
+    def __init__(self, config: BusConfig, team: str, loop: asyncio.AbstractEventLoop | None = None) -> None:
+        self.config = config
+        self.keys = Keys(team)
+        self.loop = loop
+        self._session: zenoh.Session | None = None
+        self._undeclare: list = []
+        self.dropped = 0
+
+    # lifecycle -------------------------------------------------------------
+    def open(self) -> Bus:
+        if self.loop is None:
+            self.loop = asyncio.get_running_loop()
+        self._session = zenoh.open(self.config.to_zenoh())
+        return self
+
+    def close(self) -> None:
+        session, self._session = self._session, None
+        if session is None:
+            return
+        for entity in reversed(self._undeclare):
+            try:
+                entity.undeclare()
+            except Exception:  # noqa: BLE001 - closing must never raise
+                pass
+        self._undeclare.clear()
+        try:
+            session.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+    def __enter__(self) -> Bus:
+        return self.open()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def session(self) -> zenoh.Session:
+        if self._session is None:
+            raise RuntimeError("bus is not open")
+        return self._session
+
+    # delivery --------------------------------------------------------------
+    def _deliver(self, fn: Callable, *args: object) -> None:
+        loop = self.loop
+        if loop is None or loop.is_closed():
+            return
+        try:
+            loop.call_soon_threadsafe(fn, *args)
+        except RuntimeError:
+            pass  # loop shutting down
+
+    def _decode(self, model: type[M], key: str, payload: bytes) -> M | None:
+        if len(payload) > MAX_PAYLOAD:
+            self.dropped += 1
+            log.warning("dropped oversized message on %s (%d bytes)", key, len(payload))
+            return None
+        try:
+            return model.model_validate_json(payload)
+        except (ValidationError, ValueError) as exc:
+            self.dropped += 1
+            first = exc.errors()[0] if isinstance(exc, ValidationError) else {"msg": str(exc), "loc": ()}
+            log.warning("dropped malformed %s on %s: %s at %s", model.__name__, key, first["msg"], first["loc"])
+            return None
+
+    # publish / subscribe ---------------------------------------------------
+    def publish(self, key: str, msg: BaseModel, *, reliable: bool = True) -> None:
+        """Put one message; protocol messages block rather than drop under congestion."""
+        cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
+        self.session.put(key, msg.model_dump_json().encode(), congestion_control=cc, express=reliable)
+
+    def subscribe(self, key_expr: str, model: type[M], callback: Callable[[M, str], None]) -> None:
+        """Call ``callback(message, key)`` on the event loop for every valid message under ``key_expr``."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if sample.kind != zenoh.SampleKind.PUT:
+                return
+            key = str(sample.key_expr)
+            msg = self._decode(model, key, sample.payload.to_bytes())
+            if msg is not None:
+                self._deliver(self._safe, callback, msg, key)
+
+        self._undeclare.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    def _safe(self, callback: Callable, *args: object) -> None:
+        try:
+            callback(*args)
+        except Exception:  # noqa: BLE001 - one bad message must never take a teammate down
+            self.dropped += 1
+            log.exception("handler failed; message dropped")
+
+    # liveliness ------------------------------------------------------------
+    def declare_alive(self, agent: str) -> None:
+        """Announce this process as ``agent`` for as long as the session lives."""
+        self._undeclare.append(self.session.liveliness().declare_token(self.keys.alive(agent)))
+
+    def watch_alive(self, callback: Callable[[str, bool], None]) -> None:
+        """Call ``callback(agent, alive)`` for every teammate's token appearing or going away (history included)."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            agent = self.keys.agent_of_alive(str(sample.key_expr))
+            self._deliver(self._safe, callback, agent, sample.kind == zenoh.SampleKind.PUT)
+
+        self._undeclare.append(
+            self.session.liveliness().declare_subscriber(self.keys.alive_all(), on_sample, history=True)
+        )
+
+    def peers_connected(self) -> int:
+        """How many Zenoh peers or routers this session reaches right now."""
+        info = self.session.info
+        return len(list(info.peers_zid())) + len(list(info.routers_zid()))

@@ -1,0 +1,248 @@
+"""The scenario file format: task tree, objects, teammates and metric weights, validated with pydantic.
+
+A scenario is the one input every process of a team reads; ``load_scenario`` turns any defect into a
+``ScenarioError`` whose message is a single line naming the file, the field path and the problem.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Vec2 = tuple[Finite, Finite]
+Vec3 = tuple[Finite, Finite, Finite]
+
+GOAL_TYPES = ("THEN", "AND", "OR")
+BEHAVIOR_TYPES = ("PLACE",)
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class TaskNode(Strict):
+    """One node of the task tree: a goal node (THEN, AND, OR) with children, or a PLACE behavior on an object."""
+
+    type: Literal["THEN", "AND", "OR", "PLACE"]
+    name: str | None = None
+    object: str | None = None
+    children: list[TaskNode] = Field(default_factory=list)
+
+    @model_validator(mode="after")
+    def _shape(self) -> TaskNode:
+        if self.type in GOAL_TYPES:
+            if not self.children:
+                raise ValueError(f"a {self.type} node needs at least one child")
+            if self.object is not None:
+                raise ValueError(f"a {self.type} node takes no object")
+        else:
+            if self.children:
+                raise ValueError("a PLACE behavior has no children")
+            if not self.object:
+                raise ValueError("a PLACE behavior needs an object")
+        return self
+
+    @property
+    def label(self) -> str:
+        """The node's unique name: given, or PLACE-<object> for a behavior."""
+        if self.name:
+            return self.name
+        if self.type == "PLACE":
+            return f"PLACE-{self.object}"
+        return self.type
+
+    def walk(self, path: str = "task"):
+        """Yield (field path, node) for this node and every descendant, depth first."""
+        yield path, self
+        for i, child in enumerate(self.children):
+            yield from child.walk(f"{path}.children[{i}]")
+
+
+class ObjectSpec(Strict):
+    """A rigid object on the table: primitive shape, bounding extents in metres, mass, start and goal."""
+
+    shape: Literal["box", "cylinder", "sphere"]
+    size: Vec3 = Field(description="bounding extents x, y, z in metres (diameter for round shapes)")
+    mass: Positive
+    start: Vec2 = Field(description="x, y of the object's centre on the table, world frame")
+    start_yaw: Finite = 0.0
+    goal: Vec2
+    color: tuple[Finite, Finite, Finite, Finite] = (0.7, 0.7, 0.7, 1.0)
+
+    @field_validator("size")
+    @classmethod
+    def _size(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        if any(s <= 0 or s > 1.0 for s in v):
+            raise ValueError("every extent must be in (0, 1] metres")
+        return v
+
+    @model_validator(mode="after")
+    def _round(self) -> ObjectSpec:
+        sx, sy, sz = self.size
+        if self.shape == "cylinder" and abs(sx - sy) > 1e-9:
+            raise ValueError("a cylinder's x and y extents (its diameter) must be equal")
+        if self.shape == "sphere" and not (abs(sx - sy) < 1e-9 and abs(sx - sz) < 1e-9):
+            raise ValueError("a sphere's three extents must be equal")
+        return self
+
+
+class GripperSpec(Strict):
+    """Which approach directions the gripper may use: sideways (nearly parallel to the floor) or top-down."""
+
+    orientation: Literal["sideways", "top-down", "any"]
+    max_tilt_deg: Annotated[float, Field(ge=0, le=90)] = 20.0
+    max_opening: Positive = 0.08
+
+
+class TeammateSpec(Strict):
+    """A robot teammate: arm model, fixed base pose on the floor (x, y, yaw in degrees), gripper constraint."""
+
+    name: Annotated[str, Field(pattern=r"^[a-z][a-z0-9_-]{0,31}$")]
+    kind: Literal["robot"] = "robot"
+    model: Literal["panda"] = "panda"
+    base: Vec3
+    gripper: GripperSpec
+
+
+class MetricSpec(Strict):
+    """Activation potential = w_distance * (1 / distance) + w_grasp * grasp_score."""
+
+    w_distance: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1.0
+    w_grasp: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.02
+    mode: Literal["distance", "distance-and-grasp"] = "distance"
+
+
+class WorldSpec(Strict):
+    """The table (pybullet_data's table.urdf, scaled) and how close to its goal a placed object must end up."""
+
+    table_position: Vec3 = (0.0, 0.0, 0.0)
+    table_top: Positive = 0.625
+    goal_tolerance: Positive = 0.05
+
+
+class Scenario(Strict):
+    """A whole scenario file."""
+
+    name: str
+    description: str = ""
+    world: WorldSpec = WorldSpec()
+    objects: dict[str, ObjectSpec]
+    teammates: list[TeammateSpec]
+    metric: MetricSpec = MetricSpec()
+    task: TaskNode
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Scenario:
+        seen: dict[str, str] = {}
+        for path, node in self.task.walk():
+            if node.label in seen:
+                raise _FieldProblem(f"{path}.name", f"duplicate node name {node.label!r} (also at {seen[node.label]})")
+            seen[node.label] = path
+            if node.type == "PLACE" and node.object not in self.objects:
+                raise _FieldProblem(f"{path}.object", f"no object {node.object!r} in objects")
+        names = [t.name for t in self.teammates]
+        for i, n in enumerate(names):
+            if names.index(n) != i:
+                raise _FieldProblem(f"teammates[{i}].name", f"duplicate teammate name {n!r}")
+        if not self.teammates:
+            raise _FieldProblem("teammates", "a team needs at least one teammate")
+        return self
+
+    def behaviors(self) -> list[TaskNode]:
+        return [n for _, n in self.task.walk() if n.type == "PLACE"]
+
+    def robot(self, name: str) -> TeammateSpec:
+        for t in self.teammates:
+            if t.name == name:
+                return t
+        raise KeyError(name)
+
+
+class _FieldProblem(ValueError):
+    """A cross-field problem raised from a model validator, carrying the exact field path."""
+
+    def __init__(self, path: str, problem: str) -> None:
+        super().__init__(problem)
+        self.path = path
+        self.problem = problem
+
+
+class ScenarioError(Exception):
+    """A scenario file could not be used; ``str()`` is one line: file, field path, problem."""
+
+    def __init__(self, file: str, path: str, problem: str) -> None:
+        self.file, self.path, self.problem = file, path, problem
+        super().__init__(f"{file}: {path}: {problem}" if path else f"{file}: {problem}")
+
+
+def _loc(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in ("THEN", "AND", "OR", "PLACE") or str(part).startswith("function-"):
+            continue
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def parse_scenario(data: object, file: str = "<scenario>") -> Scenario:
+    """Validate already-parsed data as a scenario, raising ``ScenarioError`` on the first problem."""
+    if not isinstance(data, dict):
+        raise ScenarioError(file, "", "the file must hold a mapping at the top level")
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        ctx_err = (err.get("ctx") or {}).get("error")
+        if isinstance(ctx_err, _FieldProblem):
+            raise ScenarioError(file, ctx_err.path, _one_line(ctx_err.problem)) from None
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "literal_error" and err["loc"] and err["loc"][-1] == "type":
+            msg = f"unknown node type {err.get('input')!r}; expected one of THEN, AND, OR, PLACE"
+        raise ScenarioError(file, _loc(err["loc"]), _one_line(msg)) from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(str(p), "", _one_line(exc.strerror or str(exc))) from None
+    except UnicodeDecodeError:
+        raise ScenarioError(str(p), "", "not a UTF-8 text file") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or "not valid YAML"
+        raise ScenarioError(str(p), where, _one_line(f"invalid YAML: {problem}")) from None
+    return parse_scenario(data, str(p))
+
+
+SHIPPED = Path(__file__).resolve().parent
+
+
+def resolve(name_or_path: str | None, default: str = "multi-robot-1") -> Path:
+    """A scenario path from a file path or a shipped scenario's name (with or without .yaml)."""
+    if name_or_path is None:
+        name_or_path = default
+    p = Path(name_or_path)
+    if p.exists():
+        return p
+    for cand in (SHIPPED / name_or_path, SHIPPED / f"{name_or_path}.yaml", SHIPPED / f"{p.name}.yaml"):
+        if cand.exists():
+            return cand
+    return p
