@@ -1,2 +1,183 @@
+"""The ``hrteam`` command: launch a team, run single processes, and check scenario files."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Optional
+
 import typer
-app = typer.Typer()
+
+from scenarios.schema import Scenario, ScenarioError, TaskNode, load_scenario, resolve
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="Human and multi-robot teams on one shared task tree.")
+
+ScenarioArg = Annotated[Optional[str], typer.Argument(help="scenario file, or the name of a shipped scenario")]
+Listen = Annotated[list[str], typer.Option("--listen", help="Zenoh endpoint to listen on (repeatable)")]
+Connect = Annotated[list[str], typer.Option("--connect", help="Zenoh endpoint to connect to (repeatable)")]
+Team = Annotated[str, typer.Option("--team", help="team name; part of every key expression")]
+Mode = Annotated[str, typer.Option("--mode", help="Zenoh mode: peer, client or router")]
+
+
+def _load(name: str | None) -> tuple[Scenario, Path]:
+    path = resolve(name)
+    try:
+        return load_scenario(path), path
+    except ScenarioError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+
+
+def _logging(verbose: bool = False) -> None:
+    logging.basicConfig(
+        level=logging.INFO if verbose else logging.WARNING,
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+        stream=sys.stderr,
+    )
+
+
+def _bus(mode: str, listen: list[str], connect: list[str]):
+    from bus.config import BusConfig
+
+    if mode not in ("peer", "client", "router"):
+        typer.echo(f"error: --mode: expected peer, client or router, got {mode!r}", err=True)
+        raise typer.Exit(2)
+    return BusConfig(mode=mode, listen=tuple(listen), connect=tuple(connect))  # type: ignore[arg-type]
+
+
+def _serve(coro_factory) -> int:
+    """Run one process's coroutine; SIGTERM and SIGINT cancel it so that its bus session closes cleanly."""
+
+    async def main() -> int:
+        loop = asyncio.get_running_loop()
+        task = asyncio.current_task()
+        assert task is not None
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, task.cancel)
+        try:
+            return await coro_factory()
+        except asyncio.CancelledError:
+            return 0
+
+    return asyncio.run(main())
+
+
+@app.command()
+def validate(file: Annotated[str, typer.Argument(help="scenario file")]) -> None:
+    """Check a scenario file; one line either way, exit 2 when it is malformed."""
+    scenario, path = _load(file)
+    typer.echo(f"{path}: ok ({scenario.name}: {len(scenario.behaviors())} behaviors, {len(scenario.teammates)} teammates)")
+
+
+def _render(node: TaskNode, prefix: str = "", last: bool = True, top: bool = True) -> list[str]:
+    label = node.label if node.type == "PLACE" else f"{node.type} {node.label}"
+    lines = [label if top else f"{prefix}{'└── ' if last else '├── '}{label}"]
+    child_prefix = "" if top else prefix + ("    " if last else "│   ")
+    for i, c in enumerate(node.children):
+        lines += _render(c, child_prefix, i == len(node.children) - 1, False)
+    return lines
+
+
+@app.command()
+def tree(file: ScenarioArg = None) -> None:
+    """Print a scenario's task tree."""
+    scenario, _ = _load(file)
+    typer.echo("\n".join(_render(scenario.task)))
+
+
+@app.command()
+def run(
+    scenario: ScenarioArg = None,
+    speed: Annotated[float, typer.Option(help="simulated time per wall-clock time; 1 is real time")] = 10.0,
+    seed: Annotated[int, typer.Option(help="fixes object noise, human choices and injected faults")] = 0,
+    out: Annotated[Optional[Path], typer.Option(help="output folder (default: a new folder under runs/)")] = None,
+    team: Team = "team",
+    timeout: Annotated[float, typer.Option(help="give up after this many wall-clock seconds")] = 900.0,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no live progress")] = False,
+) -> None:
+    """Launch the world server and every teammate of SCENARIO on this machine and run the task to the end."""
+    from agents.team import RunOptions, run_team
+
+    sc, path = _load(scenario)
+    if speed <= 0:
+        typer.echo("error: --speed must be > 0", err=True)
+        raise typer.Exit(2)
+    out_dir = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{sc.name}"
+    _logging()
+    opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=quiet)
+    try:
+        result = asyncio.run(run_team(sc, path, out_dir, opts))
+    except KeyboardInterrupt:
+        typer.echo(f"hrteam: interrupted; every process stopped; partial record in {out_dir}", err=True)
+        raise typer.Exit(130) from None
+    raise typer.Exit(result.exit_code)
+
+
+@app.command()
+def world(
+    scenario: ScenarioArg = None,
+    listen: Listen = [],
+    connect: Connect = [],
+    team: Team = "team",
+    mode: Mode = "peer",
+    speed: Annotated[float, typer.Option(help="simulated time per wall-clock time")] = 1.0,
+    seed: Annotated[int, typer.Option()] = 0,
+    gui: Annotated[bool, typer.Option("--gui", help="open a pybullet window where there is a display")] = False,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+) -> None:
+    """Run the pybullet world server alone."""
+    from world import server
+
+    sc, _ = _load(scenario)
+    _logging(verbose)
+    cfg = _bus(mode, listen, connect)
+    raise typer.Exit(_serve(lambda: server.run(sc, cfg, team, speed=speed, gui=gui, seed=seed)))
+
+
+@app.command()
+def robot(
+    name: Annotated[str, typer.Argument(help="the teammate's name in the scenario")],
+    scenario: ScenarioArg = None,
+    listen: Listen = [],
+    connect: Connect = [],
+    team: Team = "team",
+    mode: Mode = "peer",
+    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+) -> None:
+    """Run one robot teammate alone."""
+    from agents import robot as robot_process
+
+    sc, _ = _load(scenario)
+    if name not in {t.name for t in sc.teammates}:
+        typer.echo(f"error: no teammate {name!r} in {sc.name} (have {[t.name for t in sc.teammates]})", err=True)
+        raise typer.Exit(2)
+    _logging(verbose)
+    cfg = _bus(mode, listen, connect)
+    raise typer.Exit(_serve(lambda: robot_process.run(sc, name, cfg, team)))
+
+
+@app.command()
+def router(listen: Listen = [], team: Team = "team") -> None:
+    """Run a Zenoh router that teammates on several machines connect to."""
+    from bus.session import Bus
+
+    cfg = _bus("router", listen or ["tcp/0.0.0.0:7447"], [])
+
+    async def serve() -> int:
+        bus = Bus(cfg, team).open()
+        try:
+            typer.echo(f"hrteam router listening on {', '.join(cfg.listen)}")
+            await asyncio.Event().wait()
+        finally:
+            bus.close()
+        return 0
+
+    raise typer.Exit(_serve(serve))
+
+
+if __name__ == "__main__":
+    app()

@@ -1,0 +1,129 @@
+"""Checks a run's ``events.jsonl`` against the task's constraints.
+
+Pure: takes the task spec and the recorded node-state changes of every teammate and returns the
+violations found (THEN order, OR exclusivity, each behavior done exactly once, never two teammates working
+the same behavior at once). Used by the end-to-end tests and the soak runner alike.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+from scenarios.schema import TaskNode
+
+INF = float("inf")
+
+
+@dataclass(frozen=True)
+class Interval:
+    agent: str
+    node: str
+    start: float
+    end: float
+    finished: bool
+
+
+@dataclass(frozen=True)
+class Violation:
+    kind: str
+    detail: str
+
+    def __str__(self) -> str:
+        return f"{self.kind}: {self.detail}"
+
+
+def working_intervals(events: Iterable[Mapping]) -> list[Interval]:
+    """Every span during which one teammate was working on one behavior, and whether it ended in done."""
+    open_: dict[tuple[str, str], float] = {}
+    out: list[Interval] = []
+    last_t = 0.0
+    for e in sorted(events, key=lambda e: e["t"]):
+        key = (e["agent"], e["node"])
+        last_t = max(last_t, e["t"])
+        if e["state"] == "working":
+            open_.setdefault(key, e["t"])
+        elif key in open_:
+            start = open_.pop(key)
+            out.append(Interval(e["agent"], e["node"], start, e["t"], e["state"] == "done"))
+    for (agent, node), start in open_.items():
+        out.append(Interval(agent, node, start, INF, False))
+    return out
+
+
+def completions(intervals: Iterable[Interval]) -> dict[str, list[Interval]]:
+    done: dict[str, list[Interval]] = defaultdict(list)
+    for iv in intervals:
+        if iv.finished:
+            done[iv.node].append(iv)
+    return done
+
+
+def _behaviors(node: TaskNode) -> list[str]:
+    return [n.label for _, n in node.walk() if n.type == "PLACE"]
+
+
+def check(task: TaskNode, events: Iterable[Mapping], *, require_complete: bool = True) -> list[Violation]:
+    """All violations of the task's constraints in a run's events."""
+    events = list(events)
+    ivs = working_intervals(events)
+    done = completions(ivs)
+    out: list[Violation] = []
+
+    for node, finishes in done.items():
+        if len(finishes) > 1:
+            who = ", ".join(f"{iv.agent}@{iv.end:.2f}" for iv in finishes)
+            out.append(Violation("done-twice", f"{node} done {len(finishes)} times ({who})"))
+
+    by_node: dict[str, list[Interval]] = defaultdict(list)
+    for iv in ivs:
+        by_node[iv.node].append(iv)
+    for node, spans in by_node.items():
+        spans.sort(key=lambda iv: iv.start)
+        for a, b in zip(spans, spans[1:]):
+            if b.start < a.end and a.agent != b.agent:
+                out.append(Violation("overlap", f"{node} worked by {a.agent} and {b.agent} at once ({b.start:.2f}s)"))
+
+    def first_start(n: TaskNode) -> float:
+        return min((iv.start for b in _behaviors(n) for iv in by_node.get(b, [])), default=INF)
+
+    def done_at(n: TaskNode) -> float:
+        if n.type == "PLACE":
+            return min((iv.end for iv in done.get(n.label, [])), default=INF)
+        times = [done_at(c) for c in n.children]
+        if n.type == "OR":
+            return min(times)
+        return max(times)
+
+    for path, n in task.walk():
+        if n.type == "THEN":
+            for prev, nxt in zip(n.children, n.children[1:]):
+                if first_start(nxt) < done_at(prev):
+                    out.append(
+                        Violation("then-order", f"{nxt.label} started before {prev.label} was done (in {n.label})")
+                    )
+        elif n.type == "OR":
+            started = [c.label for c in n.children if first_start(c) < INF]
+            finished = [c.label for c in n.children if done_at(c) < INF]
+            if len(finished) > 1:
+                out.append(Violation("or-exclusive", f"{n.label}: alternatives {finished} all done"))
+            spans = sorted(
+                ((iv, c.label) for c in n.children for b in _behaviors(c) for iv in by_node.get(b, [])),
+                key=lambda x: x[0].start,
+            )
+            for (a, ca), (b, cb) in zip(spans, spans[1:]):
+                if ca != cb and b.start < a.end:
+                    out.append(Violation("or-exclusive", f"{n.label}: {ca} and {cb} worked at once"))
+            if len(started) > 1 and not finished:
+                out.append(Violation("or-exclusive", f"{n.label}: alternatives {started} started, none done"))
+
+    if require_complete and done_at(task) == INF:
+        missing = [b for b in _behaviors(task) if b not in done]
+        out.append(Violation("incomplete", f"task not done; behaviors never done: {missing}"))
+    return out
+
+
+def allocation(events: Iterable[Mapping]) -> dict[str, str]:
+    """behavior -> the teammate whose work on it ended in done."""
+    return {node: finishes[0].agent for node, finishes in completions(working_intervals(events)).items()}
