@@ -16,6 +16,7 @@ import zenoh
 from pydantic import BaseModel, ValidationError
 
 from bus.config import BusConfig
+from bus.faults import FaultInjector, FaultPlan
 from bus.keys import Keys
 
 M = TypeVar("M", bound=BaseModel)
@@ -27,8 +28,15 @@ MAX_PAYLOAD = 4 * 1024 * 1024
 class Bus:
     """A process's bus connection: typed publish and subscribe, liveliness, always closed on exit."""
 
-    def __init__(self, config: BusConfig, team: str, loop: asyncio.AbstractEventLoop | None = None) -> None:
+    def __init__(
+        self,
+        config: BusConfig,
+        team: str,
+        loop: asyncio.AbstractEventLoop | None = None,
+        faults: FaultPlan | None = None,
+    ) -> None:
         self.config = config
+        self.faults = FaultInjector(faults or FaultPlan())
         self.keys = Keys(team)
         self.loop = loop
         self._session: zenoh.Session | None = None
@@ -94,9 +102,22 @@ class Bus:
 
     # publish / subscribe ---------------------------------------------------
     def publish(self, key: str, msg: BaseModel, *, reliable: bool = True) -> None:
-        """Put one message; protocol messages block rather than drop under congestion."""
+        """Put one message (through the fault plan); protocol messages block rather than drop under congestion."""
+        self.put(key, msg.model_dump_json().encode(), reliable=reliable)
+
+    def put(self, key: str, payload: bytes, *, reliable: bool = True) -> None:
+        """Put raw bytes through the fault plan (also used to inject garbage in tests)."""
+        for delay in self.faults.deliveries(key):
+            if delay <= 0:
+                self._put_now(key, payload, reliable)
+            elif self.loop is not None:
+                self.loop.call_later(delay, self._put_now, key, payload, reliable)
+
+    def _put_now(self, key: str, payload: bytes, reliable: bool) -> None:
+        if self._session is None:
+            return
         cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
-        self.session.put(key, msg.model_dump_json().encode(), congestion_control=cc, express=reliable)
+        self._session.put(key, payload, congestion_control=cc, express=reliable)
 
     def subscribe(self, key_expr: str, model: type[M], callback: Callable[[M, str], None]) -> None:
         """Call ``callback(message, key)`` on the event loop for every valid message under ``key_expr``."""

@@ -1,0 +1,446 @@
+"""Pick-and-place as real arm motion: one generator per command that yields once per simulation step.
+
+The caller owns ``p.stepSimulation``, so several arms' generators can be interleaved in one simulation.
+Poses follow the grasp-frame convention of ``grasping.nominal`` (panda link 11, z = approach, y = closing
+axis). The outcome is read back from the physics: nothing is ever teleported.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Generator, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+import pybullet_data
+
+from bus.messages import Pose
+from grasping.nominal import flipped, quat_to_matrix, width_along
+from world.scene import HOME, TABLE_URDF, Robot, Scene, load_panda
+
+LOWER = np.array([-2.9671, -1.8326, -2.9671, -3.1416, -2.9671, -0.0873, -2.9671])
+UPPER = np.array([2.9671, 1.8326, 2.9671, 0.0, 2.9671, 3.8223, 2.9671])
+ARM_FORCES = [87.0] * 4 + [12.0] * 3
+ARM_GAINS = [0.3] * 7
+FINGER_FORCE = 20.0
+
+POS_TOL = 0.001
+ORN_TOL = 0.02
+CM_STEPS = 4
+JOINT_STEP = 0.03
+APPROACH = 0.10
+HOVER = 0.08
+CARRY_CLEARANCE = 0.17
+PLACE_GAP = 0.004
+LIFT_CHECK = 0.04
+TILT_LIMIT_DEG = 25.0
+WELD_FORCE = 200.0
+
+Q = tuple[float, float, float, float]
+V3 = tuple[float, float, float]
+
+
+@dataclass
+class MotionResult:
+    """What the physics showed at the end of one pick-and-place."""
+
+    outcome: str
+    detail: str
+    steps: int
+    object_pose: Pose | None = None
+
+
+class MotionAbort(Exception):
+    """A phase could not continue; carries the failure detail."""
+
+
+def _orn_error(a: Sequence[float], b: Sequence[float]) -> float:
+    dot = abs(float(np.dot(np.asarray(a), np.asarray(b))))
+    return 2.0 * math.acos(min(1.0, dot))
+
+
+def _slerp(a: Sequence[float], b: Sequence[float], t: float) -> Q:
+    qa, qb = np.asarray(a, float), np.asarray(b, float)
+    d = float(np.dot(qa, qb))
+    if d < 0:
+        qb, d = -qb, -d
+    if d > 0.9995:
+        q = qa + t * (qb - qa)
+    else:
+        th = math.acos(d)
+        q = (math.sin((1 - t) * th) * qa + math.sin(t * th) * qb) / math.sin(th)
+    q /= np.linalg.norm(q)
+    return tuple(float(v) for v in q)  # type: ignore[return-value]
+
+
+def _yaw_rotate(q: Sequence[float], angle: float) -> Q:
+    rz = (0.0, 0.0, math.sin(angle / 2), math.cos(angle / 2))
+    return tuple(p.multiplyTransforms((0, 0, 0), rz, (0, 0, 0), q)[1])  # type: ignore[return-value]
+
+
+class IKSolver:
+    """Inverse kinematics in its own DIRECT client holding only the arms (and the table, to spot collisions).
+
+    pybullet's IK plateaus at a few millimetres; after a few plain iterations the target is shifted by the
+    residual, which brings the grasp frame to well under a millimetre.
+    """
+
+    def __init__(self, scene: Scene) -> None:
+        self.client = p.connect(p.DIRECT)
+        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.client)
+        world = scene.scenario.world
+        self.table = p.loadURDF(
+            TABLE_URDF, world.table_position, useFixedBase=True,
+            globalScaling=world.table_top / 0.625, physicsClientId=self.client,
+        )
+        self.bodies: dict[str, int] = {}
+        self.robots = scene.robots
+        for name, robot in scene.robots.items():
+            self.bodies[name] = load_panda(self.client, robot.base_position, robot.base_orientation)
+        self._ranges = list(UPPER - LOWER) + [0.04, 0.04]
+
+    def close(self) -> None:
+        try:
+            p.disconnect(self.client)
+        except p.error:
+            pass
+
+    def _set(self, body: int, q: Sequence[float]) -> None:
+        for j, v in enumerate(q):
+            p.resetJointState(body, j, float(v), physicsClientId=self.client)
+
+    def fk(self, robot: str, q: Sequence[float]) -> tuple[np.ndarray, Q]:
+        body = self.bodies[robot]
+        self._set(body, q)
+        s = p.getLinkState(body, 11, computeForwardKinematics=True, physicsClientId=self.client)
+        return np.asarray(s[4]), tuple(s[5])  # type: ignore[return-value]
+
+    def solve(
+        self, robot: str, pos: Sequence[float], orn: Sequence[float], seeds: Sequence[Sequence[float]], iters: int = 24
+    ) -> np.ndarray | None:
+        body = self.bodies[robot]
+        target = np.asarray(pos, float)
+        for seed in seeds:
+            self._set(body, seed)
+            aim = target.copy()
+            rest = list(seed) + [0.02, 0.02]
+            for it in range(iters):
+                q = p.calculateInverseKinematics(
+                    body, 11, aim.tolist(), list(orn), lowerLimits=list(LOWER) + [0.0, 0.0],
+                    upperLimits=list(UPPER) + [0.04, 0.04], jointRanges=self._ranges, restPoses=rest,
+                    maxNumIterations=50, residualThreshold=1e-6, physicsClientId=self.client,
+                )
+                qa = np.clip(np.asarray(q[:7]), LOWER, UPPER)
+                x, o = self.fk(robot, qa)
+                err = target - x
+                if np.linalg.norm(err) < POS_TOL and _orn_error(o, orn) < ORN_TOL:
+                    return qa
+                if it >= 3 and np.linalg.norm(err) < 0.02:
+                    aim = aim + err
+        return None
+
+    def collides(self, robot: str, q: Sequence[float]) -> bool:
+        """Whether the hand or fingers penetrate the table at joint configuration ``q``."""
+        body = self.bodies[robot]
+        self._set(body, q)
+        p.performCollisionDetection(physicsClientId=self.client)
+        for c in p.getContactPoints(body, self.table, physicsClientId=self.client):
+            if c[3] >= 7 and c[8] < -0.001:
+                return True
+        return False
+
+    def path(
+        self, robot: str, start: Pose, end: Pose, seed: Sequence[float], spacing: float = 0.01
+    ) -> list[np.ndarray] | None:
+        """Joint waypoints for a straight Cartesian line from ``start`` to ``end`` (orientation slerped)."""
+        a, b = np.asarray(start.position), np.asarray(end.position)
+        n = max(2, int(math.ceil(max(np.linalg.norm(b - a) / spacing, _orn_error(start.orientation, end.orientation) / 0.05))))
+        out: list[np.ndarray] = []
+        q = np.asarray(seed, float)
+        for i in range(1, n + 1):
+            t = i / n
+            sol = self.solve(robot, a + t * (b - a), _slerp(start.orientation, end.orientation, t), [q, HOME], iters=12)
+            if sol is None or float(np.max(np.abs(sol - q))) > 0.6:
+                return None
+            out.append(sol)
+            q = sol
+        return out
+
+
+def _pose(pos: Sequence[float], orn: Sequence[float]) -> Pose:
+    return Pose(position=tuple(float(v) for v in pos), orientation=tuple(float(v) for v in orn))  # type: ignore[arg-type]
+
+
+def _offset(pose: Pose, dz: float = 0.0, along: float = 0.0) -> Pose:
+    z = quat_to_matrix(pose.orientation)[:, 2]
+    pos = np.asarray(pose.position) + along * z + np.array([0.0, 0.0, dz])
+    return _pose(pos, pose.orientation)
+
+
+class ArmMotion:
+    """Drives one arm of a scene through a pick-and-place; ``run()`` is the per-step generator."""
+
+    def __init__(self, scene: Scene, ik: IKSolver, robot: str, obj: str, grasp: Pose, goal: Sequence[float]) -> None:
+        self.scene = scene
+        self.cid = scene.client
+        self.ik = ik
+        self.robot: Robot = scene.robots[robot]
+        self.name = robot
+        self.obj_name = obj
+        self.obj = scene.objects[obj]
+        self.spec = scene.object_spec(obj)
+        self.grasp = grasp
+        self.goal = (float(goal[0]), float(goal[1]))
+        self.steps = 0
+        self.weld: int | None = None
+        self.q = self._joints()
+
+    # low-level -------------------------------------------------------------
+    def _joints(self) -> np.ndarray:
+        states = p.getJointStates(self.robot.body, list(self.robot.arm_joints), physicsClientId=self.cid)
+        return np.array([s[0] for s in states])
+
+    def _command(self, q: Sequence[float]) -> None:
+        p.setJointMotorControlArray(
+            self.robot.body, list(self.robot.arm_joints), p.POSITION_CONTROL, targetPositions=list(q),
+            forces=ARM_FORCES, positionGains=ARM_GAINS, physicsClientId=self.cid,
+        )
+
+    def _fingers(self, width: float) -> None:
+        p.setJointMotorControlArray(
+            self.robot.body, list(self.robot.finger_joints), p.POSITION_CONTROL, targetPositions=[width, width],
+            forces=[FINGER_FORCE, FINGER_FORCE], physicsClientId=self.cid,
+        )
+
+    def _wait(self, n: int) -> Generator[None, None, None]:
+        for _ in range(n):
+            self.steps += 1
+            yield
+
+    def _follow(self, qs: Sequence[np.ndarray], steps_each: int = CM_STEPS, settle: int = 80) -> Generator[None, None, None]:
+        for q in qs:
+            self._command(q)
+            yield from self._wait(steps_each)
+        target = qs[-1]
+        for _ in range(settle // 10):
+            if float(np.max(np.abs(self._joints() - target))) < 2e-3:
+                break
+            yield from self._wait(10)
+        self.q = target
+
+    def _joint_move(self, target: np.ndarray) -> Generator[None, None, None]:
+        start = self._joints()
+        n = max(2, int(math.ceil(float(np.max(np.abs(target - start))) / JOINT_STEP)))
+        yield from self._follow([start + (target - start) * (i / n) for i in range(1, n + 1)])
+
+    def _object_pose(self) -> tuple[np.ndarray, Q]:
+        pos, orn = p.getBasePositionAndOrientation(self.obj, physicsClientId=self.cid)
+        return np.asarray(pos), tuple(orn)  # type: ignore[return-value]
+
+    def _hand_pose(self) -> tuple[np.ndarray, Q]:
+        s = p.getLinkState(self.robot.body, self.robot.grasp_link, computeForwardKinematics=True, physicsClientId=self.cid)
+        return np.asarray(s[4]), tuple(s[5])  # type: ignore[return-value]
+
+    def _touching(self) -> tuple[bool, bool]:
+        a, b = self.robot.finger_joints
+        ta = bool(p.getContactPoints(self.robot.body, self.obj, a, -1, physicsClientId=self.cid))
+        tb = bool(p.getContactPoints(self.robot.body, self.obj, b, -1, physicsClientId=self.cid))
+        return ta, tb
+
+    def _attach(self) -> None:
+        hp, ho = p.getLinkState(self.robot.body, self.robot.hand_link, physicsClientId=self.cid)[0:2]
+        op, oo = p.getBasePositionAndOrientation(self.obj, physicsClientId=self.cid)
+        ip, io = p.invertTransform(hp, ho)
+        rel_pos, rel_orn = p.multiplyTransforms(ip, io, op, oo)
+        self.weld = p.createConstraint(
+            self.robot.body, self.robot.hand_link, self.obj, -1, p.JOINT_FIXED, [0, 0, 0], rel_pos, [0, 0, 0],
+            parentFrameOrientation=rel_orn, physicsClientId=self.cid,
+        )
+        p.changeConstraint(self.weld, maxForce=WELD_FORCE, physicsClientId=self.cid)
+
+    def _detach(self) -> None:
+        if self.weld is not None:
+            p.removeConstraint(self.weld, physicsClientId=self.cid)
+            self.weld = None
+
+    def _rest_z(self) -> float:
+        h = self.spec.size[0] if self.spec.shape == "sphere" else self.spec.size[2]
+        return self.scene.table_top + h / 2.0
+
+    # phases ----------------------------------------------------------------
+    def _plan_grasp(self) -> tuple[Pose, list[np.ndarray], list[np.ndarray], np.ndarray]:
+        sideways = abs(quat_to_matrix(self.grasp.orientation)[2, 2]) < 0.7
+        seeds = [self.q, np.asarray(HOME)]
+        for orn in (self.grasp.orientation, flipped(self.grasp.orientation)):
+            grasp = _pose(self.grasp.position, orn)
+            pre = _offset(grasp, along=-APPROACH)
+            hover = _offset(pre, dz=HOVER) if sideways else pre
+            q_hover = self.ik.solve(self.name, hover.position, hover.orientation, seeds)
+            if q_hover is None:
+                continue
+            down = self.ik.path(self.name, hover, pre, q_hover) if sideways else []
+            if down is None:
+                continue
+            q_pre = down[-1] if down else q_hover
+            approach = self.ik.path(self.name, pre, grasp, q_pre, spacing=0.005)
+            if approach is None:
+                continue
+            if self.ik.collides(self.name, approach[-1]):
+                raise MotionAbort("grasp pose collides with the table")
+            return grasp, down, approach, q_hover
+        raise MotionAbort("IK unreachable: grasp")
+
+    def _place_poses(self, grasp: Pose, offset: np.ndarray) -> tuple[Pose, Pose, Pose]:
+        base = np.asarray(self.robot.base_position)
+        start_xy = np.asarray(grasp.position[:2]) - offset[:2]
+        a0 = math.atan2(start_xy[1] - base[1], start_xy[0] - base[0])
+        a1 = math.atan2(self.goal[1] - base[1], self.goal[0] - base[0])
+        turn = a1 - a0
+        c, s = math.cos(turn), math.sin(turn)
+        rot_off = np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1], offset[2]])
+        orn = _yaw_rotate(grasp.orientation, turn)
+        place_pos = np.array([self.goal[0], self.goal[1], self._rest_z() + PLACE_GAP]) + rot_off
+        carry_dz = self.scene.table_top + CARRY_CLEARANCE - (self._rest_z() - self._half_height())
+        lift = _offset(grasp, dz=carry_dz)
+        above = _pose(place_pos + np.array([0.0, 0.0, carry_dz]), orn)
+        place = _pose(place_pos, orn)
+        return lift, above, place
+
+    def _half_height(self) -> float:
+        return (self.spec.size[0] if self.spec.shape == "sphere" else self.spec.size[2]) / 2.0
+
+    def _plan_place(self, grasp: Pose, offset: np.ndarray, seed: np.ndarray) -> tuple[list[np.ndarray], ...]:
+        lift, above, place = self._place_poses(grasp, offset)
+        up = self.ik.path(self.name, grasp, lift, seed, spacing=0.01)
+        if up is None:
+            raise MotionAbort("IK unreachable: lift")
+        carry = self.ik.path(self.name, lift, above, up[-1], spacing=0.01)
+        if carry is None:
+            raise MotionAbort("IK unreachable: carry to the goal")
+        lower = self.ik.path(self.name, above, place, carry[-1], spacing=0.01)
+        if lower is None:
+            raise MotionAbort("IK unreachable: goal")
+        return up, carry, lower
+
+    def _retreat(self) -> Generator[None, None, None]:
+        self._fingers(self.robot.finger_open)
+        yield from self._wait(60)
+        pos, orn = self._hand_pose()
+        here = _pose(pos, orn)
+        back = _offset(here, along=-APPROACH)
+        up = _offset(back, dz=HOVER)
+        seed = self._joints()
+        path = self.ik.path(self.name, here, back, seed)
+        if path is not None:
+            yield from self._follow(path, settle=20)
+            rise = self.ik.path(self.name, back, up, path[-1])
+            if rise is not None:
+                yield from self._follow(rise, settle=20)
+        yield from self._joint_move(np.asarray(HOME))
+
+    def _result(self, outcome: str, detail: str) -> MotionResult:
+        pos, orn = self._object_pose()
+        return MotionResult(outcome, detail, self.steps, _pose(pos, orn))
+
+    def run(self) -> Generator[None, None, MotionResult]:
+        """The whole pick-and-place, one ``yield`` per simulation step; returns the observed outcome."""
+        try:
+            return (yield from self._run())
+        finally:
+            self._detach()
+
+    def _run(self) -> Generator[None, None, MotionResult]:
+        opening = 2.0 * self.robot.finger_open
+        obj_pos0, obj_orn0 = self._object_pose()
+        try:
+            grasp, down, approach, q_hover = self._plan_grasp()
+            closing = quat_to_matrix(grasp.orientation)[:, 1]
+            width = width_along(self.spec, obj_orn0, closing)
+            too_wide = width > opening - 0.002
+            nominal_offset = np.asarray(grasp.position) - obj_pos0
+            self._plan_place(grasp, nominal_offset, approach[-1])
+        except MotionAbort as exc:
+            return self._result("failed", str(exc))
+
+        self._fingers(self.robot.finger_open)
+        yield from self._joint_move(q_hover)
+        if down:
+            yield from self._follow(down, settle=20)
+        yield from self._follow(approach, steps_each=CM_STEPS)
+        self._fingers(0.0)
+        yield from self._wait(120)
+        ta, tb = self._touching()
+        if ta and tb and not too_wide:
+            self._attach()
+
+        hand_pos, _ = self._hand_pose()
+        obj_pos, _ = self._object_pose()
+        offset = hand_pos - obj_pos
+        try:
+            up, carry, lower = self._plan_place(grasp, offset, self._joints())
+        except MotionAbort as exc:
+            self._detach()
+            yield from self._retreat()
+            return self._result("failed", str(exc))
+
+        yield from self._follow(up)
+        obj_pos, _ = self._object_pose()
+        if obj_pos[2] - obj_pos0[2] < LIFT_CHECK:
+            self._detach()
+            yield from self._retreat()
+            return self._finish(too_wide, width, opening, "not grasped")
+
+        yield from self._follow(carry)
+        hand_pos, _ = self._hand_pose()
+        obj_pos, _ = self._object_pose()
+        if abs(float(np.linalg.norm(hand_pos - obj_pos)) - float(np.linalg.norm(offset))) > 0.03:
+            self._detach()
+            yield from self._retreat()
+            return self._finish(too_wide, width, opening, "dropped")
+
+        yield from self._follow(lower, steps_each=CM_STEPS + 2)
+        self._detach()
+        yield from self._retreat()
+        yield from self._wait(30)
+        return self._finish(too_wide, width, opening, "")
+
+    def _finish(self, too_wide: bool, width: float, opening: float, detail: str) -> MotionResult:
+        pos, orn = self._object_pose()
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, quat_to_matrix(orn)[2, 2]))))
+        miss = math.hypot(pos[0] - self.goal[0], pos[1] - self.goal[1])
+        tol = self.scene.scenario.world.goal_tolerance
+        if too_wide:
+            why = f"too wide: {width * 1000:.0f} mm along the closing axis, jaws open {opening * 1000:.0f} mm"
+            return self._result("failed", f"{detail}; {why}" if detail else why)
+        if detail:
+            return self._result("failed", detail)
+        if self.spec.shape != "sphere" and tilt > TILT_LIMIT_DEG:
+            return self._result("failed", f"tipped over ({tilt:.0f} deg)")
+        if pos[2] < self.scene.table_top - 0.02:
+            return self._result("failed", "dropped off the table")
+        if miss > tol:
+            return self._result("failed", f"missed the goal by {miss * 100:.1f} cm")
+        return self._result("placed", f"{miss * 1000:.0f} mm from the goal")
+
+
+def pick_and_place(
+    scene: Scene, ik: IKSolver, robot: str, obj: str, grasp: Pose, goal: Sequence[float]
+) -> Generator[None, None, MotionResult]:
+    """A generator stepping ``robot`` through grasping ``obj`` at ``grasp`` and putting it down at ``goal`` (x, y)."""
+    return ArmMotion(scene, ik, robot, obj, grasp, goal).run()
+
+
+def run_to_end(scene: Scene, motions: Sequence[Generator[None, None, MotionResult]]) -> list[MotionResult]:
+    """Step the simulation until every motion has finished (for tests and benchmarks)."""
+    results: list[MotionResult | None] = [None] * len(motions)
+    live = list(range(len(motions)))
+    while live:
+        for i in list(live):
+            try:
+                next(motions[i])
+            except StopIteration as stop:
+                results[i] = stop.value
+                live.remove(i)
+        p.stepSimulation(physicsClientId=scene.client)
+    return results  # type: ignore[return-value]
