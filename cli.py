@@ -20,7 +20,7 @@ ScenarioArg = Annotated[Optional[str], typer.Argument(help="scenario file, or th
 Listen = Annotated[list[str], typer.Option("--listen", help="Zenoh endpoint to listen on (repeatable)")]
 Connect = Annotated[list[str], typer.Option("--connect", help="Zenoh endpoint to connect to (repeatable)")]
 Team = Annotated[str, typer.Option("--team", help="team name; part of every key expression")]
-Mode = Annotated[str, typer.Option("--mode", help="Zenoh mode: peer, client or router")]
+Mode = Annotated[str, typer.Option("--mode", help="Zenoh mode: peer, client, router, or auto (client when only --connect is given, else peer)")]
 
 
 def _load(name: str | None) -> tuple[Scenario, Path]:
@@ -43,8 +43,10 @@ def _logging(verbose: bool = False) -> None:
 def _bus(mode: str, listen: list[str], connect: list[str]):
     from bus.config import BusConfig
 
+    if mode == "auto":
+        mode = "client" if connect and not listen else "peer"
     if mode not in ("peer", "client", "router"):
-        typer.echo(f"error: --mode: expected peer, client or router, got {mode!r}", err=True)
+        typer.echo(f"error: --mode: expected auto, peer, client or router, got {mode!r}", err=True)
         raise typer.Exit(2)
     return BusConfig(mode=mode, listen=tuple(listen), connect=tuple(connect))  # type: ignore[arg-type]
 
@@ -92,7 +94,7 @@ def tree(file: ScenarioArg = None) -> None:
 @app.command()
 def run(
     scenario: ScenarioArg = None,
-    speed: Annotated[float, typer.Option(help="simulated time per wall-clock time; 1 is real time")] = 10.0,
+    speed: Annotated[float, typer.Option(help="simulated time per wall-clock time; 1 is real time")] = 1.0,
     seed: Annotated[int, typer.Option(help="fixes object noise, human choices and injected faults")] = 0,
     out: Annotated[Optional[Path], typer.Option(help="output folder (default: a new folder under runs/)")] = None,
     team: Team = "team",
@@ -123,7 +125,7 @@ def world(
     listen: Listen = [],
     connect: Connect = [],
     team: Team = "team",
-    mode: Mode = "peer",
+    mode: Mode = "auto",
     speed: Annotated[float, typer.Option(help="simulated time per wall-clock time")] = 1.0,
     seed: Annotated[int, typer.Option()] = 0,
     gui: Annotated[bool, typer.Option("--gui", help="open a pybullet window where there is a display")] = False,
@@ -145,7 +147,7 @@ def robot(
     listen: Listen = [],
     connect: Connect = [],
     team: Team = "team",
-    mode: Mode = "peer",
+    mode: Mode = "auto",
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
 ) -> None:
     """Run one robot teammate alone."""

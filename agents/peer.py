@@ -52,6 +52,7 @@ class PeerProtocol:
         self.clock = LamportClock()
         self.claims = ClaimBook(me)
         self.alive: set[str] = set()
+        self.heard: set[str] = set()
         self.wake = asyncio.Event()
         self.claims_lost = 0
         self._reported: dict[str, str] = {}
@@ -89,7 +90,15 @@ class PeerProtocol:
 
     # ------------------------------------------------------------------ inbound
     def _known(self, agent: str, node: str | None = None) -> bool:
-        return agent != self.me and agent in self.teammates and (node is None or node in self.tree.behaviors)
+        known = agent != self.me and agent in self.teammates and (node is None or node in self.tree.behaviors)
+        if known:
+            self.heard.add(agent)
+        return known
+
+    def claim_peers(self) -> set[str]:
+        """Whom a claim must ask: every teammate seen alive, and every one heard from whose token has not yet
+        arrived (it may already hold a grant from this teammate, so leaving it out could let both win)."""
+        return self.alive | self.heard
 
     def _on_alive(self, agent: str, alive: bool) -> None:
         if agent not in self.teammates:
@@ -99,6 +108,7 @@ class PeerProtocol:
             self._changed.update(self.tree.behaviors)
         else:
             self.alive.discard(agent)
+            self.heard.discard(agent)
             self.claims.peer_left(agent)
             self._last_status.pop(agent, None)
             for name, b in self.tree.behaviors.items():
@@ -228,7 +238,7 @@ class PeerProtocol:
         On a win the node is marked working by this teammate before anyone else can be told otherwise; on a
         loss the claim is released and the node's activation lowered so that the update loop picks another.
         """
-        stamp = self.claims.open_claim(node, self.clock.tick(), set(self.alive))
+        stamp = self.claims.open_claim(node, self.clock.tick(), self.claim_peers())
         msg = Claim(agent=self.me, node=node, clock=stamp.clock)
         self.bus.publish(self.keys.claim(self.me), msg)
         self.emit_changes()

@@ -52,11 +52,13 @@ class Recorder:
     def summary(self, scenario: Scenario, *, ended: str, wall_s: float, extra: dict | None = None) -> dict:
         """Write ``summary.json``: allocation, makespan, conflicts, success and the invariant violations."""
         violations = check(scenario.task, self.events)
-        done_times = [e["t"] for e in self.events if e["state"] == "done" and e.get("by") == e["agent"]]
+        finished = [e for e in self.events if e["state"] == "done" and e.get("by") == e["agent"]]
+        done_times = [e["t"] for e in finished]
         summary = {
             "scenario": scenario.name,
             "allocation": allocation(self.events),
             "makespan_s": round(max(done_times), 3) if done_times else None,
+            "makespan_sim_s": round(max(e["sim_time"] for e in finished), 3) if finished else None,
             "wall_s": round(wall_s, 3),
             "conflicts": sum(1 for e in self.events if e.get("detail", "").startswith("claim-lost")),
             "success": ended == "complete" and not violations,

@@ -39,7 +39,7 @@ def pct(xs: list[float], q: float) -> float:
 
 
 async def teammate(a: argparse.Namespace) -> None:
-    bus = Bus(BusConfig(connect=(a.connect,)), a.team).open()
+    bus = Bus(BusConfig(mode="client", connect=(a.connect,)), a.team).open()
     try:
         names = [f"r{i}" for i in range(a.n)]
         tree = TaskTree.from_spec(task(CLAIMS))

@@ -7,6 +7,9 @@ midway between the fingertips, orientation = a pybullet ``(x, y, z, w)`` quatern
   y: the closing axis, along which the two fingers slide towards each other;
   x: y cross z (the hand's thin side).
 A parallel-jaw grasp is symmetric under a half turn about z, so motion may use either of the two.
+Top-down grasps use x = the horizontal direction from the robot base to the object (the panda's natural
+wrist); sideways grasps use x = straight down, the wrist posture in which a panda mounted at table height
+reaches low objects without its forearm touching the table (measured; x = up needs joint 6 past its limit).
 """
 
 from __future__ import annotations
@@ -23,7 +26,8 @@ HAND_FRONT = 0.039
 FINGERTIP_BEYOND = 0.0075
 HAND_HALF_THICKNESS = 0.0316
 TOPDOWN_TABLE_CLEARANCE = 0.016
-SIDEWAYS_TABLE_CLEARANCE = 0.038
+SIDEWAYS_TABLE_CLEARANCE = 0.05
+SIDEWAYS_TILT_DEG = 0.0  # pitching the approach down pushed the wrist into joint 5's limit on lift and carry
 TOPDOWN_TOP_MARGIN = 0.012
 PREGRASP_DISTANCE = 0.12
 
@@ -116,8 +120,9 @@ def nominal_grasp(
     top = bottom + spec.size[2]
 
     if gripper.orientation == "sideways":
-        z = radial
-        y = -left
+        tilt = math.radians(min(gripper.max_tilt_deg, SIDEWAYS_TILT_DEG))
+        z = math.cos(tilt) * radial - math.sin(tilt) * np.array([0.0, 0.0, 1.0])
+        y = left
         x = np.cross(y, z)
         height = max(c[2], bottom + SIDEWAYS_TABLE_CLEARANCE, table_top + SIDEWAYS_TABLE_CLEARANCE)
         return Pose(position=(float(c[0]), float(c[1]), float(height)), orientation=frame_quat(x, y, z))

@@ -25,7 +25,7 @@ from scenarios.schema import SHIPPED, load_scenario  # noqa: E402
 async def main(a: argparse.Namespace) -> dict:
     scenario = load_scenario(SHIPPED / "multi-robot-1.yaml")
     faults = FaultPlan(latency_ms=a.latency, loss=a.loss, dup=a.dup, keys=tuple(a.fault_keys), seed=a.seed)
-    bus = Bus(BusConfig(connect=(a.connect,)), a.team, faults=faults).open()
+    bus = Bus(BusConfig(mode="client", connect=(a.connect,)), a.team, faults=faults).open()
     try:
         tree = TaskTree.from_spec(scenario.task)
         peers = PeerProtocol(a.name, tree, set(a.team_members), bus, PeerTiming(resend=0.1, join_wait=20))

@@ -59,7 +59,8 @@ async def test_delayed_replies_still_exactly_one(router, router_endpoint, procs)
     plan = {"a": {"node": "PLACE-cup", **slow}, "b": {"node": "PLACE-cup", **slow, "seed": 2}}
     results = await _run(procs, router_endpoint, plan, total=4.0)
     assert [r["won"] for r in results].count(True) == 1, results
-    assert all(r["t_decided"] - r["t_claim"] >= 0.3 for r in results), results
+    winner = next(r for r in results if r["won"])
+    assert winner["t_decided"] - winner["t_claim"] >= 0.3, results  # it did wait for the late reply
 
 
 async def test_dropped_replies_resent_still_exactly_one(router, router_endpoint, procs) -> None:

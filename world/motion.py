@@ -26,16 +26,26 @@ ARM_GAINS = [0.3] * 7
 FINGER_FORCE = 20.0
 
 POS_TOL = 0.001
+REST_MARGIN = np.array([0.3, 0.2, 0.3, 0.2, 0.5, 0.2, 0.3])
 ORN_TOL = 0.02
 CM_STEPS = 4
 JOINT_STEP = 0.03
 APPROACH = 0.10
+SIDE_APPROACH = 0.07
 HOVER = 0.08
+RETREAT = 0.12
 CARRY_CLEARANCE = 0.17
 PLACE_GAP = 0.004
 LIFT_CHECK = 0.04
 TILT_LIMIT_DEG = 25.0
 WELD_FORCE = 200.0
+
+SEEDS: tuple[tuple[float, ...], ...] = (
+    HOME,
+    (0.0, 0.2, 0.0, -1.6, 0.0, 1.8, 0.785),
+    (0.0, 0.6, 0.0, -1.2, 0.0, 1.9, 0.785),
+    (0.0, -0.2, 0.0, -2.6, 0.0, 2.6, 0.785),
+)
 
 Q = tuple[float, float, float, float]
 V3 = tuple[float, float, float]
@@ -124,7 +134,7 @@ class IKSolver:
         for seed in seeds:
             self._set(body, seed)
             aim = target.copy()
-            rest = list(seed) + [0.02, 0.02]
+            rest = list(np.clip(np.asarray(seed, float), LOWER + REST_MARGIN, UPPER - REST_MARGIN)) + [0.02, 0.02]
             for it in range(iters):
                 q = p.calculateInverseKinematics(
                     body, 11, aim.tolist(), list(orn), lowerLimits=list(LOWER) + [0.0, 0.0],
@@ -141,12 +151,12 @@ class IKSolver:
         return None
 
     def collides(self, robot: str, q: Sequence[float]) -> bool:
-        """Whether the hand or fingers penetrate the table at joint configuration ``q``."""
+        """Whether any moving link beyond the shoulder penetrates the table at joint configuration ``q``."""
         body = self.bodies[robot]
         self._set(body, q)
         p.performCollisionDetection(physicsClientId=self.client)
         for c in p.getContactPoints(body, self.table, physicsClientId=self.client):
-            if c[3] >= 7 and c[8] < -0.001:
+            if c[3] >= 2 and c[8] < -0.001:
                 return True
         return False
 
@@ -160,7 +170,7 @@ class IKSolver:
         q = np.asarray(seed, float)
         for i in range(1, n + 1):
             t = i / n
-            sol = self.solve(robot, a + t * (b - a), _slerp(start.orientation, end.orientation, t), [q, HOME], iters=12)
+            sol = self.solve(robot, a + t * (b - a), _slerp(start.orientation, end.orientation, t), [q], iters=12)
             if sol is None or float(np.max(np.abs(sol - q))) > 0.6:
                 return None
             out.append(sol)
@@ -271,23 +281,26 @@ class ArmMotion:
     # phases ----------------------------------------------------------------
     def _plan_grasp(self) -> tuple[Pose, list[np.ndarray], list[np.ndarray], np.ndarray]:
         sideways = abs(quat_to_matrix(self.grasp.orientation)[2, 2]) < 0.7
-        seeds = [self.q, np.asarray(HOME)]
+        seeds = [self.q, *SEEDS]
         for orn in (self.grasp.orientation, flipped(self.grasp.orientation)):
             grasp = _pose(self.grasp.position, orn)
-            pre = _offset(grasp, along=-APPROACH)
+            pre = _offset(grasp, along=-(SIDE_APPROACH if sideways else APPROACH))
             hover = _offset(pre, dz=HOVER) if sideways else pre
-            q_hover = self.ik.solve(self.name, hover.position, hover.orientation, seeds)
+            q_grasp = self.ik.solve(self.name, grasp.position, grasp.orientation, seeds)
+            if q_grasp is None:
+                continue
+            q_pre = self.ik.solve(self.name, pre.position, pre.orientation, [q_grasp, *seeds])
+            q_hover = self.ik.solve(self.name, hover.position, hover.orientation, [q_pre, *seeds]) if q_pre is not None else None
             if q_hover is None:
                 continue
             down = self.ik.path(self.name, hover, pre, q_hover) if sideways else []
             if down is None:
                 continue
-            q_pre = down[-1] if down else q_hover
-            approach = self.ik.path(self.name, pre, grasp, q_pre, spacing=0.005)
+            approach = self.ik.path(self.name, pre, grasp, down[-1] if down else q_hover, spacing=0.005)
             if approach is None:
                 continue
-            if self.ik.collides(self.name, approach[-1]):
-                raise MotionAbort("grasp pose collides with the table")
+            if self.ik.collides(self.name, approach[-1]) or self.ik.collides(self.name, down[-1] if down else q_hover):
+                raise MotionAbort("arm would hit the table at the grasp")
             return grasp, down, approach, q_hover
         raise MotionAbort("IK unreachable: grasp")
 
@@ -321,6 +334,8 @@ class ArmMotion:
         lower = self.ik.path(self.name, above, place, carry[-1], spacing=0.01)
         if lower is None:
             raise MotionAbort("IK unreachable: goal")
+        if self.ik.collides(self.name, lower[-1]):
+            raise MotionAbort("arm would hit the table at the goal")
         return up, carry, lower
 
     def _retreat(self) -> Generator[None, None, None]:
@@ -328,15 +343,9 @@ class ArmMotion:
         yield from self._wait(60)
         pos, orn = self._hand_pose()
         here = _pose(pos, orn)
-        back = _offset(here, along=-APPROACH)
-        up = _offset(back, dz=HOVER)
-        seed = self._joints()
-        path = self.ik.path(self.name, here, back, seed)
-        if path is not None:
-            yield from self._follow(path, settle=20)
-            rise = self.ik.path(self.name, back, up, path[-1])
-            if rise is not None:
-                yield from self._follow(rise, settle=20)
+        rise = self.ik.path(self.name, here, _offset(here, dz=RETREAT), self._joints())
+        if rise is not None:
+            yield from self._follow(rise, settle=20)
         yield from self._joint_move(np.asarray(HOME))
 
     def _result(self, outcome: str, detail: str) -> MotionResult:
@@ -382,7 +391,7 @@ class ArmMotion:
         except MotionAbort as exc:
             self._detach()
             yield from self._retreat()
-            return self._result("failed", str(exc))
+            return self._finish(too_wide, width, opening, str(exc))
 
         yield from self._follow(up)
         obj_pos, _ = self._object_pose()

@@ -1,0 +1,527 @@
+"""Property tests: random task trees executed by one teammate, and by a team over an unreliable network.
+
+(a) One teammate: every cycle's eligible frontier and selection match a naive reading of the rules,
+    and repeatedly working on the selection completes the task within its constraints.
+(b) 2-5 teammates, each with its own TaskTree, ClaimBook and LamportClock, exchange Claim, Reply,
+    Release and status messages through an in-memory network that delays, duplicates, reorders and
+    loses them; unanswered claims are resent and status is re-broadcast. Checked on the ground truth:
+    no two conflicting behaviors (the same one, or OR alternatives) worked on at overlapping times,
+    nothing done twice, THEN order, one OR alternative, and the task completes in every live tree.
+``test_broken_rules_are_caught`` runs the same simulation with deliberately broken rules and expects
+violations, so these properties are known to be able to fail.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+import random
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from agents.claims import ClaimBook, LamportClock, Stamp
+from agents.tree import AndNode, BehaviorNode, GoalNode, OrNode, TaskTree, ThenNode, TreeNode, place
+
+pytestmark = pytest.mark.timeout(60)
+
+GOALS: dict[str, type[GoalNode]] = {"THEN": ThenNode, "AND": AndNode, "OR": OrNode}
+
+# A tree shape: ("B", name) for a behavior, (kind, name, children) for a goal node.
+Shape = tuple
+
+
+@st.composite
+def shapes(draw: st.DrawFn, max_depth: int = 4, max_behaviors: int = 30) -> Shape:
+    budget = [draw(st.sampled_from(range(1, max_behaviors + 1)))]
+    ids = itertools.count()
+
+    def node(depth: int) -> Shape:
+        if depth >= max_depth or budget[0] <= 1 or (depth > 0 and draw(st.sampled_from((False, False, False, True)))):
+            budget[0] -= 1
+            return ("B", f"o{next(ids)}")
+        kind = draw(st.sampled_from(sorted(GOALS)))
+        width = min(budget[0], draw(st.sampled_from((1, 2, 3, 4, 5))))
+        children = []
+        for _ in range(width):
+            if budget[0] <= 0:
+                break
+            children.append(node(depth + 1))
+        return (kind, f"{kind}{next(ids)}", children)
+
+    return node(0)
+
+
+def build(shape: Shape) -> TaskTree:
+    def make(s: Shape) -> TreeNode:
+        if s[0] == "B":
+            return place(s[1])
+        return GOALS[s[0]](s[1], *(make(c) for c in s[2]))
+
+    return TaskTree(make(shape))
+
+
+# ---------------------------------------------------------------------- a naive reading of the rules
+def path(node: TreeNode) -> list[TreeNode]:
+    out = [node]
+    while out[-1].parent is not None:
+        out.append(out[-1].parent)
+    return out[::-1]
+
+
+def under(node: TreeNode) -> list[BehaviorNode]:
+    if isinstance(node, BehaviorNode):
+        return [node]
+    assert isinstance(node, GoalNode)
+    return [b for c in node.children for b in under(c)]
+
+
+def ref_done(node: TreeNode, done: Callable[[BehaviorNode], bool]) -> bool:
+    if isinstance(node, BehaviorNode):
+        return done(node)
+    assert isinstance(node, GoalNode)
+    results = [ref_done(c, done) for c in node.children]
+    return any(results) if isinstance(node, OrNode) else all(results)
+
+
+def ref_eligible(tree: TaskTree, lowered: Iterable[str]) -> list[str]:
+    lowered = set(lowered)
+    started = lambda n: any(b.done or b.working_by is not None for b in under(n))  # noqa: E731
+    out = []
+    for name, b in tree.behaviors.items():
+        if b.done or b.working_by is not None:
+            continue
+        chain = path(b)
+        if any(n.name in lowered for n in chain):
+            continue
+        ok = True
+        for parent, child in zip(chain, chain[1:]):
+            assert isinstance(parent, GoalNode)
+            i = parent.children.index(child)
+            if isinstance(parent, ThenNode) and not all(ref_done(c, lambda x: x.done) for c in parent.children[:i]):
+                ok = False
+            if isinstance(parent, OrNode) and any(started(c) for c in parent.children if c is not child):
+                ok = False
+        if ok:
+            out.append(name)
+    return out
+
+
+# ---------------------------------------------------------------------- checks on what really happened
+@dataclass
+class Work:
+    agent: str
+    node: str
+    start: float
+    end: float = math.inf
+    done: bool = False
+
+
+def violations(tree: TaskTree, work: list[Work]) -> list[str]:
+    """Everything wrong with an execution, judged on the ground truth of who worked when."""
+    found: list[str] = []
+    done_at: dict[str, float] = {}
+    for w in work:
+        if w.done:
+            if w.node in done_at:
+                found.append(f"{w.node} done twice")
+            done_at[w.node] = min(done_at.get(w.node, math.inf), w.end)
+    for i, a in enumerate(work):
+        for b in work[i + 1 :]:
+            if a.start < b.end and b.start < a.end and tree.conflicts(a.node, b.node):
+                found.append(f"{a.agent} on {a.node} [{a.start},{a.end}) overlaps {b.agent} on {b.node} [{b.start},{b.end})")
+    for w in work:
+        for other in tree.conflicting(w.node):
+            if done_at.get(other, math.inf) <= w.start:
+                found.append(f"{w.agent} started {w.node} at {w.start} after its alternative {other} was done")
+
+    def done_time(n: TreeNode) -> float:
+        if isinstance(n, BehaviorNode):
+            return done_at.get(n.name, math.inf)
+        assert isinstance(n, GoalNode)
+        times = [done_time(c) for c in n.children]
+        return min(times) if isinstance(n, OrNode) else max(times)
+
+    starts: dict[str, float] = {}
+    for w in work:
+        starts[w.node] = min(starts.get(w.node, math.inf), w.start)
+
+    def check(n: TreeNode, required: bool) -> None:
+        if isinstance(n, BehaviorNode):
+            if required and n.name not in done_at:
+                found.append(f"{n.name} required but never done")
+            if not required and n.name in done_at:
+                found.append(f"{n.name} done but its OR alternative was not chosen")
+            return
+        assert isinstance(n, GoalNode)
+        if isinstance(n, ThenNode):
+            for j, child in enumerate(n.children):
+                first = min((starts.get(b.name, math.inf) for b in under(child)), default=math.inf)
+                for earlier in n.children[:j]:
+                    if done_time(earlier) > first:
+                        found.append(f"THEN {n.name}: {child.name} started at {first} before {earlier.name} was done")
+        if isinstance(n, OrNode):
+            chosen = [c for c in n.children if any(b.name in done_at for b in under(c))]
+            if len(chosen) > 1:
+                found.append(f"OR {n.name}: alternatives {[c.name for c in chosen]} all have done work")
+            if required and not chosen:
+                found.append(f"OR {n.name} required but no alternative done")
+            for c in n.children:
+                check(c, required and bool(chosen) and c is chosen[0])
+        else:
+            for c in n.children:
+                check(c, required)
+
+    check(tree.root, True)
+    return found
+
+
+# ---------------------------------------------------------------------- (a) one teammate
+@given(shape=shapes(), seed=st.integers(0, 2**32 - 1))
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_single_teammate_follows_the_rules_and_completes(shape: Shape, seed: int) -> None:
+    rng = random.Random(seed)
+    tree = build(shape)
+    names = list(tree.behaviors)
+    potentials = {n: rng.choice([0.5, 1.0, 2.0, rng.uniform(0.01, 10.0)]) for n in names}
+    lowered: dict[str, int] = {}
+    work: list[Work] = []
+    for cycle in range(20 * len(names) + 200):
+        if tree.complete:
+            break
+        expected = ref_eligible(tree, lowered)
+        assert tree.eligible() == expected
+        assert [n for n in names if tree.is_eligible(n)] == expected
+        for name, node in tree.nodes.items():
+            assert node.done == ref_done(node, lambda b: b.done), name
+        chosen = tree.update(potentials)
+        best = max(expected, key=lambda n: (potentials[n], -names.index(n)), default=None)
+        assert chosen == best
+        assert [n for n, b in tree.behaviors.items() if b.active] == ([chosen] if chosen else [])
+        assert tree.root.activation_potential == (potentials[best] if best else 0.0)
+        lowered = {n: c - 1 for n, c in lowered.items() if c > 1}
+        if chosen is None:
+            continue
+        roll = rng.random()
+        if roll < 0.1:
+            k = rng.randint(1, 5)
+            tree.lower_activation(chosen, k)
+            lowered[chosen] = k
+            continue
+        tree.set_working(chosen, "r1")
+        w = Work("r1", chosen, cycle)
+        work.append(w)
+        assert not tree.is_eligible(chosen)
+        if roll < 0.2:
+            tree.clear_working(chosen, "r1")
+            w.end = cycle + 0.5
+        else:
+            tree.set_done(chosen, "r1")
+            w.end, w.done = cycle + 0.5, True
+    assert tree.complete
+    assert violations(tree, work) == []
+    assert tree.update(potentials) is None
+
+
+# ---------------------------------------------------------------------- (b) a team over an unreliable network
+@dataclass(frozen=True)
+class Net:
+    """How unreliable the in-memory network is."""
+
+    max_delay: int = 3
+    loss: float = 0.0
+    duplicate: float = 0.0
+
+
+@dataclass(order=True)
+class _Parcel:
+    at: int
+    seq: int
+    to: str = field(compare=False)
+    msg: tuple = field(compare=False)
+
+
+class Network:
+    """Delivers tuples between teammates after 1..max_delay ticks, maybe never, maybe twice, in any order."""
+
+    def __init__(self, rng: random.Random, net: Net, reliable_status_from: str | None) -> None:
+        self.rng, self.net = rng, net
+        self.queue: list[_Parcel] = []
+        self.seq = itertools.count()
+        self.reliable_status_from = reliable_status_from
+
+    def send(self, now: int, to: str, msg: tuple) -> None:
+        reliable = msg[0] == "status" and msg[1] == self.reliable_status_from
+        if not reliable and self.rng.random() < self.net.loss:
+            return
+        copies = 2 if self.rng.random() < self.net.duplicate else 1
+        for _ in range(copies):
+            heapq.heappush(self.queue, _Parcel(now + self.rng.randint(1, self.net.max_delay), next(self.seq), to, msg))
+
+    def due(self, now: int) -> list[_Parcel]:
+        out = []
+        while self.queue and self.queue[0].at <= now:
+            out.append(heapq.heappop(self.queue))
+        self.rng.shuffle(out)
+        return out
+
+
+@dataclass(frozen=True)
+class Rules:
+    """Which parts of the claim rule are in force; the real rule has all of them."""
+
+    answer: bool = True
+    observe: bool = True
+    yield_to_earlier: bool = True
+    or_conflicts: bool = True
+
+
+class AlwaysGrant(ClaimBook):
+    """A broken claim rule: grants every claim."""
+
+    def answer(self, node, stamp, *, done, working_on, conflicts):  # type: ignore[override]
+        return True, "free"
+
+
+class NeverYields(ClaimBook):
+    """A broken claim rule: granting an earlier claim does not lose my later one."""
+
+    def _yield_to(self, node, stamp, conflicts):  # type: ignore[override]
+        return None
+
+
+class Teammate:
+    """One simulated robot process: update loop, claims with resend, work, status broadcast.
+
+    While every teammate is live it starts whatever claim it wins, without asking its own tree again,
+    so the claim rule alone is what keeps the team safe (its tree may be stale: a lost "free" status).
+    Once a teammate has left, a claim can be won without that teammate's answer and what it had done
+    is known only from its status, so like the real process it then starts a won behavior only if its
+    own tree still has it eligible.
+    """
+
+    RESEND = 4
+    FULL_STATUS = 15
+
+    def __init__(self, name: str, shape: Shape, team: list[str], potentials: dict[str, float], rules: Rules,
+                 rng: random.Random, net: Network, work: list[Work], max_work: int, fail: float) -> None:
+        self.name = name
+        self.tree = build(shape)
+        book = ClaimBook if rules.answer else AlwaysGrant
+        if not rules.yield_to_earlier:
+            book = NeverYields
+        self.book: ClaimBook = book(name)
+        self.clock = LamportClock()
+        self.peers = set(team) - {name}
+        self.potentials = potentials
+        self.rules, self.rng, self.net, self.work = rules, rng, net, work
+        self.max_work, self.fail = max_work, fail
+        self.mode = "idle"
+        self.node = ""
+        self.sent_at = 0
+        self.until = 0
+        self.current: Work | None = None
+        self.mine: dict[str, str] = {}
+        self.seen: dict[tuple[str, str], int] = {}
+        self.alive = True
+        self.refused: list[str] = []
+        self.left: set[str] = set()
+
+    def broadcast(self, now: int, msg: tuple, to: Iterable[str] | None = None) -> None:
+        for p in sorted(self.peers if to is None else to):
+            self.net.send(now, p, msg)
+
+    def status(self, now: int, node: str, state: str) -> None:
+        self.mine[node] = state
+        self.broadcast(now, ("status", self.name, node, self.clock.tick(), state))
+
+    def receive(self, now: int, msg: tuple) -> None:
+        kind, sender, node, clock = msg[:4]
+        if sender not in self.peers:
+            return
+        if self.rules.observe:
+            self.clock.observe(clock)
+        if kind == "claim":
+            stamp = Stamp(clock, sender)
+            self.book.note_peer_claim(node, stamp)
+            conflicts = self.tree.conflicting if self.rules.or_conflicts else (lambda n: [])
+            granted, reason = self.book.answer(
+                node, stamp,
+                done=lambda n: self.tree.behaviors[n].done,
+                working_on=lambda n: self.tree.behaviors[n].working_by == self.name,
+                conflicts=conflicts,
+            )
+            self.net.send(now, sender, ("reply", self.name, node, self.clock.tick(), clock, granted))
+        elif kind == "reply":
+            self.book.on_reply(sender, node, msg[4], msg[5])
+        elif kind == "release":
+            self.book.forget_peer_claim(node, sender)
+        elif kind == "status":
+            if self.seen.get((sender, node), -1) >= clock:
+                return
+            self.seen[(sender, node)] = clock
+            state = msg[4]
+            if state == "done":
+                self.tree.set_done(node, sender)
+            elif state == "working":
+                self.tree.set_working(node, sender)
+            else:
+                self.tree.clear_working(node, sender)
+
+    def peer_left(self, agent: str) -> None:
+        self.peers.discard(agent)
+        self.left.add(agent)
+        self.book.peer_left(agent)
+        self.tree.clear_agent(agent)
+
+    def step(self, now: int) -> None:
+        if now % self.FULL_STATUS == 0:
+            for node, state in self.mine.items():
+                self.broadcast(now, ("status", self.name, node, self.clock.tick(), state))
+        if self.mode == "working":
+            if now >= self.until:
+                assert self.current is not None
+                self.current.end = now
+                if self.rng.random() < self.fail:
+                    self.tree.clear_working(self.node, self.name)
+                    self.tree.lower_activation(self.node, self.rng.randint(1, 6))
+                    self.status(now, self.node, "free")
+                else:
+                    self.current.done = True
+                    self.tree.set_done(self.node, self.name)
+                    self.status(now, self.node, "done")
+                self.mode, self.current = "idle", None
+            return
+        if self.mode == "claiming":
+            outcome = self.book.outcome(self.node)
+            if outcome == "won" and self.left and not self.tree.is_eligible(self.node):
+                self.refused.append(self.node)
+                outcome = "lost"
+            if outcome == "won":
+                self.book.close_claim(self.node)
+                self.tree.set_working(self.node, self.name)
+                self.current = Work(self.name, self.node, now)
+                self.work.append(self.current)
+                self.status(now, self.node, "working")
+                self.mode, self.until = "working", now + self.rng.randint(1, self.max_work)
+            elif outcome == "lost":
+                stamp = self.book.stamp(self.node)
+                assert stamp is not None
+                self.book.close_claim(self.node)
+                self.broadcast(now, ("release", self.name, self.node, self.clock.tick(), stamp.clock))
+                self.tree.lower_activation(self.node, self.rng.randint(1, 8))
+                self.mode = "idle"
+            elif now - self.sent_at >= self.RESEND:
+                stamp = self.book.stamp(self.node)
+                assert stamp is not None
+                self.broadcast(now, ("claim", self.name, self.node, stamp.clock), to=self.book.missing(self.node) & self.peers)
+                self.sent_at = now
+            return
+        if self.tree.complete:
+            return
+        choice = self.tree.update(self.potentials)
+        if choice is not None:
+            stamp = self.book.open_claim(choice, self.clock.tick(), self.peers)
+            self.broadcast(now, ("claim", self.name, choice, stamp.clock))
+            self.mode, self.node, self.sent_at = "claiming", choice, now
+
+
+@dataclass
+class Outcome:
+    violations: list[str]
+    ticks: int
+    work: list[Work]
+
+
+def simulate(shape: Shape, n: int, seed: int, net: Net, *, rules: Rules = Rules(), max_work: int = 8,
+             fail: float = 0.1, crash: bool = False, max_ticks: int = 6000) -> Outcome:
+    rng = random.Random(seed)
+    names = [f"r{i}" for i in range(n)]
+    probe = build(shape)
+    crasher = rng.choice(names) if crash and n > 1 else None
+    network = Network(rng, net, crasher)
+    work: list[Work] = []
+    team = {
+        name: Teammate(name, shape, names, {b: rng.uniform(0.1, 10.0) for b in probe.behaviors}, rules, rng, network,
+                       work, max_work, fail)
+        for name in names
+    }
+    crash_at = rng.randint(1, 8 * len(probe.behaviors) + 10) if crasher else -1
+    detect_at = crash_at + net.max_delay + 1
+    now = 0
+    for now in range(1, max_ticks + 1):
+        if now == crash_at and crasher is not None:
+            dead = team[crasher]
+            dead.alive = False
+            if dead.current is not None:
+                dead.current.end = now
+        if now == detect_at and crasher is not None:
+            for m in team.values():
+                if m.alive:
+                    m.peer_left(crasher)
+        for parcel in network.due(now):
+            if team[parcel.to].alive:
+                team[parcel.to].receive(now, parcel.msg)
+        order = [m for m in team.values() if m.alive]
+        rng.shuffle(order)
+        for m in order:
+            m.step(now)
+        if all(m.tree.complete and m.mode == "idle" for m in team.values() if m.alive) and now > detect_at:
+            break
+    found = violations(probe, work)
+    for m in team.values():
+        if m.alive and not m.tree.complete:
+            found.append(f"{m.name}'s tree never completed (eligible {m.tree.eligible()}, mode {m.mode})")
+    return Outcome(found, now, work)
+
+
+nets = st.builds(
+    Net,
+    max_delay=st.integers(1, 6),
+    loss=st.sampled_from([0.0, 0.05, 0.2, 0.4]),
+    duplicate=st.sampled_from([0.0, 0.1, 0.3]),
+)
+
+
+@given(shape=shapes(), n=st.integers(2, 5), seed=st.integers(0, 2**32 - 1), net=nets,
+       max_work=st.integers(1, 15), crash=st.booleans())
+@settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_team_never_overlaps_and_completes(shape: Shape, n: int, seed: int, net: Net, max_work: int, crash: bool) -> None:
+    result = simulate(shape, n, seed, net, max_work=max_work, crash=crash)
+    assert result.violations == [], result.violations[:5]
+
+
+# ---------------------------------------------------------------------- the properties can fail
+CONTESTED: Shape = (
+    "AND", "root",
+    [
+        ("THEN", "seq", [("B", "a"), ("B", "b"), ("B", "c")]),
+        ("OR", "alts", [("B", "x"), ("THEN", "alt2", [("B", "y"), ("B", "z")]), ("B", "w")]),
+        ("B", "d"),
+    ],
+)
+
+
+@pytest.mark.parametrize(
+    "rules",
+    [Rules(answer=False), Rules(observe=False, yield_to_earlier=False), Rules(or_conflicts=False)],
+    ids=["always-grant", "no-lamport-observe-nor-yield", "no-or-conflicts"],
+)
+def test_broken_rules_are_caught(rules: Rules) -> None:
+    caught = 0
+    for seed in range(60):
+        net = Net(max_delay=1 + seed % 5, loss=0.1 * (seed % 3), duplicate=0.2)
+        result = simulate(CONTESTED, 2 + seed % 4, seed, net, rules=rules, max_work=10)
+        caught += bool(result.violations)
+    assert caught > 0, f"the simulation found nothing wrong with {rules}"
+
+
+def test_real_rule_on_the_contested_tree() -> None:
+    for seed in range(60):
+        net = Net(max_delay=1 + seed % 5, loss=0.1 * (seed % 3), duplicate=0.2)
+        result = simulate(CONTESTED, 2 + seed % 4, seed, net, max_work=10)
+        assert result.violations == [], (seed, result.violations[:5])

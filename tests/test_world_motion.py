@@ -1,0 +1,95 @@
+"""Pick-and-place in the multi-robot-1 scene, driven directly (no bus): outcomes come from contact physics."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Generator, Iterator
+
+import pybullet as p
+import pytest
+
+from bus.messages import Pose
+
+from grasping.nominal import nominal_grasp
+from scenarios.schema import Scenario, load_scenario, resolve
+from world.motion import IKSolver, MotionResult, pick_and_place, run_to_end
+from world.scene import Scene, build_scene
+
+SCENARIO: Scenario = load_scenario(resolve("multi-robot-1"))
+ALL = list(SCENARIO.objects)
+PR2_OK = ["cup", "sugar", "teapot", "burger"]
+PR2_TOO_WIDE = ["sandwich", "orange"]
+
+
+@pytest.fixture
+def world() -> Iterator[tuple[Scene, IKSolver]]:
+    client = p.connect(p.DIRECT)
+    scene = build_scene(SCENARIO, client)
+    ik = IKSolver(scene)
+    try:
+        yield scene, ik
+    finally:
+        ik.close()
+        p.disconnect(client)
+
+
+def _motion(scene: Scene, ik: IKSolver, robot: str, obj: str) -> Generator[None, None, MotionResult]:
+    pos, orn = p.getBasePositionAndOrientation(scene.objects[obj], physicsClientId=scene.client)
+    team = SCENARIO.robot(robot)
+    spec = SCENARIO.objects[obj]
+    grasp = nominal_grasp(pos, orn, spec, team.gripper, team.base, scene.table_top)
+    return pick_and_place(scene, ik, robot, obj, grasp, (*spec.goal, scene.table_top))
+
+
+def _at_goal(scene: Scene, obj: str, result: MotionResult) -> None:
+    pos, _ = p.getBasePositionAndOrientation(scene.objects[obj], physicsClientId=scene.client)
+    gx, gy = SCENARIO.objects[obj].goal
+    assert math.hypot(pos[0] - gx, pos[1] - gy) <= SCENARIO.world.goal_tolerance
+    assert abs(pos[2] - result.object_pose.position[2]) < 1e-6
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("obj", ALL)
+def test_topdown_places_every_object(world: tuple[Scene, IKSolver], obj: str) -> None:
+    scene, ik = world
+    (result,) = run_to_end(scene, [_motion(scene, ik, "baxter", obj)])
+    assert result.outcome == "placed", result.detail
+    _at_goal(scene, obj, result)
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("obj", PR2_OK)
+def test_sideways_places_narrow_objects(world: tuple[Scene, IKSolver], obj: str) -> None:
+    scene, ik = world
+    (result,) = run_to_end(scene, [_motion(scene, ik, "pr2", obj)])
+    assert result.outcome == "placed", result.detail
+    _at_goal(scene, obj, result)
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("obj", PR2_TOO_WIDE)
+def test_sideways_cannot_place_wide_objects(world: tuple[Scene, IKSolver], obj: str) -> None:
+    scene, ik = world
+    (result,) = run_to_end(scene, [_motion(scene, ik, "pr2", obj)])
+    assert result.outcome == "failed"
+    assert "too wide" in result.detail
+
+
+@pytest.mark.timeout(60)
+def test_two_arms_move_at_once(world: tuple[Scene, IKSolver]) -> None:
+    scene, ik = world
+    both = [_motion(scene, ik, "pr2", "burger"), _motion(scene, ik, "baxter", "orange")]
+    results = run_to_end(scene, both)
+    assert [r.outcome for r in results] == ["placed", "placed"], [r.detail for r in results]
+    _at_goal(scene, "burger", results[0])
+    _at_goal(scene, "orange", results[1])
+    assert max(r.steps for r in results) < sum(r.steps for r in results)
+
+
+@pytest.mark.timeout(30)
+def test_unreachable_grasp_fails_without_moving(world: tuple[Scene, IKSolver]) -> None:
+    scene, ik = world
+    far = Pose(position=(0.0, 2.0, 0.7), orientation=(1.0, 0.0, 0.0, 0.0))
+    (result,) = run_to_end(scene, [pick_and_place(scene, ik, "baxter", "cup", far, (0.3, 0.14, 0.7))])
+    assert result.outcome == "failed" and "IK unreachable" in result.detail
+    assert result.steps == 0
