@@ -41,6 +41,16 @@ class Keys:
         _check(robot)
         return f"{self.prefix}/world/reply/{robot}"
 
+    # world -> grasp module: each robot's head camera (binary frames, see bus.messages.encode_frame)
+    def camera(self, robot: str) -> str:
+        _check(robot)
+        return f"{self.prefix}/camera/{robot}"
+
+    # grasp module -> robot: per-object filtered grasp scores
+    def grasp_scores(self, robot: str) -> str:
+        _check(robot)
+        return f"{self.prefix}/grasp/{robot}"
+
     # teammate <-> teammate: node status, claims, claim replies, releases
     def status(self, agent: str) -> str:
         _check(agent)

@@ -118,3 +118,27 @@ class NodeEvent(Message):
     sim_time: Finite = 0.0
     by: Name | None = None
     detail: str = ""
+
+
+class ObjectGrasp(Message):
+    """One object as one robot's grasp module sees it: the best grasp after both filters, and why."""
+
+    object: Name
+    score: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)]
+    raw_score: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)] = 0.0
+    grasp: Pose | None = None
+    candidates: int = Field(default=0, ge=0)
+    reachable: bool = False
+    orientation_ok: bool = False
+    position: Vec3 | None = None
+
+
+class GraspScores(Message):
+    """A robot's per-object filtered grasp scores (0-100) and best grasp poses (world frame), from one camera frame."""
+
+    robot: Name
+    seq: int = Field(ge=0)
+    frame_seq: int = Field(ge=0)
+    sim_time: Finite
+    latency_ms: Finite = 0.0
+    objects: dict[Name, ObjectGrasp]
