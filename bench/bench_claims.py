@@ -97,7 +97,7 @@ def measure(n: int) -> dict:
             subprocess.Popen(
                 [sys.executable, __file__, "--role", "teammate", "--name", f"r{i}", "--n", str(n), "--team", team,
                  "--connect", endpoint, "--hold", "60"],
-                stdout=subprocess.PIPE, text=True,
+                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
             )
             for i in range(n)
         ]

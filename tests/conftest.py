@@ -71,3 +71,19 @@ async def router(router_endpoint: str):
     finally:
         bus.close()
         await asyncio.sleep(0)
+
+
+def processes_with(tag: str) -> list[tuple[int, str]]:
+    """(pid, command line) of every live process whose command line contains ``tag``."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            args = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
+            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if tag in args and state != "Z":
+            out.append((int(entry.name), args))
+    return out

@@ -9,16 +9,12 @@ import uuid
 from pathlib import Path
 
 import pytest
+from conftest import processes_with
 
 from agents.invariants import check, working_intervals
 from scenarios.schema import SHIPPED, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def _ps_with(tag: str) -> list[str]:
-    out = subprocess.run(["ps", "-eo", "pid,args"], capture_output=True, text=True).stdout
-    return [line for line in out.splitlines() if tag in line and "ps -eo" not in line]
 
 
 @pytest.mark.timeout(300)
@@ -51,4 +47,4 @@ def test_multi_robot_task_completes_with_both_robots(tmp_path: Path) -> None:
     assert all(iv.end != float("inf") for iv in working_intervals(events)), "a teammate was still working at the end"
     assert summary["makespan_s"] > 0 and isinstance(summary["conflicts"], int)
     assert "done 6/6" in r.stdout
-    assert _ps_with(team) == [], "child processes outlived the run"
+    assert processes_with(team) == [], "child processes outlived the run"
