@@ -1,10 +1,16 @@
-"""The one place that defines every message schema on the bus (pydantic, JSON on the wire)."""
+"""The one place that defines every message schema on the bus (pydantic, JSON on the wire).
+
+Camera frames are the one binary message: a JSON ``CameraHeader`` followed by raw depth and segmentation
+arrays (``encode_frame`` / ``decode_frame``).
+"""
 
 from __future__ import annotations
 
+import struct
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Vec3 = tuple[Finite, Finite, Finite]
@@ -142,3 +148,72 @@ class GraspScores(Message):
     sim_time: Finite
     latency_ms: Finite = 0.0
     objects: dict[Name, ObjectGrasp]
+
+
+BodyId = Annotated[str, Field(pattern=r"^[0-9]{1,9}$")]
+Matrix4 = Annotated[list[Finite], Field(min_length=16, max_length=16)]
+MAX_IMAGE_SIDE = 4096
+MAX_HEADER = 1 << 20
+_LENGTH = struct.Struct("<I")
+
+
+class CameraHeader(Message):
+    """One head-camera frame's metadata: pybullet view/projection matrices (16 floats, column-major as
+    pybullet returns them), clip planes (m), the camera's optical frame in the world (x right, y down, z along
+    the optical axis), the robot base pose, and which segmentation body id is which object."""
+
+    robot: Name
+    seq: int = Field(ge=0)
+    sim_time: Finite
+    wall_time: Finite = 0.0
+    width: int = Field(ge=1, le=MAX_IMAGE_SIDE)
+    height: int = Field(ge=1, le=MAX_IMAGE_SIDE)
+    view_matrix: Matrix4
+    proj_matrix: Matrix4
+    near: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+    far: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+    camera: Pose
+    base: Pose
+    labels: dict[BodyId, Name] = Field(default_factory=dict)
+
+
+def encode_frame(header: CameraHeader, depth: np.ndarray, seg: np.ndarray) -> bytes:
+    """Wire form of a camera frame: u32 LE header length, header JSON, metric depth float32 HxW (m along the
+    optical axis), segmentation int32 HxW (body id, -1 for none)."""
+    shape = (header.height, header.width)
+    if depth.shape != shape or seg.shape != shape:
+        raise ValueError(f"depth {depth.shape} and segmentation {seg.shape} must both be {shape}")
+    head = header.model_dump_json().encode()
+    return b"".join((
+        _LENGTH.pack(len(head)), head,
+        np.ascontiguousarray(depth, dtype="<f4").tobytes(), np.ascontiguousarray(seg, dtype="<i4").tobytes(),
+    ))
+
+
+def decode_frame(payload: bytes) -> tuple[CameraHeader, np.ndarray, np.ndarray]:
+    """Inverse of ``encode_frame``; any truncated, oversized or inconsistent payload raises ``ValueError``."""
+    buf = memoryview(payload)
+    if len(buf) < _LENGTH.size:
+        raise ValueError(f"camera frame truncated: {len(buf)} bytes, no header length")
+    (n,) = _LENGTH.unpack_from(buf)
+    if n > MAX_HEADER or _LENGTH.size + n > len(buf):
+        raise ValueError(f"camera frame header length {n} does not fit a {len(buf)}-byte payload")
+    try:
+        header = CameraHeader.model_validate_json(bytes(buf[_LENGTH.size:_LENGTH.size + n]))
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        raise ValueError(f"camera frame header invalid: {first['msg']} at {first['loc']}") from None
+    except ValueError as exc:
+        raise ValueError(f"camera frame header invalid: {exc}") from None
+    if header.far <= header.near:
+        raise ValueError(f"camera frame far plane {header.far} is not beyond near plane {header.near}")
+    pixels = header.width * header.height
+    body = len(buf) - _LENGTH.size - n
+    if body != 8 * pixels:
+        raise ValueError(
+            f"camera frame body is {body} bytes; {header.width}x{header.height} depth+segmentation needs {8 * pixels}"
+        )
+    start = _LENGTH.size + n
+    depth = np.frombuffer(buf, dtype="<f4", count=pixels, offset=start).reshape(header.height, header.width)
+    seg = np.frombuffer(buf, dtype="<i4", count=pixels, offset=start + 4 * pixels).reshape(header.height, header.width)
+    return header, depth.astype(np.float32), seg.astype(np.int32)

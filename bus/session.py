@@ -2,7 +2,8 @@
 
 zenoh-python 1.x calls back on its own threads; every delivery is handed to the owning event loop with
 ``call_soon_threadsafe`` so that teammates are plain single-threaded asyncio code. Payloads are validated
-against their pydantic schema on arrival: a malformed or unexpected message is logged and dropped.
+against their pydantic schema (or a binary decoder) on arrival: a malformed or unexpected message is logged
+and dropped.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from bus.faults import FaultInjector, FaultPlan
 from bus.keys import Keys
 
 M = TypeVar("M", bound=BaseModel)
+T = TypeVar("T")
 log = logging.getLogger("hrteam.bus")
 
 MAX_PAYLOAD = 4 * 1024 * 1024
@@ -87,17 +89,17 @@ class Bus:
         except RuntimeError:
             pass  # loop shutting down
 
-    def _decode(self, model: type[M], key: str, payload: bytes) -> M | None:
+    def _decode(self, decode: Callable[[bytes], T], what: str, key: str, payload: bytes) -> T | None:
         if len(payload) > MAX_PAYLOAD:
             self.dropped += 1
             log.warning("dropped oversized message on %s (%d bytes)", key, len(payload))
             return None
         try:
-            return model.model_validate_json(payload)
+            return decode(payload)
         except (ValidationError, ValueError) as exc:
             self.dropped += 1
             first = exc.errors()[0] if isinstance(exc, ValidationError) else {"msg": str(exc), "loc": ()}
-            log.warning("dropped malformed %s on %s: %s at %s", model.__name__, key, first["msg"], first["loc"])
+            log.warning("dropped malformed %s on %s: %s at %s", what, key, first["msg"], first["loc"])
             return None
 
     # publish / subscribe ---------------------------------------------------
@@ -119,14 +121,26 @@ class Bus:
         cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
         self._session.put(key, payload, congestion_control=cc, express=reliable)
 
+    def publish_bytes(self, key: str, payload: bytes, reliable: bool = False) -> None:
+        """Put a binary message (e.g. a camera frame) through the fault plan; best-effort unless ``reliable``."""
+        self.put(key, payload, reliable=reliable)
+
     def subscribe(self, key_expr: str, model: type[M], callback: Callable[[M, str], None]) -> None:
         """Call ``callback(message, key)`` on the event loop for every valid message under ``key_expr``."""
+        self._subscribe(key_expr, model.model_validate_json, model.__name__, callback)
 
+    def subscribe_raw(self, key_expr: str, decode: Callable[[bytes], T], callback: Callable[[T, str], None]) -> None:
+        """Call ``callback(decode(payload), key)`` on the event loop; payloads whose decode raises ValueError are dropped."""
+        self._subscribe(key_expr, decode, getattr(decode, "__name__", "payload"), callback)
+
+    def _subscribe(
+        self, key_expr: str, decode: Callable[[bytes], T], what: str, callback: Callable[[T, str], None]
+    ) -> None:
         def on_sample(sample: zenoh.Sample) -> None:
             if sample.kind != zenoh.SampleKind.PUT:
                 return
             key = str(sample.key_expr)
-            msg = self._decode(model, key, sample.payload.to_bytes())
+            msg = self._decode(decode, what, key, sample.payload.to_bytes())
             if msg is not None:
                 self._deliver(self._safe, callback, msg, key)
 

@@ -99,14 +99,38 @@ class GripperSpec(Strict):
     max_opening: Positive = 0.08
 
 
+class CameraSpec(Strict):
+    """A robot's head camera: image size, vertical field of view, wall-clock render rate (0 = off), its mount and
+    the point it looks at, both in the base frame (x forward, y left, z up from the base at table height)."""
+
+    width: Annotated[int, Field(ge=16, le=2048)] = 320
+    height: Annotated[int, Field(ge=16, le=2048)] = 240
+    fov_deg: Annotated[float, Field(gt=10, lt=150)] = 60.0
+    hz: Annotated[float, Field(ge=0, le=30)] = 1.0
+    mount: Vec3 = (-0.15, 0.3, 0.55)
+    look_at: Vec3 = (0.6, 0.0, 0.0)
+    near: Positive = 0.05
+    far: Positive = 3.0
+
+    @model_validator(mode="after")
+    def _clip(self) -> CameraSpec:
+        if self.far <= self.near:
+            raise ValueError(f"far ({self.far}) must be beyond near ({self.near})")
+        gaze = [b - a for a, b in zip(self.mount, self.look_at)]
+        if sum(g * g for g in gaze) < 1e-6 or gaze[0] ** 2 + gaze[1] ** 2 < 1e-6:
+            raise ValueError("look_at must be away from mount and not straight above or below it")
+        return self
+
+
 class TeammateSpec(Strict):
-    """A robot teammate: arm model, fixed base pose on the floor (x, y, yaw in degrees), gripper constraint."""
+    """A robot teammate: arm model, fixed base pose on the floor (x, y, yaw in degrees), gripper, head camera."""
 
     name: Annotated[str, Field(pattern=r"^[a-z][a-z0-9_-]{0,31}$")]
     kind: Literal["robot"] = "robot"
     model: Literal["panda"] = "panda"
     base: Vec3
     gripper: GripperSpec
+    camera: CameraSpec = CameraSpec()
 
 
 class MetricSpec(Strict):

@@ -1,7 +1,8 @@
 """The world server process: one pybullet simulation stepped against wall-clock time, exposed over the bus.
 
-It publishes ``WorldState`` at a steady wall-clock rate and executes ``PickPlace`` commands as real arm
-motion (``world.motion``), several arms at once, replying with what the physics saw.
+It publishes ``WorldState`` at a steady wall-clock rate, renders each robot's head camera at its own
+staggered wall-clock rate (``world.camera``, binary frames on ``keys.camera``), and executes ``PickPlace``
+commands as real arm motion (``world.motion``), several arms at once, replying with what the physics saw.
 """
 
 from __future__ import annotations
@@ -12,16 +13,17 @@ import logging
 import os
 import signal
 import time
-from collections.abc import Generator
+from collections.abc import Generator, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
 
 from bus.config import BusConfig
-from bus.messages import EffectorState, PickPlace, PickPlaceResult, Pose, WorldState
+from bus.messages import EffectorState, PickPlace, PickPlaceResult, Pose, WorldState, encode_frame
 from bus.session import Bus
-from scenarios.schema import Scenario, load_scenario
+from scenarios.schema import CameraSpec, Scenario, load_scenario
+from world.camera import render_head_camera
 from world.motion import IKSolver, MotionResult, pick_and_place
 from world.scene import TIMESTEP, Scene, build_scene
 
@@ -40,16 +42,33 @@ class Job:
     started: float
 
 
+@dataclass
+class CameraRig:
+    """One robot's head camera as the server schedules it: spec, next wall-clock render time, frames sent."""
+
+    robot: str
+    spec: CameraSpec
+    due: float
+    seq: int = 0
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.spec.hz
+
+
 class WorldServer:
     """Owns the simulation, the active motions and the bus traffic of the world process."""
 
-    def __init__(self, scene: Scene, ik: IKSolver, bus: Bus) -> None:
+    def __init__(self, scene: Scene, ik: IKSolver, bus: Bus, cameras: Mapping[str, CameraSpec] | None = None) -> None:
         self.scene = scene
         self.ik = ik
         self.bus = bus
         self.jobs: dict[str, Job] = {}
         self.steps = 0
         self.seq = 0
+        specs = cameras if cameras is not None else {name: r.spec.camera for name, r in scene.robots.items()}
+        self.cameras = [CameraRig(name, spec, 0.0) for name, spec in specs.items() if spec.hz > 0]
+        self.render_cost = 0.0
 
     @property
     def sim_time(self) -> float:
@@ -116,17 +135,47 @@ class WorldServer:
         self.seq += 1
         return WorldState(seq=self.seq, sim_time=self.sim_time, objects=objects, effectors=effectors)
 
+    def schedule_cameras(self, start: float) -> None:
+        """Stagger the first renders evenly over one period so that renders of different robots do not bunch."""
+        n = len(self.cameras)
+        for i, rig in enumerate(self.cameras):
+            rig.due = start + rig.period * (i + 0.5) / n
+
+    def render_due(self, now: float) -> bool:
+        """Render and publish the most overdue camera, if any is due; at most one per call."""
+        due = [rig for rig in self.cameras if rig.due <= now]
+        if not due:
+            return False
+        rig = min(due, key=lambda r: r.due)
+        t = time.monotonic()
+        try:
+            header, depth, seg = render_head_camera(self.scene, rig.robot, rig.seq, self.sim_time, rig.spec)
+            self.bus.publish_bytes(self.bus.keys.camera(rig.robot), encode_frame(header, depth, seg))
+            rig.seq += 1
+        except (p.error, ValueError):  # a failed render must not stop the world
+            log.exception("camera of %s failed; frame skipped", rig.robot)
+        self.render_cost = time.monotonic() - t
+        rig.due += rig.period
+        if rig.due < now:
+            rig.due = now + rig.period
+        return True
+
+    def _publish_state(self) -> None:
+        self.bus.publish(self.bus.keys.world_state(), self.state(), reliable=False)
+
     async def loop(self, speed: float, state_hz: float) -> None:
-        """Advance simulated time ``speed`` times as fast as wall time, publishing state at ``state_hz``."""
+        """Advance simulated time ``speed`` times as fast as wall time, publishing state at ``state_hz`` and
+        camera frames as they fall due. A render's wall time is caught up in later batches, not skipped."""
         period = 1.0 / state_hz
         t0 = time.monotonic()
         sim0 = self.sim_time
         next_state = t0
+        self.schedule_cameras(t0)
         while True:
             now = time.monotonic()
             target = sim0 + (now - t0) * speed
             due = int((target - self.sim_time) / TIMESTEP)
-            if due * TIMESTEP > MAX_LAG * speed:
+            if due * TIMESTEP > (MAX_LAG + 2.0 * self.render_cost) * speed:
                 t0, sim0 = now, self.sim_time
                 due = max(1, int(BATCH_WALL * speed / TIMESTEP))
             batch_end = now + BATCH_WALL
@@ -136,8 +185,13 @@ class WorldServer:
                 due -= k
             now = time.monotonic()
             if now >= next_state:
-                self.bus.publish(self.bus.keys.world_state(), self.state(), reliable=False)
+                self._publish_state()
                 next_state = max(next_state + period, now)
+            if self.render_due(now):
+                now = time.monotonic()
+                if now >= next_state:
+                    self._publish_state()
+                    next_state = max(next_state + period, now)
             wait = min(next_state - now, TIMESTEP / speed if due <= 0 else 0.0)
             await asyncio.sleep(max(0.0, wait))
 
@@ -152,9 +206,10 @@ def _connect(gui: bool) -> int:
 
 async def run(
     scenario: Scenario, bus_config: BusConfig, team: str, speed: float = 1.0, gui: bool = False,
-    state_hz: float = 30.0, seed: int = 0,
+    state_hz: float = 30.0, seed: int = 0, camera_hz: float | None = None,
 ) -> int:
-    """Serve the world of ``scenario`` to ``team`` until SIGTERM/SIGINT or cancellation; returns 0."""
+    """Serve the world of ``scenario`` to ``team`` until SIGTERM/SIGINT or cancellation; returns 0.
+    ``camera_hz`` overrides every robot's head-camera rate (0 turns the cameras off)."""
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
     installed: list[int] = []
@@ -174,9 +229,15 @@ async def run(
         client = _connect(gui)
         scene = build_scene(scenario, client)
         ik = IKSolver(scene)
-        server = WorldServer(scene, ik, bus)
+        cameras = {
+            t.name: t.camera if camera_hz is None else t.camera.model_copy(update={"hz": camera_hz})
+            for t in scenario.teammates
+        }
+        server = WorldServer(scene, ik, bus, cameras)
         bus.subscribe(bus.keys.world_commands(), PickPlace, server.on_command)
         log.info("world up: %d objects, robots %s, speed %.1fx", len(scene.objects), scene.robot_names, speed)
+        for rig in server.cameras:
+            log.info("camera %s: %dx%d at %.2f Hz", rig.robot, rig.spec.width, rig.spec.height, rig.spec.hz)
         stepping = asyncio.create_task(server.loop(speed, state_hz))
         waiting = asyncio.create_task(stop.wait())
         try:
@@ -212,12 +273,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--team", default="default")
     ap.add_argument("--speed", type=float, default=1.0)
     ap.add_argument("--state-hz", type=float, default=30.0)
+    ap.add_argument("--camera-hz", type=float, default=None, help="override every head camera's rate (0 = off)")
     ap.add_argument("--gui", action="store_true")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     scenario = load_scenario(args.scenario)
     config = BusConfig(listen=tuple(args.listen), connect=tuple(args.connect))
-    return asyncio.run(run(scenario, config, args.team, speed=args.speed, gui=args.gui, state_hz=args.state_hz))
+    if args.camera_hz is not None and not 0 <= args.camera_hz <= 30:
+        ap.error("--camera-hz must be in [0, 30]")
+    return asyncio.run(run(
+        scenario, config, args.team, speed=args.speed, gui=args.gui, state_hz=args.state_hz, camera_hz=args.camera_hz,
+    ))
 
 
 if __name__ == "__main__":
