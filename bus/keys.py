@@ -51,6 +51,59 @@ class Keys:
         _check(robot)
         return f"{self.prefix}/grasp/{robot}"
 
+    def grasp_scores_all(self) -> str:
+        return f"{self.prefix}/grasp/*"
+
+    # person -> world: hand motion; world -> person: results; robot -> world: stop the arm
+    def world_hand(self, human: str) -> str:
+        _check(human)
+        return f"{self.prefix}/world/hand/{human}"
+
+    def world_hands(self) -> str:
+        return f"{self.prefix}/world/hand/*"
+
+    def world_hand_reply(self, human: str) -> str:
+        _check(human)
+        return f"{self.prefix}/world/hand_reply/{human}"
+
+    def world_stop(self, robot: str) -> str:
+        _check(robot)
+        return f"{self.prefix}/world/stop/{robot}"
+
+    def world_stops(self) -> str:
+        return f"{self.prefix}/world/stop/*"
+
+    # person -> evaluation only: the true intent (no teammate subscribes)
+    def truth(self, human: str) -> str:
+        _check(human)
+        return f"{self.prefix}/truth/{human}"
+
+    def truths(self) -> str:
+        return f"{self.prefix}/truth/*"
+
+    # robot -> recorder: intents recognised from the hand
+    def intent(self, robot: str) -> str:
+        _check(robot)
+        return f"{self.prefix}/intent/{robot}"
+
+    def intents(self) -> str:
+        return f"{self.prefix}/intent/*"
+
+    # robot <-> person: yes/no questions on conflicts
+    def question(self, human: str) -> str:
+        _check(human)
+        return f"{self.prefix}/dialog/question/{human}"
+
+    def questions(self) -> str:
+        return f"{self.prefix}/dialog/question/*"
+
+    def answer(self, robot: str) -> str:
+        _check(robot)
+        return f"{self.prefix}/dialog/answer/{robot}"
+
+    def answers(self) -> str:
+        return f"{self.prefix}/dialog/answer/*"
+
     # teammate <-> teammate: node status, claims, claim replies, releases
     def status(self, agent: str) -> str:
         _check(agent)

@@ -36,12 +36,13 @@ class EffectorState(Message):
 
 
 class WorldState(Message):
-    """Physical truth, published by the world server at a steady rate."""
+    """Physical truth, published by the world server at a steady rate (``hands``: each person's hand)."""
 
     seq: int
     sim_time: Finite
     objects: dict[Name, Pose]
     effectors: dict[Name, EffectorState]
+    hands: dict[Name, Pose] = Field(default_factory=dict)
 
 
 class PickPlace(Message):
@@ -60,7 +61,7 @@ class PickPlaceResult(Message):
     request_id: Name
     robot: Name
     object: Name
-    outcome: Literal["placed", "failed", "busy", "rejected"]
+    outcome: Literal["placed", "failed", "busy", "rejected", "stopped"]
     detail: str = ""
     object_pose: Pose | None = None
     sim_duration: Finite = 0.0
@@ -114,10 +115,89 @@ class Release(Message):
     claim_clock: int = Field(ge=0)
 
 
-class NodeEvent(Message):
-    """One state change of a behavior node on one teammate, for the recorder."""
+class ArmStop(Message):
+    """Stop ``robot``'s current command where it is (a human turned out to want the same object)."""
 
-    agent: Name
+    robot: Name
+    request_id: Name | None = None
+
+
+class HandCommand(Message):
+    """Move a person's hand along ``path`` (equally spaced in time over ``duration`` simulated seconds), or grasp
+    ``object`` (it must be within reach of the hand) or release what the hand holds."""
+
+    request_id: Name
+    human: Name
+    action: Literal["move", "grasp", "release"]
+    path: Annotated[list[Vec3], Field(max_length=4000)] = Field(default_factory=list)
+    duration: Annotated[float, Field(ge=0, le=600, allow_inf_nan=False)] = 0.0
+    object: Name | None = None
+
+
+class HandResult(Message):
+    """What the world did with a HandCommand."""
+
+    request_id: Name
+    human: Name
+    action: Literal["move", "grasp", "release"]
+    ok: bool
+    detail: str = ""
+    hand: Pose | None = None
+
+
+class HumanTruth(Message):
+    """A simulated person's true intent and state, for evaluation only: no robot may subscribe to it."""
+
+    human: Name
+    node: Name | None = None
+    object: Name | None = None
+    state: Literal["idle", "deciding", "reaching", "carrying", "placed", "conceded", "done"]
+    wall_time: Finite
+    sim_time: Finite = 0.0
+
+
+class IntentEvent(Message):
+    """A robot recognised, from the hand alone, which object a person is going for."""
+
+    robot: Name
+    human: Name
+    object: Name
+    node: Name | None = None
+    confidence: Finite = 0.0
+    wall_time: Finite
+    sim_time: Finite = 0.0
+
+
+class Question(Message):
+    """A robot asks a person (yes/no) whether they continue with ``node``: both want it."""
+
+    id: Name
+    robot: Name
+    human: Name
+    node: Name
+    object: Name
+    wall_time: Finite
+
+
+class DialogAnswer(Message):
+    """The person's answer: ``continue`` (the robot moves on) or ``concede`` (the robot takes it)."""
+
+    id: Name
+    human: Name
+    robot: Name
+    node: Name
+    decision: Literal["continue", "concede"]
+    wall_time: Finite
+    timed_out: bool = False
+
+
+ModelAgent = Annotated[str, Field(min_length=1, max_length=96, pattern=r"^[A-Za-z0-9_.:-]+(/model:[A-Za-z0-9_.-]+)?$")]
+
+
+class NodeEvent(Message):
+    """One state change of a behavior node on one teammate (or a robot's model of a person: ``robot/model:person``)."""
+
+    agent: ModelAgent
     node: Name
     state: NodeState
     wall_time: Finite

@@ -133,6 +133,49 @@ class TeammateSpec(Strict):
     camera: CameraSpec = CameraSpec()
 
 
+class HumanStep(Strict):
+    """One scripted step of a person: reach for ``object`` next (after ``wait_s`` simulated seconds), and how to
+    answer if a robot asks about it."""
+
+    object: str
+    wait_s: Annotated[float, Field(ge=0, le=600, allow_inf_nan=False)] = 0.0
+    answer: Literal["continue", "concede"] | None = None
+
+
+class HumanPolicy(Strict):
+    """How a simulated person chooses, moves and answers; every random draw comes from the run's --seed."""
+
+    preferences: list[str] = Field(default_factory=list, description="objects in the order this person prefers them")
+    reaction_s: Annotated[float, Field(ge=0, le=60, allow_inf_nan=False)] = 0.8
+    reaction_sd: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)] = 0.2
+    reach_speed: Annotated[float, Field(gt=0, le=3, allow_inf_nan=False)] = 0.6
+    curvature: Annotated[float, Field(ge=0, le=0.5, allow_inf_nan=False)] = 0.08
+    timing_noise: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.1
+    answer: Literal["continue", "concede", "random"] = "continue"
+    answer_delay_s: Annotated[float, Field(ge=0, le=60, allow_inf_nan=False)] = 1.0
+    script: list[HumanStep] = Field(default_factory=list)
+
+
+class HumanSpec(Strict):
+    """A person at the table: where they sit (x, y, yaw in degrees; the hand rests in front of them) and their policy."""
+
+    name: Annotated[str, Field(pattern=r"^[a-z][a-z0-9_-]{0,31}$")]
+    base: Vec3
+    policy: HumanPolicy = HumanPolicy()
+
+
+class IntentSpec(Strict):
+    """Intent recognition from the tracked hand: how robots observe it and when an approach counts as intent."""
+
+    observation_noise: Annotated[float, Field(ge=0, le=0.1, allow_inf_nan=False)] = 0.005
+    window_s: Annotated[float, Field(gt=0, le=5, allow_inf_nan=False)] = 0.4
+    min_speed: Annotated[float, Field(ge=0, le=2, allow_inf_nan=False)] = 0.05
+    max_angle_deg: Annotated[float, Field(gt=0, le=90, allow_inf_nan=False)] = 35.0
+    w_approach: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1.0
+    w_angle: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1.0
+    dialog_timeout_s: Annotated[float, Field(gt=0, le=600, allow_inf_nan=False)] = 8.0
+
+
 class MetricSpec(Strict):
     """Activation potential = w_distance * (1 / distance) + w_grasp * grasp_score."""
 
@@ -157,6 +200,8 @@ class Scenario(Strict):
     world: WorldSpec = WorldSpec()
     objects: dict[str, ObjectSpec]
     teammates: list[TeammateSpec]
+    humans: list[HumanSpec] = Field(default_factory=list)
+    intent: IntentSpec = IntentSpec()
     metric: MetricSpec = MetricSpec()
     task: TaskNode
 
@@ -173,12 +218,28 @@ class Scenario(Strict):
         for i, n in enumerate(names):
             if names.index(n) != i:
                 raise _FieldProblem(f"teammates[{i}].name", f"duplicate teammate name {n!r}")
+        for i, h in enumerate(self.humans):
+            if h.name in names:
+                raise _FieldProblem(f"humans[{i}].name", f"duplicate teammate name {h.name!r}")
+            names.append(h.name)
+            for j, obj in enumerate(h.policy.preferences):
+                if obj not in self.objects:
+                    raise _FieldProblem(f"humans[{i}].policy.preferences[{j}]", f"no object {obj!r} in objects")
+            for j, step in enumerate(h.policy.script):
+                if step.object not in self.objects:
+                    raise _FieldProblem(f"humans[{i}].policy.script[{j}].object", f"no object {step.object!r} in objects")
         if not self.teammates:
             raise _FieldProblem("teammates", "a team needs at least one teammate")
         return self
 
     def behaviors(self) -> list[TaskNode]:
         return [n for _, n in self.task.walk() if n.type == "PLACE"]
+
+    def human(self, name: str) -> HumanSpec:
+        for h in self.humans:
+            if h.name == name:
+                return h
+        raise KeyError(name)
 
     def robot(self, name: str) -> TeammateSpec:
         for t in self.teammates:
