@@ -20,6 +20,10 @@ ScenarioArg = Annotated[Optional[str], typer.Argument(help="scenario file, or th
 Listen = Annotated[list[str], typer.Option("--listen", help="Zenoh endpoint to listen on (repeatable)")]
 Connect = Annotated[list[str], typer.Option("--connect", help="Zenoh endpoint to connect to (repeatable)")]
 Team = Annotated[str, typer.Option("--team", help="team name; part of every key expression")]
+MetricOpt = Annotated[
+    Optional[str], typer.Option("--metric", help="distance or distance-and-grasp (default: the scenario's)")
+]
+METRICS = ("distance", "distance-and-grasp")
 Mode = Annotated[str, typer.Option("--mode", help="Zenoh mode: peer, client, router, or auto (client when only --connect is given, else peer)")]
 
 
@@ -30,6 +34,18 @@ def _load(name: str | None) -> tuple[Scenario, Path]:
     except ScenarioError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
+
+
+def _check_metric(metric: str | None) -> None:
+    if metric is not None and metric not in METRICS:
+        typer.echo(f"error: --metric: expected one of {', '.join(METRICS)}, got {metric!r}", err=True)
+        raise typer.Exit(2)
+
+
+def _with_metric(sc: Scenario, metric: str | None) -> Scenario:
+    if metric is None:
+        return sc
+    return sc.model_copy(update={"metric": sc.metric.model_copy(update={"mode": metric})})
 
 
 def _logging(verbose: bool = False) -> None:
@@ -100,23 +116,53 @@ def run(
     team: Team = "team",
     timeout: Annotated[float, typer.Option(help="give up after this many wall-clock seconds")] = 900.0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no live progress")] = False,
+    metric: MetricOpt = None,
 ) -> None:
     """Launch the world server and every teammate of SCENARIO on this machine and run the task to the end."""
     from agents.team import RunOptions, run_team
 
     sc, path = _load(scenario)
+    _check_metric(metric)
     if speed <= 0:
         typer.echo("error: --speed must be > 0", err=True)
         raise typer.Exit(2)
     out_dir = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{sc.name}"
     _logging()
-    opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=quiet)
+    opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=quiet, metric=metric)
     try:
         result = asyncio.run(run_team(sc, path, out_dir, opts))
     except KeyboardInterrupt:
         typer.echo(f"hrteam: interrupted; every process stopped; partial record in {out_dir}", err=True)
         raise typer.Exit(130) from None
     raise typer.Exit(result.exit_code)
+
+
+@app.command()
+def compare(
+    scenario: ScenarioArg = None,
+    speed: Annotated[float, typer.Option(help="simulated time per wall-clock time")] = 10.0,
+    seed: Annotated[int, typer.Option()] = 0,
+    out: Annotated[Optional[Path], typer.Option(help="output folder (default: a new folder under runs/)")] = None,
+    team: Team = "team",
+    timeout: Annotated[float, typer.Option(help="per run, wall-clock seconds")] = 900.0,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no live progress")] = False,
+) -> None:
+    """Run SCENARIO with --metric distance, then distance-and-grasp; print both allocations side by side."""
+    from agents.compare import compare as run_compare
+    from agents.team import RunOptions
+
+    sc, path = _load(scenario)
+    out_dir = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{sc.name}-compare"
+    _logging()
+    opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=quiet)
+    try:
+        text, summaries = asyncio.run(run_compare(sc, path, out_dir, opts))
+    except KeyboardInterrupt:
+        typer.echo(f"hrteam: interrupted; every process stopped; partial record in {out_dir}", err=True)
+        raise typer.Exit(130) from None
+    typer.echo(text)
+    typer.echo(f"timelines: {out_dir / 'compare.png'}")
+    raise typer.Exit(0 if summaries["distance-and-grasp"]["success"] else 1)
 
 
 @app.command()
@@ -148,18 +194,44 @@ def robot(
     connect: Connect = [],
     team: Team = "team",
     mode: Mode = "auto",
+    metric: MetricOpt = None,
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
 ) -> None:
     """Run one robot teammate alone."""
     from agents import robot as robot_process
 
     sc, _ = _load(scenario)
+    _check_metric(metric)
+    sc = _with_metric(sc, metric)
     if name not in {t.name for t in sc.teammates}:
         typer.echo(f"error: no teammate {name!r} in {sc.name} (have {[t.name for t in sc.teammates]})", err=True)
         raise typer.Exit(2)
     _logging(verbose)
     cfg = _bus(mode, listen, connect)
     raise typer.Exit(_serve(lambda: robot_process.run(sc, name, cfg, team)))
+
+
+@app.command()
+def grasp(
+    name: Annotated[str, typer.Argument(help="the robot whose camera this grasp module reads")],
+    scenario: ScenarioArg = None,
+    listen: Listen = [],
+    connect: Connect = [],
+    team: Team = "team",
+    mode: Mode = "auto",
+    seed: Annotated[int, typer.Option()] = 0,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+) -> None:
+    """Run one robot's grasp module alone: camera frames in, per-object filtered grasp scores out."""
+    from grasping import module
+
+    sc, _ = _load(scenario)
+    if name not in {t.name for t in sc.teammates}:
+        typer.echo(f"error: no teammate {name!r} in {sc.name}", err=True)
+        raise typer.Exit(2)
+    _logging(verbose)
+    cfg = _bus(mode, listen, connect)
+    raise typer.Exit(_serve(lambda: module.run(sc, name, cfg, team, seed=seed)))
 
 
 @app.command()

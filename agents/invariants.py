@@ -104,7 +104,6 @@ def check(task: TaskNode, events: Iterable[Mapping], *, require_complete: bool =
                         Violation("then-order", f"{nxt.label} started before {prev.label} was done (in {n.label})")
                     )
         elif n.type == "OR":
-            started = [c.label for c in n.children if first_start(c) < INF]
             finished = [c.label for c in n.children if done_at(c) < INF]
             if len(finished) > 1:
                 out.append(Violation("or-exclusive", f"{n.label}: alternatives {finished} all done"))
@@ -115,8 +114,6 @@ def check(task: TaskNode, events: Iterable[Mapping], *, require_complete: bool =
             for (a, ca), (b, cb) in zip(spans, spans[1:]):
                 if ca != cb and b.start < a.end:
                     out.append(Violation("or-exclusive", f"{n.label}: {ca} and {cb} worked at once"))
-            if len(started) > 1 and not finished:
-                out.append(Violation("or-exclusive", f"{n.label}: alternatives {started} started, none done"))
 
     if require_complete and done_at(task) == INF:
         missing = [b for b in _behaviors(task) if b not in done]

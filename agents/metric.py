@@ -19,8 +19,14 @@ def distance_metric(effector: Sequence[float], target: Sequence[float]) -> float
 
 
 def activation_potential(distance: float, grasp_score: float | None, weights: MetricSpec) -> float:
-    """Combine the two cues; with ``mode == "distance"`` (or no score yet) only the distance term counts."""
-    potential = weights.w_distance * distance
-    if weights.mode == "distance-and-grasp":
-        potential += weights.w_grasp * (grasp_score or 0.0)
-    return potential
+    """Combine the two cues; with ``mode == "distance"`` only the distance term counts.
+
+    With ``distance-and-grasp`` a grasp score under ``min_grasp_score`` (no grasp survives the reachability
+    and orientation filters, or the object is not seen) zeroes the potential: a robot that cannot grasp an
+    object never takes it.
+    """
+    if weights.mode == "distance":
+        return weights.w_distance * distance
+    if not grasp_score or grasp_score <= 0 or grasp_score < weights.min_grasp_score:
+        return 0.0
+    return weights.w_distance * distance + weights.w_grasp * grasp_score

@@ -267,7 +267,7 @@ class PeerProtocol:
         self.emit_changes({node: f"claim-lost to {self._lost_to.pop(node, 'a peer')}"})
         return False
 
-    def finish(self, node: str, placed: bool, lower_cycles: int | None = None) -> None:
+    def finish(self, node: str, placed: bool, lower_cycles: int | None = None, detail: str = "") -> None:
         """End this teammate's work on ``node``: done for the whole team, or released back to it."""
         if placed:
             self.tree.set_done(node, self.me)
@@ -275,5 +275,5 @@ class PeerProtocol:
             return
         self.tree.clear_working(node, self.me)
         self.tree.lower_activation(node, lower_cycles or self.timing.lower_cycles)
-        self.emit_changes({node: "failed"})
+        self.emit_changes({node: f"failed: {detail}" if detail else "failed"})
         self._release(node, 0)

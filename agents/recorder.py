@@ -2,25 +2,41 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import time
 from pathlib import Path
 
 from agents.invariants import allocation, check
-from bus.messages import NodeEvent
+from agents.timeline import draw
+from bus.messages import GraspScores, NodeEvent
 from scenarios.schema import Scenario
 
 
 class Recorder:
-    """Collects NodeEvents as they arrive (times relative to the run's start) and writes them line by line."""
+    """Collects NodeEvents as they arrive (times relative to the run's start) and writes them line by line;
+    notes every robot's grasp score for an object at the moment a behavior on it is allocated."""
 
-    def __init__(self, out_dir: Path, started: float | None = None) -> None:
+    def __init__(self, out_dir: Path, scenario: Scenario, started: float | None = None) -> None:
         self.out_dir = out_dir
+        self.scenario = scenario
         self.started = started if started is not None else time.time()
         self.events: list[dict] = []
         out_dir.mkdir(parents=True, exist_ok=True)
         self._file = (out_dir / "events.jsonl").open("w", encoding="utf-8")
         self.current: dict[str, dict[str, str]] = {}
+        self.robots = [t.name for t in scenario.teammates]
+        self.object_of = {b.label: b.object for b in scenario.behaviors()}
+        self.scores: dict[str, GraspScores] = {}
+        self.allocations: list[dict] = []
+
+    def on_grasps(self, msg: GraspScores, _key: str = "") -> None:
+        self.scores[msg.robot] = msg
+
+    def _score(self, robot: str, obj: str) -> float | None:
+        g = self.scores.get(robot)
+        entry = g.objects.get(obj) if g is not None else None
+        return round(entry.score, 1) if entry is not None else None
 
     def on_event(self, msg: NodeEvent, _key: str = "") -> None:
         row = {
@@ -36,6 +52,11 @@ class Recorder:
             row["detail"] = msg.detail
         self.events.append(row)
         self.current.setdefault(msg.agent, {})[msg.node] = msg.state
+        if msg.state == "working" and msg.node in self.object_of:
+            obj = self.object_of[msg.node]
+            self.allocations.append(
+                {"t": row["t"], "object": obj, "allocated_to": msg.agent, **{r: self._score(r, obj) for r in self.robots}}
+            )
         self._file.write(json.dumps(row) + "\n")
         self._file.flush()
 
@@ -48,6 +69,18 @@ class Recorder:
 
     def close(self) -> None:
         self._file.close()
+
+    def write_scores(self) -> Path:
+        """``grasp_scores.csv``: per allocation, the object, every robot's filtered score then, and who got it."""
+        path = self.out_dir / "grasp_scores.csv"
+        with path.open("w", newline="", encoding="utf-8") as f:
+            w = csv.DictWriter(f, ["t", "object", *self.robots, "allocated_to"])
+            w.writeheader()
+            w.writerows(self.allocations)
+        return path
+
+    def write_timeline(self, label: str = "") -> Path:
+        return draw([(label, self.events)], list(self.object_of), self.out_dir / "timeline.png")
 
     def summary(self, scenario: Scenario, *, ended: str, wall_s: float, extra: dict | None = None) -> dict:
         """Write ``summary.json``: allocation, makespan, conflicts, success and the invariant violations."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import itertools
 import logging
+import time
 from dataclasses import dataclass
 
 from agents.metric import activation_potential, distance_metric
@@ -17,9 +18,9 @@ from agents.peer import PeerProtocol, PeerTiming
 from agents.tree import TaskTree
 from bus.config import BusConfig
 from bus.faults import FaultPlan
-from bus.messages import PickPlace, PickPlaceResult, WorldState
+from bus.messages import GraspScores, PickPlace, PickPlaceResult, Pose, WorldState
 from bus.session import Bus
-from grasping.nominal import nominal_grasp
+from grasping.nominal import nominal_grasp, snap_to_gripper
 from scenarios.schema import Scenario
 
 log = logging.getLogger("hrteam.robot")
@@ -33,7 +34,14 @@ class RobotTiming:
     command_timeout: float = 600.0
     busy_retry: float = 0.2
     failed_lower_cycles: int = 100
+    max_attempts: int = 2
+    grasp_wait: float = 30.0
+    stall: float = 60.0
     linger: float = 1.0
+
+
+class TaskImpossible(Exception):
+    """The task can no longer be completed (an object left the table, or nobody can make progress)."""
 
 
 class RobotTeammate:
@@ -56,6 +64,9 @@ class RobotTeammate:
         self.tree = TaskTree.from_spec(scenario.task)
         self.world: WorldState | None = None
         self.world_seen = asyncio.Event()
+        self.grasps: GraspScores | None = None
+        self.grasps_seen = asyncio.Event()
+        self.attempts: dict[str, int] = {}
         teammates = {t.name for t in scenario.teammates}
         self.peers = PeerProtocol(name, self.tree, teammates, bus, peer_timing, sim_time=self._sim_time)
         self._results: dict[str, asyncio.Future[PickPlaceResult]] = {}
@@ -64,7 +75,13 @@ class RobotTeammate:
     def connect(self) -> None:
         self.bus.subscribe(self.keys.world_state(), WorldState, self._on_world)
         self.bus.subscribe(self.keys.world_reply(self.me), PickPlaceResult, self._on_result)
+        self.bus.subscribe(self.keys.grasp_scores(self.me), GraspScores, self._on_grasps)
         self.peers.connect()
+
+    def _on_grasps(self, msg: GraspScores, _key: str) -> None:
+        if msg.robot == self.me and (self.grasps is None or msg.seq > self.grasps.seq or msg.seq == 0):
+            self.grasps = msg
+            self.grasps_seen.set()
 
     def _on_world(self, msg: WorldState, _key: str) -> None:
         if self.world is None or msg.seq > self.world.seq or msg.sim_time < self.world.sim_time:
@@ -79,8 +96,13 @@ class RobotTeammate:
     def _sim_time(self) -> float:
         return self.world.sim_time if self.world is not None else 0.0
 
+    def grasp_score(self, obj: str) -> float:
+        """This robot's latest filtered grasp score (0-100) for ``obj``; 0 until its grasp module has seen it."""
+        g = self.grasps.objects.get(obj) if self.grasps is not None else None
+        return g.score if g is not None else 0.0
+
     def potentials(self) -> dict[str, float]:
-        """Every behavior's activation potential for this robot, from the latest world state."""
+        """Every behavior's activation potential for this robot, from the latest world state and grasp scores."""
         world = self.world
         if world is None or self.me not in world.effectors:
             return {}
@@ -89,16 +111,41 @@ class RobotTeammate:
         for name, b in self.tree.behaviors.items():
             pose = world.objects.get(b.object)
             if pose is not None:
-                out[name] = activation_potential(distance_metric(effector, pose.position), None, self.scenario.metric)
+                distance = distance_metric(effector, pose.position)
+                out[name] = activation_potential(distance, self.grasp_score(b.object), self.scenario.metric)
         return out
 
-    async def perform(self, node: str) -> bool:
-        """Pick and place the behavior's object through the world server; True if the world saw it placed."""
+    def grasp_for(self, obj: str) -> Pose:
+        """The grasp to execute: the grasp module's best filtered grasp, moved with the object since its frame;
+        the gripper's nominal grasp when the module found none (a robot still tries what it was told to)."""
+        assert self.world is not None
+        pose = self.world.objects[obj]
+        g = self.grasps.objects.get(obj) if self.grasps is not None else None
+        if g is not None and g.score > 0 and g.grasp is not None:
+            grasp = g.grasp
+            if g.position is not None:
+                shift = [now - then for now, then in zip(pose.position, g.position)]
+                moved = tuple(p + d for p, d in zip(grasp.position, shift))
+                grasp = Pose(position=moved, orientation=grasp.orientation)  # type: ignore[arg-type]
+            return snap_to_gripper(grasp, self.spec.gripper, self.spec.base, self.scenario.world.table_top)
+        spec = self.scenario.objects[obj]
+        return nominal_grasp(pose.position, pose.orientation, spec, self.spec.gripper, self.spec.base)
+
+    def check_possible(self) -> None:
+        """Raise TaskImpossible when an object a pending behavior needs has left the table."""
+        if self.world is None:
+            return
+        floor = self.scenario.world.table_top - 0.1
+        for name, b in self.tree.behaviors.items():
+            pose = self.world.objects.get(b.object)
+            if not b.done and pose is not None and pose.position[2] < floor:
+                raise TaskImpossible(f"{b.object} fell off the table; {name} cannot be done")
+
+    async def perform(self, node: str) -> PickPlaceResult:
+        """Pick and place the behavior's object through the world server; the world's account of what happened."""
         b = self.tree.behaviors[node]
         obj = self.scenario.objects[b.object]
-        assert self.world is not None
-        pose = self.world.objects[b.object]
-        grasp = nominal_grasp(pose.position, pose.orientation, obj, self.spec.gripper, self.spec.base)
+        grasp = self.grasp_for(b.object)
         goal = (obj.goal[0], obj.goal[1], self.scenario.world.table_top + obj.size[2] / 2)
         while True:
             rid = f"{self.me}-{next(self._request_ids)}"
@@ -114,25 +161,46 @@ class RobotTeammate:
                 break
             await asyncio.sleep(self.timing.busy_retry)
         log.info("%s: %s -> %s %s", self.me, node, result.outcome, result.detail)
-        return result.outcome == "placed"
+        return result
+
+    async def _await_inputs(self) -> None:
+        await self.world_seen.wait()
+        try:
+            await asyncio.wait_for(self.grasps_seen.wait(), self.timing.grasp_wait)
+        except TimeoutError:
+            log.warning("%s: no grasp scores after %.0fs; using nominal grasps", self.me, self.timing.grasp_wait)
 
     async def run(self) -> None:
         """Run the update loop until the whole task is done in this robot's tree."""
-        await self.world_seen.wait()
+        await self._await_inputs()
         await self.peers.join()
+        progress = time.monotonic()
         while not self.tree.complete:
+            self.check_possible()
             choice = self.tree.update(self.potentials())
             self.peers.emit_changes()
             if choice is not None and await self.peers.claim(choice):
-                placed = await self.perform(choice)
-                self.peers.finish(choice, placed, self.timing.failed_lower_cycles)
+                result = await self.perform(choice)
+                placed = result.outcome == "placed"
+                self.attempts[choice] = self.attempts.get(choice, 0) + 1
+                give_up = not placed and self.attempts[choice] >= self.timing.max_attempts
+                lower = 10**9 if give_up else self.timing.failed_lower_cycles
+                self.peers.finish(choice, placed, lower, f"{result.outcome} {result.detail}".strip())
+                progress = time.monotonic()
                 continue
+            if any(b.working_by for b in self.tree.behaviors.values()):
+                progress = time.monotonic()
+            elif time.monotonic() - progress > self.timing.stall:
+                raise TaskImpossible(f"no progress for {self.timing.stall:.0f}s: nothing this team can still do")
             self.peers.wake.clear()
             try:
                 await asyncio.wait_for(self.peers.wake.wait(), self.timing.cycle)
             except TimeoutError:
                 pass
         await self.peers.leave(self.timing.linger)
+
+
+EXIT_IMPOSSIBLE = 3
 
 
 async def run(
@@ -143,7 +211,13 @@ async def run(
     try:
         robot = RobotTeammate(scenario, name, bus)
         robot.connect()
-        await robot.run()
+        try:
+            await robot.run()
+        except TaskImpossible as exc:
+            log.error("%s: giving up: %s", name, exc)
+            print(f"{name}: task cannot complete: {exc}", flush=True)
+            await robot.peers.leave(robot.timing.linger)
+            return EXIT_IMPOSSIBLE
         log.info("%s: task complete (%d claims lost)", name, robot.peers.claims_lost)
         return 0
     finally:

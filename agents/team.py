@@ -20,7 +20,8 @@ from typing import TextIO
 
 from agents.recorder import Recorder
 from bus.config import BusConfig, loopback_endpoint
-from bus.messages import NodeEvent, WorldState
+from agents.robot import EXIT_IMPOSSIBLE
+from bus.messages import GraspScores, NodeEvent, WorldState
 from bus.session import Bus
 from scenarios.schema import Scenario
 
@@ -86,6 +87,8 @@ class RunOptions:
     team: str = "team"
     timeout: float = 900.0
     quiet: bool = False
+    metric: str | None = None
+    grasping: bool = True
 
 
 @dataclass
@@ -100,50 +103,72 @@ def _progress(rec: Recorder, total: int, started: float) -> str:
     return f"[{time.time() - started:6.1f}s] done {rec.done_count()}/{total} | {working}"
 
 
+def _why(child: Child, out_dir: Path) -> str:
+    """One line on how a child ended, from its exit code and the last line of its log."""
+    log_path = out_dir / f"{child.name}.log"
+    code = child.proc.returncode
+    if code == EXIT_IMPOSSIBLE:
+        lines = [x for x in log_path.read_text(errors="replace").splitlines() if "task cannot complete" in x]
+        return lines[-1] if lines else f"{child.name}: task cannot complete"
+    return f"{child.name} died (exit {code}, see {log_path})"
+
+
+async def _wait_for(flag: list, proc: Child, what: str, log_path: Path, seconds: float = 60) -> None:
+    deadline = time.monotonic() + seconds
+    while not flag:
+        if proc.proc.poll() is not None or time.monotonic() > deadline:
+            raise RuntimeError(f"{what} did not start (see {log_path})")
+        await asyncio.sleep(0.05)
+
+
+def goal_count(scenario: Scenario) -> int:
+    """How many behaviors a complete run does: all of them but the unused alternatives of each OR."""
+    return len(scenario.behaviors()) - sum(len(n.children) - 1 for _, n in scenario.task.walk() if n.type == "OR")
+
+
 async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts: RunOptions) -> RunResult:
-    """Launch world + robots, record the run, stop everything, and write the summary."""
+    """Launch world, grasp modules and robots; record the run; stop everything; write summary and pictures."""
     started = time.time()
     endpoint = loopback_endpoint()
     bus = Bus(BusConfig(mode="router", listen=(endpoint,)), opts.team).open()
-    rec = Recorder(out_dir, started)
+    rec = Recorder(out_dir, scenario, started)
     children = Children()
-    world_state: list[WorldState] = []
-    total = len(scenario.behaviors()) - sum(
-        len(n.children) - 1 for _, n in scenario.task.walk() if n.type == "OR"
-    )
+    world_seen: list[bool] = []
+    total = goal_count(scenario)
+    metric = opts.metric or scenario.metric.mode
     ended = "timeout"
     say = (lambda *_: None) if opts.quiet else (lambda line: print(line, flush=True))
     try:
         bus.subscribe(bus.keys.events(), NodeEvent, rec.on_event)
-        bus.subscribe(bus.keys.world_state(), WorldState, lambda m, _k: world_state[:] or world_state.append(m))
+        bus.subscribe(bus.keys.grasp_scores_all(), GraspScores, rec.on_grasps)
+        bus.subscribe(bus.keys.world_state(), WorldState, lambda _m, _k: world_seen.append(True) if not world_seen else None)
         bus.declare_alive("launcher")
         common = ["--connect", endpoint, "--team", opts.team]
+        scen = str(scenario_path)
         world = children.start(
-            "world",
-            ["world", str(scenario_path), *common, "--speed", str(opts.speed), "--seed", str(opts.seed)],
-            out_dir / "world.log",
+            "world", ["world", scen, *common, "--speed", str(opts.speed), "--seed", str(opts.seed)], out_dir / "world.log"
         )
-        deadline = time.monotonic() + 60
-        while not world_state:
-            if world.proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"world server did not start (see {out_dir / 'world.log'})")
-            await asyncio.sleep(0.05)
+        await _wait_for(world_seen, world, "world server", out_dir / "world.log")
+        robot_names = [t.name for t in scenario.teammates]
+        if opts.grasping:
+            for name in robot_names:
+                children.start(f"grasp-{name}", ["grasp", name, scen, *common, "--seed", str(opts.seed)],
+                               out_dir / f"grasp-{name}.log")
         robots = [
-            children.start(t.name, ["robot", t.name, str(scenario_path), *common], out_dir / f"{t.name}.log")
-            for t in scenario.teammates
+            children.start(name, ["robot", name, scen, *common, "--metric", metric], out_dir / f"{name}.log")
+            for name in robot_names
         ]
-        say(f"hrteam: {scenario.name}: world + {len(robots)} robots started, events in {out_dir}")
-        last_line = ""
+        say(f"hrteam: {scenario.name} ({metric}): {len(children.items)} processes started, events in {out_dir}")
+        last = ""
         deadline = time.monotonic() + opts.timeout
         while True:
             line = _progress(rec, total, started)
-            if line.split("|", 1)[1] != last_line.split("|", 1)[-1]:
+            if line.split("|", 1)[1] != last.split("|", 1)[-1]:
                 say(line)
-                last_line = line
-            dead = [c for c in children.items if c.proc.poll() not in (None, 0) or (c is world and c.proc.poll() is not None)]
+                last = line
+            dead = [c for c in children.items if c.proc.poll() is not None and (c.proc.returncode != 0 or c not in robots)]
             if dead:
-                c = dead[0]
-                ended = f"{c.name} died (exit {c.proc.returncode}, see {out_dir / (c.name + '.log')})"
+                ended = _why(dead[0], out_dir)
                 break
             if all(r.proc.poll() == 0 for r in robots):
                 ended = "complete"
@@ -162,7 +187,12 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
         await asyncio.sleep(0.2)
         bus.close()
         rec.close()
-        summary = rec.summary(scenario, ended=ended, wall_s=time.time() - started, extra={"speed": opts.speed, "seed": opts.seed})
+        summary = rec.summary(
+            scenario, ended=ended, wall_s=time.time() - started,
+            extra={"metric": metric, "speed": opts.speed, "seed": opts.seed},
+        )
+        rec.write_scores()
+        rec.write_timeline(metric)
     ok = summary["success"]
     say(f"hrteam: {'success' if ok else 'FAILED'}: {ended}; allocation {summary['allocation']}")
     for v in summary["violations"]:

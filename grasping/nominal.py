@@ -150,3 +150,33 @@ def pregrasp(grasp: Pose, distance: float = PREGRASP_DISTANCE) -> Pose:
     z = quat_to_matrix(grasp.orientation)[:, 2]
     pos = np.asarray(grasp.position) - distance * z
     return Pose(position=(float(pos[0]), float(pos[1]), float(pos[2])), orientation=grasp.orientation)
+
+
+def snap_to_gripper(grasp: Pose, gripper: GripperSpec, base: Sequence[float], table_top: float = 0.625) -> Pose:
+    """A perceived grasp turned into the exact posture the gripper constraint names, keeping where it grasps.
+
+    The orientation filter admits grasps within ``max_tilt_deg`` of the ideal, but a table-height arm that
+    executes a tilted or off-axis grasp often cannot carry afterwards (measured). So execution keeps the
+    grasp centre and, top-down, the perceived closing axis; sideways it approaches along the line from the
+    base, level, which is the one posture in which a sideways panda carries (the filters already checked
+    that the object fits the jaws that way).
+    """
+    r = quat_to_matrix(grasp.orientation)
+    c = np.asarray(grasp.position, dtype=float)
+    down = np.array([0.0, 0.0, -1.0])
+    if gripper.orientation == "sideways":
+        z = _horizontal(c - np.array([base[0], base[1], c[2]]))
+        x = down
+        y = np.cross(z, x)
+        height = max(float(c[2]), table_top + SIDEWAYS_TABLE_CLEARANCE)
+        return Pose(position=(float(c[0]), float(c[1]), height), orientation=frame_quat(x, y, z))
+    if gripper.orientation == "top-down":
+        radial = _horizontal(c - np.array([base[0], base[1], c[2]]))
+        left = np.array([-radial[1], radial[0], 0.0])
+        y = _horizontal(r[:, 1])
+        if float(np.dot(y, left)) > 0:
+            y = -y
+        x = np.cross(y, down)
+        height = max(float(c[2]), table_top + TOPDOWN_TABLE_CLEARANCE)
+        return Pose(position=(float(c[0]), float(c[1]), height), orientation=frame_quat(x, y, down))
+    return grasp

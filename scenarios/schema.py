@@ -177,10 +177,13 @@ class IntentSpec(Strict):
 
 
 class MetricSpec(Strict):
-    """Activation potential = w_distance * (1 / distance) + w_grasp * grasp_score."""
+    """Activation potential = w_distance * (1 / distance) + w_grasp * grasp_score; with distance-and-grasp a
+    score under ``min_grasp_score`` means the robot cannot grasp the object (single noisy frames give a few
+    points to objects too wide for the jaws)."""
 
     w_distance: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1.0
     w_grasp: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.02
+    min_grasp_score: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)] = 20.0
     mode: Literal["distance", "distance-and-grasp"] = "distance"
 
 

@@ -28,6 +28,8 @@ FINGER_MAX = 0.04
 HOME: tuple[float, ...] = (0.0, -0.5, 0.0, -2.2, 0.0, 1.75, 0.785)
 
 OBJECT_FRICTION = dict(lateralFriction=1.0, spinningFriction=0.001, rollingFriction=0.0005)
+# Fruit is not a billiard ball: real apples and oranges stop within a centimetre or two of where they are set down.
+ROUND_FRICTION = dict(lateralFriction=1.0, spinningFriction=0.01, rollingFriction=0.01)
 FINGER_FRICTION = dict(lateralFriction=1.0, spinningFriction=0.001)
 
 
@@ -151,7 +153,8 @@ def build_scene(scenario: Scenario, client: int, settle_steps: int = 60) -> Scen
             basePosition=(x, y, table_top + spec.size[2] / 2 + 0.001), baseOrientation=yaw_quaternion(spec.start_yaw),
             physicsClientId=client,
         )
-        p.changeDynamics(body, -1, **OBJECT_FRICTION, physicsClientId=client)
+        friction = ROUND_FRICTION if spec.shape == "sphere" else OBJECT_FRICTION
+        p.changeDynamics(body, -1, **friction, physicsClientId=client)
         scene.objects[name] = body
 
     for spec in scenario.teammates:

@@ -1,0 +1,58 @@
+"""The paper's experiment: one scenario under both metrics, allocations and outcomes side by side."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from agents.invariants import working_intervals
+from agents.team import RunOptions, RunResult, run_team
+from agents.timeline import draw
+from scenarios.schema import Scenario
+
+METRICS = ("distance", "distance-and-grasp")
+
+
+def attempts(events: Sequence[Mapping]) -> dict[str, list[tuple[str, bool]]]:
+    """behavior -> [(teammate, ended in done)] in the order the attempts started."""
+    out: dict[str, list[tuple[str, bool]]] = {}
+    for iv in sorted(working_intervals(events), key=lambda iv: iv.start):
+        out.setdefault(iv.node, []).append((iv.agent, iv.finished))
+    return out
+
+
+def describe(tries: list[tuple[str, bool]]) -> str:
+    return " -> ".join(f"{agent} {'placed' if ok else 'FAILED'}" for agent, ok in tries) or "-"
+
+
+def table(scenario: Scenario, results: Mapping[str, tuple[RunResult, list[dict]]]) -> str:
+    """A plain-text table: one row per behavior, one column per metric, then outcome rows."""
+    rows = [["behavior", *results]]
+    per_metric = {m: attempts(ev) for m, (_, ev) in results.items()}
+    for b in scenario.behaviors():
+        rows.append([b.label, *(describe(per_metric[m].get(b.label, [])) for m in results)])
+    rows.append(["success", *(str(r.summary["success"]) for r, _ in results.values())])
+    rows.append(["ended", *(r.summary["ended"] for r, _ in results.values())])
+    rows.append(["makespan (sim s)", *(str(r.summary.get("makespan_sim_s")) for r, _ in results.values())])
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)) for row in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+async def compare(scenario: Scenario, scenario_path: Path, out_dir: Path, opts: RunOptions) -> tuple[str, dict]:
+    """Run both metrics one after the other; write ``compare.png`` with both timelines; return the table."""
+    results: dict[str, tuple[RunResult, list[dict]]] = {}
+    for metric in METRICS:
+        run_opts = RunOptions(**{**opts.__dict__, "metric": metric, "team": f"{opts.team}-{metric}"})
+        result = await run_team(scenario, scenario_path, out_dir / metric, run_opts)
+        results[metric] = (result, _read_events(out_dir / metric))
+    nodes = [b.label for b in scenario.behaviors()]
+    draw([(m, ev) for m, (_, ev) in results.items()], nodes, out_dir / "compare.png")
+    return table(scenario, results), {m: r.summary for m, (r, _) in results.items()}
+
+
+def _read_events(run_dir: Path) -> list[dict]:
+    path = run_dir / "events.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []

@@ -1,0 +1,365 @@
+"""6-DOF parallel-jaw grasp candidates sampled on one object's point cloud, with vectorised geometric rejection.
+
+Pipeline (Open3D for the surface, numpy for the hand): voxel-downsample the crop, estimate normals with a
+hybrid KD-tree search and orient them outward from the centroid, sample surface points, put the closing axis
+along each sample's normal and the approach at several angles around it, push the hand in until the object
+sits between the pads (or the palm would touch it), centre the jaws on the object's chord, then reject hands
+whose closing region is empty, that would have to open wider than the gripper, whose fingers or palm
+intersect the object or an obstacle, or that reach below the table. Poses follow ``grasping.nominal``'s
+grasp-frame convention: columns x, y (closing), z (approach) of each rotation, centre between the fingertips.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import open3d as o3d
+
+from grasping.nominal import FINGERTIP_BEYOND, HAND_FRONT, HAND_HALF_THICKNESS
+from scenarios.schema import GripperSpec
+
+UP = np.array([0.0, 0.0, 1.0])
+NORMAL_MAX_NN = 30
+OBSTACLE_REACH = 0.16
+
+
+@dataclass(frozen=True)
+class HandModel:
+    """The panda hand as boxes in the grasp frame: two finger pads, the fingers they end, and the palm behind.
+
+    The chord the jaws must span is measured between the two contact layers (the points within
+    ``contact_depth`` of the outermost point on each side, averaged), so that sensor noise on the extremes
+    does not make a fitting object look too wide.
+    """
+
+    max_opening: float
+    finger_width: float = 0.018
+    finger_thickness: float = 0.01
+    pad_depth: float = 0.02
+    fingertip: float = FINGERTIP_BEYOND
+    palm_front: float = HAND_FRONT
+    palm_width: float = 0.20
+    palm_thickness: float = 2.0 * HAND_HALF_THICKNESS
+    palm_depth: float = 0.06
+    wrist_thickness: float = 0.094
+    wrist_width: float = 0.09
+    wrist_depth: float = 0.05
+    width_margin: float = 0.003
+    contact_depth: float = 0.004
+    palm_margin: float = 0.005
+    table_clearance: float = 0.003
+    min_pad_points: int = 3
+
+    @property
+    def pad_window(self) -> tuple[float, float]:
+        """The pads' extent along the approach axis, relative to the grasp centre."""
+        return self.fingertip - self.pad_depth, self.fingertip
+
+    def boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (4x3) and half extents (4x3) of the two fingers, the palm and the wrist behind it (which
+        sets how high a sideways hand must stay above the table) in the grasp frame, jaws fully open."""
+        half_open = self.max_opening / 2.0
+        f_len = self.palm_front + self.fingertip
+        f_z = self.fingertip - f_len / 2.0
+        f_y = half_open + self.finger_thickness / 2.0
+        centres = np.array([
+            [0.0, f_y, f_z],
+            [0.0, -f_y, f_z],
+            [0.0, 0.0, -self.palm_front - self.palm_depth / 2.0],
+            [0.0, 0.0, -self.palm_front - self.palm_depth - self.wrist_depth / 2.0],
+        ])
+        halves = np.array([
+            [self.finger_width / 2.0, self.finger_thickness / 2.0, f_len / 2.0],
+            [self.finger_width / 2.0, self.finger_thickness / 2.0, f_len / 2.0],
+            [self.palm_thickness / 2.0, self.palm_width / 2.0, self.palm_depth / 2.0],
+            [self.wrist_thickness / 2.0, self.wrist_width / 2.0, self.wrist_depth / 2.0],
+        ])
+        return centres, halves
+
+
+def hand_for(gripper: GripperSpec) -> HandModel:
+    """The hand model of a teammate's gripper (its jaws open to ``max_opening``)."""
+    return HandModel(max_opening=float(gripper.max_opening))
+
+
+@dataclass
+class SurfaceCloud:
+    """An object's downsampled surface: points, outward unit normals, centroid and mean point spacing."""
+
+    points: np.ndarray
+    normals: np.ndarray
+    centroid: np.ndarray
+    spacing: float
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+
+@dataclass
+class GraspCandidates:
+    """K grasp hypotheses as arrays: centres (Kx3), rotations (Kx3x3, columns x, y, z) and chord widths (K)."""
+
+    centres: np.ndarray
+    rotations: np.ndarray
+    widths: np.ndarray
+    rejected: dict[str, int] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.centres)
+
+    def take(self, index: np.ndarray) -> GraspCandidates:
+        return GraspCandidates(self.centres[index], self.rotations[index], self.widths[index], dict(self.rejected))
+
+    @staticmethod
+    def empty(rejected: dict[str, int] | None = None) -> GraspCandidates:
+        return GraspCandidates(np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0), dict(rejected or {}))
+
+
+def _pcd(points: np.ndarray) -> o3d.geometry.PointCloud:
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(points, dtype=np.float64)))
+
+
+def downsample(points: np.ndarray, max_points: int) -> np.ndarray:
+    """Voxel-downsample ``points`` to at most about ``max_points`` (unchanged when already that sparse)."""
+    if len(points) <= max_points:
+        return points
+    ext = np.ptp(points, axis=0) + 1e-3
+    area = 2.0 * (ext[0] * ext[1] + ext[1] * ext[2] + ext[2] * ext[0])
+    voxel = math.sqrt(area / max_points) * 0.6
+    pcd = _pcd(points)
+    for _ in range(4):
+        out = np.asarray(pcd.voxel_down_sample(voxel).points)
+        if len(out) <= max_points * 1.15:
+            return out
+        voxel *= math.sqrt(len(out) / max_points)
+    return out
+
+
+def surface_cloud(points: np.ndarray, max_points: int = 1000, radius: float | None = None) -> SurfaceCloud:
+    """Downsample a crop and estimate outward normals (hybrid KD-tree search, oriented away from the centroid)."""
+    pts = downsample(np.asarray(points, dtype=np.float64), max_points)
+    pcd = _pcd(pts)
+    if len(pts) > 1:
+        spacing = float(np.mean(np.asarray(pcd.compute_nearest_neighbor_distance())))
+    else:
+        spacing = 0.0
+    r = radius if radius is not None else max(0.008, 2.5 * spacing)
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=r, max_nn=NORMAL_MAX_NN))
+    normals = np.asarray(pcd.normals).copy()
+    centroid = pts.mean(axis=0) if len(pts) else np.zeros(3)
+    if len(normals) == len(pts) and len(pts):
+        inward = np.einsum("ij,ij->i", normals, pts - centroid) < 0
+        normals[inward] *= -1.0
+    else:
+        normals = np.zeros_like(pts)
+    return SurfaceCloud(points=pts, normals=normals, centroid=centroid, spacing=spacing)
+
+
+def grasp_frames(closing: np.ndarray, num_approaches: int, up: np.ndarray = UP) -> np.ndarray:
+    """Rotations (S x A x 3 x 3) with y = each closing axis and z at ``num_approaches`` angles around it,
+    angle 0 being the most downward approach (so straight-down and horizontal approaches are always sampled)."""
+    y = closing / np.linalg.norm(closing, axis=1, keepdims=True)
+    down = -up / np.linalg.norm(up)
+    a = down - (y @ down)[:, None] * y
+    weak = np.linalg.norm(a, axis=1) < 0.1
+    if np.any(weak):
+        alt = np.array([1.0, 0.0, 0.0]) if abs(down[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        a[weak] = alt - (y[weak] @ alt)[:, None] * y[weak]
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = np.cross(y, a)
+    theta = 2.0 * np.pi * np.arange(num_approaches) / num_approaches
+    z = np.cos(theta)[None, :, None] * a[:, None, :] + np.sin(theta)[None, :, None] * b[:, None, :]
+    yy = np.broadcast_to(y[:, None, :], z.shape)
+    x = np.cross(yy, z)
+    return np.stack([x, yy, z], axis=-1)
+
+
+def local_axes(points: np.ndarray, origins: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The points' coordinates along each frame's x, y and z axes (three K x N float32 arrays), frame k
+    having its origin at ``origins[k]`` and axes the columns of ``rotations[k]``."""
+    p32 = np.ascontiguousarray(points, dtype=np.float32).T
+    out = []
+    for c in range(3):
+        axis = rotations[:, :, c].astype(np.float32)
+        offset = np.einsum("kj,kj->k", axis, origins.astype(np.float32))
+        out.append(axis @ p32 - offset[:, None])
+    return tuple(out)
+
+
+def _masked_min(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    return np.where(mask, values, np.inf).min(axis=-1)
+
+
+def _masked_max(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    return np.where(mask, values, -np.inf).max(axis=-1)
+
+
+def _in_boxes(
+    lx: np.ndarray, ly: np.ndarray, lz: np.ndarray, cy: np.ndarray, t: np.ndarray, hand: HandModel, between: bool
+) -> np.ndarray:
+    """Per candidate, whether any of the points (coordinates K x N along each sample frame's axes) lie inside a
+    finger or the palm of the hand centred at (0, cy, t); with ``between`` also inside the open jaws."""
+    ly, lz = ly - cy[:, None], lz - t[:, None]
+    ax, ay = np.abs(lx), np.abs(ly)
+    half_open = hand.max_opening / 2.0
+    finger_z = (lz >= -hand.palm_front) & (lz <= hand.fingertip)
+    fx = ax <= hand.finger_width / 2.0
+    hit = fx & finger_z & (ay >= half_open) & (ay <= half_open + hand.finger_thickness)
+    hit |= (ax <= hand.palm_thickness / 2.0) & (ay <= hand.palm_width / 2.0) & (lz <= -hand.palm_front) & (
+        lz >= -hand.palm_front - hand.palm_depth)
+    if between:
+        hit |= fx & finger_z & (ay < half_open)
+    return hit.any(axis=-1)
+
+
+def lowest_point(centres: np.ndarray, rotations: np.ndarray, hand: HandModel, up: np.ndarray = UP) -> np.ndarray:
+    """The height (along ``up``) of each hand's lowest finger or palm corner."""
+    box_c, box_h = hand.boxes()
+    rz = np.einsum("kji,j->ki", rotations, up)
+    height = centres @ up
+    low = box_c @ rz.T - (np.abs(rz) @ box_h.T).T
+    return height + low.min(axis=0)
+
+
+def generate_candidates(
+    cloud: SurfaceCloud,
+    hand: HandModel,
+    rng: np.random.Generator,
+    obstacles: np.ndarray | None = None,
+    table_z: float | None = None,
+    num_samples: int = 80,
+    num_approaches: int = 8,
+    up: np.ndarray = UP,
+) -> GraspCandidates:
+    """Sample hands on ``cloud`` and keep those that fit: non-empty closing region, chord within the opening,
+    no finger or palm collision with the object or ``obstacles`` (Mx3), nothing below ``table_z``."""
+    n = len(cloud)
+    if n < hand.min_pad_points:
+        return GraspCandidates.empty({"too few points": n})
+    pick = rng.choice(n, size=min(num_samples, n), replace=False)
+    frames = grasp_frames(cloud.normals[pick], num_approaches, up)
+    s, a = frames.shape[:2]
+    rotations = frames.reshape(s * a, 3, 3)
+    origins = np.repeat(cloud.points[pick], a, axis=0)
+
+    if table_z is not None:
+        origins = origins + lifted(origins, rotations, hand, table_z, up)[:, None] * rotations[:, :, 0]
+    return fit_hands(cloud, hand, origins, rotations, obstacles, table_z, up)
+
+
+def fit_hands(
+    cloud: SurfaceCloud, hand: HandModel, origins: np.ndarray, rotations: np.ndarray,
+    obstacles: np.ndarray | None = None, table_z: float | None = None, up: np.ndarray = UP,
+) -> GraspCandidates:
+    """Place one hand per orientation (rotations Kx3x3) with its x position at ``origins`` (Kx3): pushed in
+    along z until the palm nearly touches the object (no deeper than its far side or the table allows),
+    centred on the chord along y, then kept only if it passes every geometric check."""
+    with np.errstate(invalid="ignore"):
+        return _fit_hands(cloud, hand, obstacles, table_z, up, origins, rotations)
+
+
+def _fit_hands(
+    cloud: SurfaceCloud, hand: HandModel, obstacles: np.ndarray | None, table_z: float | None, up: np.ndarray,
+    origins: np.ndarray, rotations: np.ndarray,
+) -> GraspCandidates:
+    lx, ly, lz = local_axes(cloud.points, origins, rotations)
+
+    lo, hi = hand.pad_window
+    slab = np.abs(lx) <= hand.finger_width / 2.0
+    cy0 = 0.5 * (_masked_min(ly, slab) + _masked_max(ly, slab))
+    footprint = (np.abs(lx) <= hand.palm_thickness / 2.0) & (np.abs(ly - cy0[:, None]) <= hand.palm_width / 2.0)
+    t_palm = _masked_min(lz, footprint) + hand.palm_front - hand.palm_margin
+    t_far = _masked_max(lz, slab) - (lo + hi) / 2.0
+    t = np.minimum(t_palm, t_far)
+    if table_z is not None:
+        t = np.minimum(t, _table_depth(origins, rotations, cy0, hand, table_z, up))
+
+    pad = slab & (lz >= (t + lo)[:, None]) & (lz <= (t + hi)[:, None])
+    count = pad.sum(axis=1)
+    y_hi, y_lo = _masked_max(ly, pad), _masked_min(ly, pad)
+    side_a = pad & (ly >= (y_hi - hand.contact_depth)[:, None])
+    side_b = pad & (ly <= (y_lo + hand.contact_depth)[:, None])
+    y_a = np.where(side_a, ly, 0.0).sum(axis=1) / np.maximum(side_a.sum(axis=1), 1)
+    y_b = np.where(side_b, ly, 0.0).sum(axis=1) / np.maximum(side_b.sum(axis=1), 1)
+    width = y_a - y_b
+    cy = 0.5 * (y_a + y_b)
+
+    rejected: dict[str, int] = {}
+    empty = ~np.isfinite(t) | (count < hand.min_pad_points)
+    rejected["empty closing region"] = int(empty.sum())
+    alive = ~empty
+    wide = alive & (width > hand.max_opening - hand.width_margin)
+    rejected["too wide"] = int(wide.sum())
+    alive &= ~wide
+
+    idx = np.flatnonzero(alive)
+    hit = _in_boxes(lx[idx], ly[idx], lz[idx], cy[idx], t[idx], hand, between=False)
+    rejected["collides with object"] = int(hit.sum())
+    idx = idx[~hit]
+
+    rot = rotations[idx]
+    centres = origins[idx] + cy[idx, None] * rot[:, :, 1] + t[idx, None] * rot[:, :, 2]
+    if obstacles is not None and len(obstacles) and len(idx):
+        near = obstacles[np.linalg.norm(obstacles - cloud.centroid, axis=1) <= OBSTACLE_REACH + hand.palm_width / 2]
+        if len(near):
+            near = downsample(near, 2000)
+            zeros = np.zeros(len(idx), dtype=np.float32)
+            blocked = _in_boxes(*local_axes(near, centres, rot), zeros, zeros, hand, between=True)
+            rejected["collides with obstacle"] = int(blocked.sum())
+            keep = ~blocked
+            idx, rot, centres = idx[keep], rot[keep], centres[keep]
+    if table_z is not None and len(idx):
+        below = lowest_point(centres, rot, hand, up) < table_z + hand.table_clearance
+        rejected["below table"] = int(below.sum())
+        keep = ~below
+        idx, rot, centres = idx[keep], rot[keep], centres[keep]
+
+    rot = canonical(rot, up)
+    return GraspCandidates(centres=centres, rotations=rot, widths=width[idx].astype(np.float64), rejected=rejected)
+
+
+def _table_depth(
+    origins: np.ndarray, rotations: np.ndarray, cy: np.ndarray, hand: HandModel, table_z: float, up: np.ndarray
+) -> np.ndarray:
+    """The deepest push along each downward approach that keeps the whole hand above the table (inf otherwise)."""
+    z_up = np.einsum("ki,i->k", rotations[:, :, 2], up)
+    low = lowest_point(origins + np.nan_to_num(cy)[:, None] * rotations[:, :, 1], rotations, hand, up)
+    room = low - (table_z + hand.table_clearance)
+    down = z_up < -0.05
+    return np.where(down, room / np.where(down, -z_up, 1.0), np.inf)
+
+
+def lifted(origins: np.ndarray, rotations: np.ndarray, hand: HandModel, table_z: float, up: np.ndarray = UP) -> np.ndarray:
+    """How far to slide each hand along its own x axis (the one closest to vertical in sideways grasps) so that
+    nothing of it is below the table; zero where x is too far from vertical to help."""
+    need = np.maximum(0.0, table_z + hand.table_clearance - lowest_point(origins, rotations, hand, up))
+    x_up = np.einsum("ki,i->k", rotations[:, :, 0], up)
+    helps = np.abs(x_up) > 0.5
+    return np.where(helps, need / np.where(helps, x_up, 1.0), 0.0)
+
+
+def canonical(rotations: np.ndarray, up: np.ndarray = UP) -> np.ndarray:
+    """Each parallel-jaw grasp turned half a turn about its approach where needed so that x points down-ish."""
+    out = rotations.copy()
+    flip = np.einsum("ki,i->k", rotations[:, :, 0], up) > 1e-9
+    out[flip, :, 0] *= -1.0
+    out[flip, :, 1] *= -1.0
+    return out
+
+
+def complete_by_half_turn(points: np.ndarray, up: np.ndarray = UP, top_band: float = 0.006) -> np.ndarray:
+    """A single-view crop plus its copy turned half a turn about the vertical axis through the centre of its top
+    (the points within ``top_band`` of its highest one, which an elevated camera sees whole): the hidden side of
+    a box, cylinder or sphere standing on a table, so that both jaws' contacts can be judged."""
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) == 0:
+        return pts
+    u = up / np.linalg.norm(up)
+    height = pts @ u
+    top = pts[height >= height.max() - top_band]
+    centre = 0.5 * (top.min(axis=0) + top.max(axis=0))
+    rel = pts - centre
+    along = (rel @ u)[:, None] * u
+    return np.concatenate([pts, centre + along - (rel - along)])

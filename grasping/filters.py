@@ -1,0 +1,101 @@
+"""The paper's two zeroing filters on grasp scores: first reachability (the arm's IK reaches the grasp and its
+pre-grasp without touching the table), then orientation (the approach lies in the gripper's allowed range).
+
+``orientation_ok`` is a pure vectorised predicate; ``Reachability`` wraps an ``IKSolver`` client and checks
+world-frame poses one at a time (IK is the expensive step, so callers check only their best candidates).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from grasping.nominal import frame_quat, quat_to_matrix
+from scenarios.schema import GripperSpec
+from world.ik import SEEDS, IKSolver
+from world.motion import APPROACH, SIDE_APPROACH
+
+UP = np.array([0.0, 0.0, 1.0])
+POS_TOL = 0.005
+ORN_TOL_DEG = 5.0
+IK_ITERS = 12
+SHOULDER_HEIGHT = 0.333
+WRIST_BACK = 0.2
+WRIST_REACH = 0.82
+
+
+def orientation_ok(rotations: np.ndarray, gripper: GripperSpec, up: np.ndarray = UP) -> np.ndarray:
+    """Which grasps (rotations Kx3x3, columns x, y = closing, z = approach; world or any gravity-aligned frame)
+    the gripper may take: ``sideways`` needs the approach and the closing axis each within ``max_tilt_deg`` of
+    horizontal, ``top-down`` the approach within ``max_tilt_deg`` of straight down, ``any`` accepts all."""
+    rot = np.asarray(rotations, dtype=float).reshape(-1, 3, 3)
+    tilt = math.radians(gripper.max_tilt_deg)
+    approach_up = rot[:, :, 2] @ up
+    if gripper.orientation == "sideways":
+        closing_up = rot[:, :, 1] @ up
+        return (np.abs(approach_up) <= math.sin(tilt) + 1e-9) & (np.abs(closing_up) <= math.sin(tilt) + 1e-9)
+    if gripper.orientation == "top-down":
+        return approach_up <= -math.cos(tilt) + 1e-9
+    return np.ones(len(rot), dtype=bool)
+
+
+def pregrasp_distance(rotation: np.ndarray) -> float:
+    """How far back along the approach the arm starts its final straight move (as ``world.motion`` does)."""
+    return SIDE_APPROACH if abs(float(rotation[2, 2])) < 0.7 else APPROACH
+
+
+class Reachability:
+    """Whether one robot's arm reaches a grasp: IK within ``pos_tol``/``orn_tol_deg`` at the grasp and at its
+    pre-grasp (either jaw flip, as motion tries both), and no arm link in the table at either configuration."""
+
+    def __init__(
+        self, ik: IKSolver, robot: str, pos_tol: float = POS_TOL, orn_tol_deg: float = ORN_TOL_DEG,
+        seeds: Sequence[Sequence[float]] = SEEDS, iters: int = IK_ITERS,
+    ) -> None:
+        self.ik = ik
+        self.robot = robot
+        self.pos_tol = pos_tol
+        self.orn_tol = math.radians(orn_tol_deg)
+        self.seeds = [tuple(s) for s in seeds]
+        self.iters = iters
+        self.checks = 0
+        base_pos, base_orn = ik.bases[robot]
+        self.shoulder = np.asarray(base_pos, dtype=float) + SHOULDER_HEIGHT * (quat_to_matrix(base_orn) @ UP)
+
+    def within_reach(self, positions: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+        """A necessary condition, vectorised: the point ``WRIST_BACK`` behind each grasp along its approach lies
+        within ``WRIST_REACH`` of the shoulder (the farthest it gets over random joint configurations is 0.81 m),
+        so poses failing it are unreachable without asking IK."""
+        wrist = np.asarray(positions, dtype=float) - WRIST_BACK * np.asarray(rotations, dtype=float)[:, :, 2]
+        return np.linalg.norm(wrist - self.shoulder, axis=1) <= WRIST_REACH
+
+    def _solve(self, position: np.ndarray, rotation: np.ndarray, seeds: Sequence[Sequence[float]]) -> np.ndarray | None:
+        orn = frame_quat(rotation[:, 0], rotation[:, 1], rotation[:, 2])
+        return self.ik.solve(
+            self.robot, position, orn, seeds, iters=self.iters, pos_tol=self.pos_tol, orn_tol=self.orn_tol
+        )
+
+    def reachable(self, position: Sequence[float], rotation: np.ndarray) -> bool:
+        """Whether the grasp at world ``position`` with world ``rotation`` (3x3, grasp-frame columns) is reachable."""
+        self.checks += 1
+        pos = np.asarray(position, dtype=float)
+        rot = np.asarray(rotation, dtype=float)
+        flip = np.column_stack([-rot[:, 0], -rot[:, 1], rot[:, 2]])
+        back = pos - pregrasp_distance(rot) * rot[:, 2]
+        for r in (rot, flip):
+            q = self._solve(pos, r, self.seeds)
+            if q is None or self.ik.collides(self.robot, q):
+                continue
+            q_pre = self._solve(back, r, [q, *self.seeds])
+            if q_pre is None or self.ik.collides(self.robot, q_pre):
+                continue
+            return True
+        return False
+
+
+def chain(raw: np.ndarray, reachable: np.ndarray, oriented: np.ndarray) -> np.ndarray:
+    """The paper's filter chain on raw scores: zero where unreachable, then zero where wrongly oriented."""
+    after_reach = np.where(reachable, raw, 0.0)
+    return np.where(oriented, after_reach, 0.0)

@@ -1,0 +1,237 @@
+"""The grasp-module process of one robot: its head-camera frames in, per-object filtered grasp scores out.
+
+For the latest camera frame (frames that arrive while a frame is being scored are dropped, the newest kept)
+it builds the cloud, detects and crops every object (``perception``), completes each single-view crop by
+symmetry, scores it with ``grasping.score`` (this robot's gripper and IK reachability) and publishes
+``GraspScores`` on ``keys.grasp_scores(robot)``; objects not seen, or held up in the air by an arm according
+to the world state, score 0 with no grasp. Scoring runs in a worker thread so the bus stays responsive.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+from collections import deque
+import logging
+import signal
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from bus.config import BusConfig
+from bus.messages import CameraHeader, GraspScores, ObjectGrasp, WorldState, decode_frame
+from bus.session import Bus
+from grasping.candidates import complete_by_half_turn
+from grasping.filters import Reachability
+from grasping.score import ScoringParams, score_object
+from perception.cloud import depth_to_points
+from perception.crops import Crop, ObjectCrops
+from perception.detect import detect_objects
+from scenarios.schema import Scenario, load_scenario
+from world.ik import IKSolver
+
+log = logging.getLogger("hrteam.grasp")
+
+MIN_CROP_POINTS = 30
+HELD_CLEARANCE = 0.03
+
+
+@dataclass
+class Frame:
+    """One decoded camera frame."""
+
+    header: CameraHeader
+    depth: np.ndarray
+    seg: np.ndarray
+
+
+def table_height(crop: Crop) -> float:
+    """The table's height under the crop's centre, in the crop's (robot base) frame: its fitted plane, else 0
+    (the base frame's origin is the arm's mount on the table top)."""
+    if crop.table is None or abs(crop.table[2]) < 0.5:
+        return 0.0
+    a, b, c, d = (float(v) for v in crop.table)
+    return -(d + a * float(crop.centre[0]) + b * float(crop.centre[1])) / c
+
+
+SMOOTHING_FRAMES = 3
+MOVED = 0.03
+
+
+class GraspScorer:
+    """Pure per-frame work of one robot's grasp module: frame (+ latest world state) -> ``GraspScores``."""
+
+    def __init__(
+        self, scenario: Scenario, robot: str, reach: Reachability | None, seed: int = 0,
+        params: ScoringParams = ScoringParams(), complete: bool = True,
+    ) -> None:
+        self.scenario = scenario
+        self.robot = robot
+        self.gripper = scenario.robot(robot).gripper
+        self.reach = reach
+        self.params = params
+        self.complete = complete
+        self.rng = np.random.default_rng(seed)
+        sizes = {n: 0.5 * float(np.linalg.norm(s.size)) for n, s in scenario.objects.items()}
+        self.crops = ObjectCrops(sizes=sizes, seed=seed)
+        self.seq = 0
+        self.history: dict[str, deque[ObjectGrasp]] = {}
+
+    def smoothed(self, name: str, latest: ObjectGrasp) -> ObjectGrasp:
+        """The median filtered score of the object's last few frames (single noisy frames flip marginal grasps),
+        with the newest grasp pose that scored; history restarts when the object has moved."""
+        hist = self.history.setdefault(name, deque(maxlen=SMOOTHING_FRAMES))
+        if hist and (latest.position is None or hist[-1].position is None
+                     or float(np.linalg.norm(np.subtract(latest.position, hist[-1].position))) > MOVED):
+            hist.clear()
+        hist.append(latest)
+        score = float(np.median([g.score for g in hist]))
+        if score <= 0:
+            return latest.model_copy(update={"score": 0.0})
+        best = next((g for g in reversed(hist) if g.score > 0 and g.grasp is not None), latest)
+        return best.model_copy(update={"score": score})
+
+    def _held(self, world: WorldState | None) -> set[str]:
+        if world is None:
+            return set()
+        top = self.scenario.world.table_top
+        return {
+            name for name, pose in world.objects.items()
+            if name in self.scenario.objects
+            and pose.position[2] > top + self.scenario.objects[name].size[2] / 2.0 + HELD_CLEARANCE
+        }
+
+    def score_frame(self, frame: Frame, world: WorldState | None = None) -> GraspScores:
+        h = frame.header
+        t0 = time.perf_counter()
+        points, index = depth_to_points(frame.depth, h.view_matrix, h.proj_matrix, h.near, h.far)
+        detections = detect_objects(points, index, frame.seg, h.labels)
+        crops = self.crops.update(points, index, frame.seg, detections, h.base.position, h.base.orientation)
+        held = self._held(world)
+        objects: dict[str, ObjectGrasp] = {}
+        for name in self.scenario.objects:
+            crop = crops.get(name)
+            if crop is None or len(crop.points) < MIN_CROP_POINTS or name in held:
+                objects[name] = ObjectGrasp(object=name, score=0.0)
+                continue
+            cloud = complete_by_half_turn(crop.points) if self.complete else crop.points
+            result = score_object(
+                cloud, crop.obstacles, table_height(crop), self.gripper, self.reach, self.rng, base=h.base,
+                params=self.params,
+            )
+            centre = crop.to_world(crop.centre[None])[0]
+            latest = result.message(name, (float(centre[0]), float(centre[1]), float(centre[2])))
+            objects[name] = self.smoothed(name, latest)
+        self.seq += 1
+        latency = (time.time() - h.wall_time) * 1e3 if h.wall_time > 0 else (time.perf_counter() - t0) * 1e3
+        return GraspScores(
+            robot=self.robot, seq=self.seq, frame_seq=h.seq, sim_time=h.sim_time, latency_ms=max(0.0, latency),
+            objects=objects,
+        )
+
+
+class GraspModule:
+    """The process's bus side: keeps the latest frame and world state, scores one frame at a time, publishes."""
+
+    def __init__(self, bus: Bus, scorer: GraspScorer, worker: ThreadPoolExecutor) -> None:
+        self.bus = bus
+        self.scorer = scorer
+        self.worker = worker
+        self.world: WorldState | None = None
+        self.latest: Frame | None = None
+        self.pending = asyncio.Event()
+        self.dropped = 0
+        self.published = 0
+
+    def connect(self) -> None:
+        robot = self.scorer.robot
+        self.bus.subscribe(self.bus.keys.world_state(), WorldState, self.on_world)
+        self.bus.subscribe_raw(self.bus.keys.camera(robot), decode_frame, self.on_frame)
+
+    def on_world(self, msg: WorldState, _key: str) -> None:
+        if self.world is None or msg.seq > self.world.seq or msg.sim_time < self.world.sim_time:
+            self.world = msg
+
+    def on_frame(self, frame: tuple[CameraHeader, np.ndarray, np.ndarray], _key: str) -> None:
+        header, depth, seg = frame
+        if header.robot != self.scorer.robot:
+            return
+        if self.latest is not None:
+            self.dropped += 1
+        self.latest = Frame(header, depth, seg)
+        self.pending.set()
+
+    async def serve(self) -> None:
+        while True:
+            await self.pending.wait()
+            self.pending.clear()
+            frame, self.latest = self.latest, None
+            if frame is None:
+                continue
+            loop = asyncio.get_running_loop()
+            scores = await loop.run_in_executor(self.worker, self.scorer.score_frame, frame, self.world)
+            self.bus.publish(self.bus.keys.grasp_scores(self.scorer.robot), scores)
+            self.published += 1
+            log.info(
+                "frame %d: %s (%.0f ms)", frame.header.seq,
+                ", ".join(f"{n} {g.score:.0f}" for n, g in scores.objects.items()), scores.latency_ms,
+            )
+
+
+async def run(scenario: Scenario, robot: str, bus_config: BusConfig, team: str, seed: int = 0) -> int:
+    """Serve ``robot``'s grasp scores to ``team`` until cancelled; the bus session is always closed. Returns 0."""
+    bus = Bus(bus_config, team)
+    worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"grasp-{robot}")
+    ik: IKSolver | None = None
+    try:
+        bus.open()
+        bus.declare_alive(f"grasp-{robot}")
+        ik = IKSolver(scenario, robots=[robot])
+        module = GraspModule(bus, GraspScorer(scenario, robot, Reachability(ik, robot), seed=seed), worker)
+        module.connect()
+        log.info("grasp module for %s up (%s gripper)", robot, scenario.robot(robot).gripper.orientation)
+        await module.serve()
+    except asyncio.CancelledError:
+        pass
+    finally:
+        bus.close()
+        worker.shutdown(wait=True, cancel_futures=True)
+        if ik is not None:
+            ik.close()
+        log.info("grasp module for %s stopped", robot)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="hrteam grasp module: one robot's camera frames in, grasp scores out")
+    ap.add_argument("--scenario", required=True)
+    ap.add_argument("--robot", required=True)
+    ap.add_argument("--listen", action="append", default=[])
+    ap.add_argument("--connect", action="append", default=[])
+    ap.add_argument("--team", default="default")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    scenario = load_scenario(args.scenario)
+    if args.robot not in {t.name for t in scenario.teammates}:
+        ap.error(f"no teammate {args.robot!r} in {scenario.name}")
+    config = BusConfig(listen=tuple(args.listen), connect=tuple(args.connect))
+
+    async def serve() -> int:
+        loop = asyncio.get_running_loop()
+        task = asyncio.current_task()
+        assert task is not None
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, task.cancel)
+        try:
+            return await run(scenario, args.robot, config, args.team, seed=args.seed)
+        except asyncio.CancelledError:
+            return 0
+
+    return asyncio.run(serve())
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,183 @@
+"""A continuous 0-100 grasp score for each candidate hand, from the cloud points its pads would touch.
+
+For a hand pose h, the pads' closing region holds the object's chord; its two extreme layers (within
+``HandModel.contact_depth`` of the outermost point on each side) are the contacts. Then
+
+    antipodality   A(h) = min over both sides of max(0, 1 - (theta / theta_f)^2), where theta is the angle
+                   between the side's mean outward normal and the direction the pad pushes from (+y / -y),
+                   and theta_f the friction-cone half-angle (``FRICTION_CONE_DEG``): 1 for opposed flat
+                   contacts, 0 at or outside the cone;
+    enclosure      E(h) = the fraction of pad cells (a grid over both pads, cells ~1.5 point spacings wide)
+                   holding at least one contact point: the enclosed points, normalised so that density
+                   does not matter;
+    quality        q(h) = A(h) * E(h), and q = 0 when the region is empty or the chord (between the two
+                   contact layers' mean positions) wider than the jaws.
+
+    grasp_score = 100 * mean of q over the nominal pose and four poses offset by +-``OFFSET`` along x and z,
+
+so a grasp that only works when executed exactly scores lower than one that tolerates small position errors.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from grasping.candidates import GraspCandidates, HandModel, SurfaceCloud, local_axes
+
+FRICTION_CONE_DEG = 25.0
+OFFSET = 0.005
+MAX_CELLS = (3, 4)
+
+
+@dataclass
+class GraspQuality:
+    """Per-candidate score (0-100) and its terms at the nominal pose: antipodality, enclosure, robustness."""
+
+    scores: np.ndarray
+    antipodal: np.ndarray
+    enclosure: np.ndarray
+    robustness: np.ndarray
+    contact_axes: np.ndarray
+
+
+
+def _offsets(offset: float) -> list[tuple[float, float]]:
+    return [(0.0, 0.0), (offset, 0.0), (-offset, 0.0), (0.0, offset), (0.0, -offset)]
+
+
+def _cone_term(mean_normal: np.ndarray, push: np.ndarray, cone: float) -> np.ndarray:
+    norm = np.linalg.norm(mean_normal, axis=1)
+    cos = np.einsum("kj,kj->k", mean_normal, push) / np.maximum(norm, 1e-12)
+    theta = np.arccos(np.clip(cos, -1.0, 1.0))
+    return np.where(norm > 0, np.clip(1.0 - (theta / cone) ** 2, 0.0, 1.0), 0.0)
+
+
+@dataclass
+class PadBand:
+    """The cloud points that any of the offset pads can touch, as flat arrays: candidate index (sorted), point
+    index and coordinates along that candidate's hand axes."""
+
+    k: np.ndarray
+    n: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    count: int
+
+    @staticmethod
+    def of(local: tuple[np.ndarray, np.ndarray, np.ndarray], hand: HandModel, margin: float) -> PadBand:
+        lx, ly, lz = local
+        lo, hi = hand.pad_window
+        band = (np.abs(lx) <= hand.finger_width / 2.0 + margin) & (lz >= lo - margin) & (lz <= hi + margin)
+        k, n = np.nonzero(band)
+        return PadBand(k, n, lx[k, n], ly[k, n], lz[k, n], len(lx))
+
+
+def _group_extreme(values: np.ndarray, k: np.ndarray, count: int, fill: float, high: bool) -> np.ndarray:
+    out = np.full(count, fill, dtype=np.float64)
+    if len(values):
+        starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
+        ufunc = np.maximum if high else np.minimum
+        out[k[starts]] = ufunc.reduceat(values, starts)
+    return out
+
+
+def _layer_mean(band: PadBand, side: np.ndarray) -> np.ndarray:
+    n = np.bincount(band.k[side], minlength=band.count)
+    return np.bincount(band.k[side], weights=band.y[side], minlength=band.count) / np.maximum(n, 1)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=1, keepdims=True)
+    return np.where(n > 0, v / np.maximum(n, 1e-12), 0.0)
+
+
+def _side_normal(band: PadBand, side: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    kk, nn = band.k[side], band.n[side]
+    return np.column_stack([np.bincount(kk, weights=normals[nn, c], minlength=band.count) for c in range(3)])
+
+
+def pad_quality(
+    band: PadBand,
+    normals: np.ndarray,
+    rotations: np.ndarray,
+    hand: HandModel,
+    spacing: float,
+    dx: float = 0.0,
+    dz: float = 0.0,
+    cone_deg: float = FRICTION_CONE_DEG,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Antipodality A and enclosure E (each K) of the hands shifted by (dx, 0, dz) in their own frames, from
+    the ``band`` of cloud points near their pads and the cloud's world ``normals`` (N x 3); and the contact
+    axis (K x 3: side A's mean normal minus side B's, zero where the pads hold nothing valid)."""
+    k = band.count
+    bx, bz = band.x - dx, band.z - dz
+    lo, hi = hand.pad_window
+    pad = (np.abs(bx) <= hand.finger_width / 2.0) & (bz >= lo) & (bz <= hi)
+    count = np.bincount(band.k[pad], minlength=k)
+    y = np.where(pad, band.y, -np.inf)
+    y_hi = _group_extreme(y, band.k, k, -np.inf, high=True)
+    y_lo = _group_extreme(np.where(pad, band.y, np.inf), band.k, k, np.inf, high=False)
+    side_a = pad & (band.y >= y_hi[band.k] - hand.contact_depth)
+    side_b = pad & (band.y <= y_lo[band.k] + hand.contact_depth)
+    width = _layer_mean(band, side_a) - _layer_mean(band, side_b)
+    valid = (count >= hand.min_pad_points) & (width <= hand.max_opening - hand.width_margin)
+    y_axis = rotations[:, :, 1]
+    cone = math.radians(cone_deg)
+    normal_a = _unit(_side_normal(band, side_a, normals))
+    normal_b = _unit(_side_normal(band, side_b, normals))
+    a = np.minimum(_cone_term(normal_a, y_axis, cone), _cone_term(normal_b, -y_axis, cone))
+
+    cell = max(1.5 * spacing, 1e-3)
+    gx = int(min(max(round(hand.finger_width / cell), 1), MAX_CELLS[0]))
+    gz = int(min(max(round(hand.pad_depth / cell), 1), MAX_CELLS[1]))
+    cells = gx * gz
+    ix = np.minimum(np.maximum(((bx + hand.finger_width / 2.0) * (gx / hand.finger_width)).astype(np.int64), 0), gx - 1)
+    iz = np.minimum(np.maximum(((bz - lo) * (gz / hand.pad_depth)).astype(np.int64), 0), gz - 1)
+    key = band.k * (2 * cells) + ix * gz + iz
+    keys = np.concatenate([key[side_a], key[side_b] + cells])
+    occupied = np.bincount(keys, minlength=k * 2 * cells).reshape(k, 2 * cells) > 0
+    e = occupied.mean(axis=1)
+    return np.where(valid, a, 0.0), np.where(valid, e, 0.0), np.where(valid[:, None], normal_a - normal_b, 0.0)
+
+
+def grasp_quality(
+    candidates: GraspCandidates,
+    cloud: SurfaceCloud,
+    hand: HandModel,
+    offset: float = OFFSET,
+    cone_deg: float = FRICTION_CONE_DEG,
+) -> GraspQuality:
+    """Score every candidate 0-100 (see the module docstring for the formula)."""
+    k = len(candidates)
+    if k == 0 or len(cloud) == 0:
+        z = np.zeros(k)
+        return GraspQuality(z, z.copy(), z.copy(), z.copy(), np.zeros((k, 3)))
+    rot = candidates.rotations
+    band = PadBand.of(local_axes(cloud.points, candidates.centres, rot), hand, offset)
+    qs = []
+    a0 = e0 = np.zeros(k)
+    axes = np.zeros((k, 3))
+    for i, (dx, dz) in enumerate(_offsets(offset)):
+        a, e, ax = pad_quality(band, cloud.normals, rot, hand, cloud.spacing, dx, dz, cone_deg)
+        if i == 0:
+            a0, e0, axes = a, e, ax
+        qs.append(a * e)
+    q = np.stack(qs)
+    scores = 100.0 * q.mean(axis=0)
+    nominal = q[0]
+    robustness = np.where(nominal > 0, q[1:].mean(axis=0) / np.maximum(nominal, 1e-12), 0.0)
+    return GraspQuality(
+        scores=np.clip(scores, 0.0, 100.0), antipodal=a0, enclosure=e0, robustness=robustness, contact_axes=axes,
+    )
+
+
+def best_grasp(scores: np.ndarray) -> int | None:
+    """Index of the best-scoring candidate with a positive score, or None."""
+    if len(scores) == 0:
+        return None
+    i = int(np.argmax(scores))
+    return i if scores[i] > 0 else None

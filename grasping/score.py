@@ -1,0 +1,159 @@
+"""One object's grasp score for one robot: candidates, quality, then the reachability and orientation filters.
+
+``score_object`` is the whole grasp pipeline on one crop (arrays in, a ``GraspResult`` out). The score is that
+of the BEST candidate passing both filters: candidates are visited in order of quality and the first to pass
+both wins, so a high-quality grasp the robot cannot take never hides a slightly worse one it can.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bus.messages import ObjectGrasp, Pose
+from grasping.candidates import generate_candidates, hand_for, surface_cloud
+from grasping.filters import Reachability, orientation_ok
+from grasping.nominal import frame_quat, quat_to_matrix
+from grasping.quality import grasp_quality
+from scenarios.schema import GripperSpec
+
+UP = np.array([0.0, 0.0, 1.0])
+SAME_POSITION = 0.01
+SAME_APPROACH_COS = 0.94
+
+
+@dataclass(frozen=True)
+class ScoringParams:
+    """Knobs of the pipeline: evaluation cloud size, surface samples x approach angles, IK budget per object."""
+
+    max_points: int = 1000
+    num_samples: int = 80
+    max_samples: int = 200
+    sample_budget: int = 80_000
+    num_approaches: int = 8
+    max_ik_checks: int = 8
+
+    def samples_for(self, points: int) -> int:
+        """Surface samples for a cloud of ``points``: ``num_samples`` at least, more for sparse clouds (keeping
+        samples x points, which sets the cost, within ``sample_budget``), at most ``max_samples``."""
+        return int(min(self.max_samples, max(self.num_samples, self.sample_budget // max(points, 1))))
+
+
+@dataclass
+class GraspResult:
+    """What the pipeline concluded about one object: filtered and raw scores, their grasps (world frame) and why."""
+
+    score: float
+    raw_score: float
+    grasp: Pose | None
+    raw_grasp: Pose | None
+    candidates: int
+    reachable: bool
+    orientation_ok: bool
+    ik_checks: int = 0
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    def message(self, name: str, position: tuple[float, float, float] | None = None) -> ObjectGrasp:
+        return ObjectGrasp(
+            object=name, score=round(self.score, 3), raw_score=round(self.raw_score, 3), grasp=self.grasp,
+            candidates=self.candidates, reachable=self.reachable, orientation_ok=self.orientation_ok,
+            position=position,
+        )
+
+
+def _pose(position: np.ndarray, rotation: np.ndarray) -> Pose:
+    pos = (float(position[0]), float(position[1]), float(position[2]))
+    return Pose(position=pos, orientation=frame_quat(rotation[:, 0], rotation[:, 1], rotation[:, 2]))
+
+
+def _frame(base: Pose | None) -> tuple[np.ndarray, np.ndarray]:
+    if base is None:
+        return np.eye(3), np.zeros(3)
+    return quat_to_matrix(base.orientation), np.asarray(base.position, dtype=float)
+
+
+def score_object(
+    crop_points: np.ndarray,
+    obstacle_points: np.ndarray | None,
+    table_z: float | None,
+    gripper: GripperSpec,
+    reach: Reachability | None,
+    rng: np.random.Generator,
+    base: Pose | None = None,
+    params: ScoringParams = ScoringParams(),
+) -> GraspResult:
+    """Score one object crop (Nx3, in the frame whose world pose is ``base``; world if None) for a gripper.
+
+    ``obstacle_points`` are other bodies' points and ``table_z`` the table height, both in the crop's frame.
+    Without ``reach`` the reachability filter passes everything (pure geometry and orientation).
+    """
+    t0 = time.perf_counter()
+    rb, tb = _frame(base)
+    up = rb.T @ UP
+    hand = hand_for(gripper)
+    cloud = surface_cloud(np.asarray(crop_points, dtype=float).reshape(-1, 3), params.max_points)
+    t1 = time.perf_counter()
+    obstacles = None if obstacle_points is None else np.asarray(obstacle_points, dtype=float).reshape(-1, 3)
+    cands = generate_candidates(
+        cloud, hand, rng, obstacles, table_z, params.samples_for(len(cloud)), params.num_approaches, up,
+    )
+    t2 = time.perf_counter()
+    quality = grasp_quality(cands, cloud, hand)
+    t3 = time.perf_counter()
+    timings = {"normals": (t1 - t0) * 1e3, "candidates": (t2 - t1) * 1e3, "quality": (t3 - t2) * 1e3}
+
+    positive = np.flatnonzero(quality.scores > 0)
+    if len(positive) == 0:
+        timings["filters"] = 0.0
+        return GraspResult(0.0, 0.0, None, None, 0, False, False, 0, timings)
+    scores = quality.scores[positive]
+    rot_w = np.einsum("ij,kjl->kil", rb, cands.rotations[positive])
+    pos_w = cands.centres[positive] @ rb.T + tb
+    order = np.argsort(-scores, kind="stable")
+    raw = int(order[0])
+    oriented = orientation_ok(rot_w, gripper)
+    plausible = reach.within_reach(pos_w, rot_w) if reach is not None else np.ones(len(order), dtype=bool)
+
+    best: int | None = None
+    any_reachable = reach is None
+    failed: list[int] = []
+    checks = 0
+    for i in order:
+        if not oriented[i]:
+            continue
+        if reach is None:
+            best = int(i)
+            break
+        if not plausible[i]:
+            continue
+        if checks >= params.max_ik_checks:
+            break
+        if any(
+            np.linalg.norm(pos_w[i] - pos_w[j]) < SAME_POSITION and rot_w[i, :, 2] @ rot_w[j, :, 2] > SAME_APPROACH_COS
+            for j in failed
+        ):
+            continue
+        checks += 1
+        if reach.reachable(pos_w[i], rot_w[i]):
+            any_reachable = True
+            best = int(i)
+            break
+        failed.append(int(i))
+    if best is None and not any_reachable and not oriented.any() and reach is not None and plausible[raw]:
+        checks += 1
+        any_reachable = reach.reachable(pos_w[raw], rot_w[raw])
+    timings["filters"] = (time.perf_counter() - t3) * 1e3
+
+    return GraspResult(
+        score=float(scores[best]) if best is not None else 0.0,
+        raw_score=float(scores[raw]),
+        grasp=_pose(pos_w[best], rot_w[best]) if best is not None else None,
+        raw_grasp=_pose(pos_w[raw], rot_w[raw]),
+        candidates=len(positive),
+        reachable=any_reachable,
+        orientation_ok=bool(oriented.any()),
+        ik_checks=checks,
+        timings_ms=timings,
+    )

@@ -1,0 +1,58 @@
+"""Run outputs from a recorded run: state spans for the timing diagram, the picture, grasp_scores.csv, the compare table."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+
+from agents.compare import attempts, describe
+from agents.recorder import Recorder
+from agents.timeline import draw, spans
+from bus.messages import GraspScores, NodeEvent, ObjectGrasp
+from scenarios.schema import SHIPPED, load_scenario
+
+pytestmark = pytest.mark.timeout(60)
+SCENARIO = load_scenario(SHIPPED / "multi-robot-1.yaml")
+
+
+def ev(agent: str, node: str, state: str, t: float) -> dict:
+    return {"t": t, "sim_time": 10 * t, "agent": agent, "node": node, "state": state}
+
+
+def test_spans_last_until_the_next_change() -> None:
+    events = [ev("pr2", "PLACE-cup", "inactive", 0), ev("pr2", "PLACE-cup", "working", 1), ev("pr2", "PLACE-cup", "done", 3)]
+    assert spans(events, "pr2", 50.0)["PLACE-cup"] == [(0, 10, "inactive"), (10, 20, "working"), (30, 20, "done")]
+
+
+def test_timeline_png_has_a_panel_per_teammate_and_run(tmp_path: Path) -> None:
+    events = [ev("pr2", "PLACE-cup", "working", 1), ev("baxter", "PLACE-sandwich", "working", 1),
+              ev("pr2", "PLACE-cup", "done", 2)]
+    one = draw([("distance", events)], ["PLACE-cup", "PLACE-sandwich"], tmp_path / "one.png")
+    two = draw([("distance", events), ("distance-and-grasp", events)], ["PLACE-cup", "PLACE-sandwich"], tmp_path / "two.png")
+    import matplotlib.image as mpimg
+
+    h1, w1 = mpimg.imread(one).shape[:2]
+    h2, w2 = mpimg.imread(two).shape[:2]
+    assert w1 == w2 and h2 > h1 > 0
+
+
+def test_recorder_writes_scores_at_allocation(tmp_path: Path) -> None:
+    rec = Recorder(tmp_path, SCENARIO, started=0.0)
+    rec.on_grasps(GraspScores(robot="pr2", seq=1, frame_seq=1, sim_time=0,
+                              objects={"cup": ObjectGrasp(object="cup", score=87.4)}))
+    rec.on_grasps(GraspScores(robot="baxter", seq=1, frame_seq=1, sim_time=0,
+                              objects={"cup": ObjectGrasp(object="cup", score=55.0)}))
+    rec.on_event(NodeEvent(agent="pr2", node="PLACE-cup", state="working", wall_time=1.0))
+    rec.on_event(NodeEvent(agent="pr2", node="PLACE-cup", state="done", wall_time=2.0, by="pr2"))
+    rec.close()
+    rows = list(csv.DictReader((tmp_path / "grasp_scores.csv").open())) if rec.write_scores() else []
+    assert rows == [{"t": "1.0", "object": "cup", "pr2": "87.4", "baxter": "55.0", "allocated_to": "pr2"}]
+    assert rec.write_timeline("distance").stat().st_size > 0
+
+
+def test_compare_describes_failed_then_recovered_attempts() -> None:
+    events = [ev("pr2", "PLACE-sandwich", "working", 1), ev("pr2", "PLACE-sandwich", "inactive", 2),
+              ev("baxter", "PLACE-sandwich", "working", 3), ev("baxter", "PLACE-sandwich", "done", 4)]
+    assert describe(attempts(events)["PLACE-sandwich"]) == "pr2 FAILED -> baxter placed"

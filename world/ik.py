@@ -1,0 +1,158 @@
+"""Inverse kinematics for the scenario's panda arms in a private DIRECT pybullet client (no simulated world needed).
+
+Shared by the world server's motion (``world.motion``) and the grasp modules' reachability filter, which build it
+from a ``Scene`` or straight from a ``Scenario`` for a subset of the arms.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import pybullet as p
+import pybullet_data
+
+from bus.messages import Pose
+from scenarios.schema import Scenario
+from world.scene import HOME, TABLE_URDF, TABLE_URDF_TOP, Scene, load_panda, robot_base
+
+LOWER = np.array([-2.9671, -1.8326, -2.9671, -3.1416, -2.9671, -0.0873, -2.9671])
+UPPER = np.array([2.9671, 1.8326, 2.9671, 0.0, 2.9671, 3.8223, 2.9671])
+POS_TOL = 0.001
+ORN_TOL = 0.02
+REST_MARGIN = np.array([0.3, 0.2, 0.3, 0.2, 0.5, 0.2, 0.3])
+
+SEEDS: tuple[tuple[float, ...], ...] = (
+    HOME,
+    (0.0, 0.2, 0.0, -1.6, 0.0, 1.8, 0.785),
+    (0.0, 0.6, 0.0, -1.2, 0.0, 1.9, 0.785),
+    (0.0, -0.2, 0.0, -2.6, 0.0, 2.6, 0.785),
+)
+
+Q = tuple[float, float, float, float]
+Base = tuple[tuple[float, float, float], tuple[float, float, float, float]]
+
+
+def orn_error(a: Sequence[float], b: Sequence[float]) -> float:
+    """The rotation angle (radians) between two quaternions."""
+    dot = abs(float(np.dot(np.asarray(a), np.asarray(b))))
+    return 2.0 * math.acos(min(1.0, dot))
+
+
+def slerp(a: Sequence[float], b: Sequence[float], t: float) -> Q:
+    qa, qb = np.asarray(a, float), np.asarray(b, float)
+    d = float(np.dot(qa, qb))
+    if d < 0:
+        qb, d = -qb, -d
+    if d > 0.9995:
+        q = qa + t * (qb - qa)
+    else:
+        th = math.acos(d)
+        q = (math.sin((1 - t) * th) * qa + math.sin(t * th) * qb) / math.sin(th)
+    q /= np.linalg.norm(q)
+    return tuple(float(v) for v in q)  # type: ignore[return-value]
+
+
+class IKSolver:
+    """Inverse kinematics in its own DIRECT client holding only the arms (and the table, to spot collisions).
+
+    pybullet's IK plateaus at a few millimetres; after a few plain iterations the target is shifted by the
+    residual, which brings the grasp frame to well under a millimetre. Build it from a ``Scene`` (every arm
+    where the scene mounted it) or from a ``Scenario`` (optionally only the arms named in ``robots``).
+    """
+
+    def __init__(self, source: Scene | Scenario, robots: Sequence[str] | None = None) -> None:
+        scenario = source.scenario if isinstance(source, Scene) else source
+        world = scenario.world
+        self.client = p.connect(p.DIRECT)
+        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.client)
+        self.table = p.loadURDF(
+            TABLE_URDF, world.table_position, useFixedBase=True,
+            globalScaling=world.table_top / TABLE_URDF_TOP, physicsClientId=self.client,
+        )
+        self.table_top = self._measured_top()
+        if isinstance(source, Scene):
+            bases: dict[str, Base] = {n: (r.base_position, r.base_orientation) for n, r in source.robots.items()}
+        else:
+            bases = {t.name: robot_base(t, self.table_top) for t in scenario.teammates}
+        if robots is not None:
+            bases = {n: bases[n] for n in robots}
+        self.bases = bases
+        self.bodies: dict[str, int] = {n: load_panda(self.client, pos, orn) for n, (pos, orn) in bases.items()}
+        self._ranges = list(UPPER - LOWER) + [0.04, 0.04]
+
+    def _measured_top(self) -> float:
+        top = p.getAABB(self.table, -1, physicsClientId=self.client)[1][2]
+        for link in range(p.getNumJoints(self.table, physicsClientId=self.client)):
+            top = max(top, p.getAABB(self.table, link, physicsClientId=self.client)[1][2])
+        return float(top)
+
+    def close(self) -> None:
+        try:
+            p.disconnect(self.client)
+        except p.error:
+            pass
+
+    def _set(self, body: int, q: Sequence[float]) -> None:
+        for j, v in enumerate(q):
+            p.resetJointState(body, j, float(v), physicsClientId=self.client)
+
+    def fk(self, robot: str, q: Sequence[float]) -> tuple[np.ndarray, Q]:
+        body = self.bodies[robot]
+        self._set(body, q)
+        s = p.getLinkState(body, 11, computeForwardKinematics=True, physicsClientId=self.client)
+        return np.asarray(s[4]), tuple(s[5])  # type: ignore[return-value]
+
+    def solve(
+        self, robot: str, pos: Sequence[float], orn: Sequence[float], seeds: Sequence[Sequence[float]], iters: int = 24,
+        pos_tol: float = POS_TOL, orn_tol: float = ORN_TOL,
+    ) -> np.ndarray | None:
+        """Joint angles putting the grasp frame at ``pos``/``orn`` within the tolerances, trying each seed; or None."""
+        body = self.bodies[robot]
+        target = np.asarray(pos, float)
+        for seed in seeds:
+            self._set(body, seed)
+            aim = target.copy()
+            rest = list(np.clip(np.asarray(seed, float), LOWER + REST_MARGIN, UPPER - REST_MARGIN)) + [0.02, 0.02]
+            for it in range(iters):
+                q = p.calculateInverseKinematics(
+                    body, 11, aim.tolist(), list(orn), lowerLimits=list(LOWER) + [0.0, 0.0],
+                    upperLimits=list(UPPER) + [0.04, 0.04], jointRanges=self._ranges, restPoses=rest,
+                    maxNumIterations=50, residualThreshold=1e-6, physicsClientId=self.client,
+                )
+                qa = np.clip(np.asarray(q[:7]), LOWER, UPPER)
+                x, o = self.fk(robot, qa)
+                err = target - x
+                if np.linalg.norm(err) < pos_tol and orn_error(o, orn) < orn_tol:
+                    return qa
+                if it >= 3 and np.linalg.norm(err) < 0.02:
+                    aim = aim + err
+        return None
+
+    def collides(self, robot: str, q: Sequence[float]) -> bool:
+        """Whether any moving link beyond the shoulder penetrates the table at joint configuration ``q``."""
+        body = self.bodies[robot]
+        self._set(body, q)
+        p.performCollisionDetection(physicsClientId=self.client)
+        for c in p.getContactPoints(body, self.table, physicsClientId=self.client):
+            if c[3] >= 2 and c[8] < -0.001:
+                return True
+        return False
+
+    def path(
+        self, robot: str, start: Pose, end: Pose, seed: Sequence[float], spacing: float = 0.01
+    ) -> list[np.ndarray] | None:
+        """Joint waypoints for a straight Cartesian line from ``start`` to ``end`` (orientation slerped)."""
+        a, b = np.asarray(start.position), np.asarray(end.position)
+        n = max(2, int(math.ceil(max(np.linalg.norm(b - a) / spacing, orn_error(start.orientation, end.orientation) / 0.05))))
+        out: list[np.ndarray] = []
+        q = np.asarray(seed, float)
+        for i in range(1, n + 1):
+            t = i / n
+            sol = self.solve(robot, a + t * (b - a), slerp(start.orientation, end.orientation, t), [q], iters=12)
+            if sol is None or float(np.max(np.abs(sol - q))) > 0.6:
+                return None
+            out.append(sol)
+            q = sol
+        return out
