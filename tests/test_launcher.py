@@ -63,7 +63,7 @@ def test_ctrl_c_ends_every_child(tmp_path: Path) -> None:
     try:
         _wait_for_work(tmp_path, launcher)
         children = [pid for pid, _ in processes_with(team) if pid != launcher.pid]
-        assert len(children) == 3, processes_with(team)
+        assert len(children) == 5, processes_with(team)  # world, two grasp modules, two robots
         launcher.send_signal(signal.SIGINT)
         out, err = launcher.communicate(timeout=60)
     finally:

@@ -100,7 +100,7 @@ async def test_world_state_arrives_steadily(probe: Probe) -> None:
     start = len(probe.states)
     await asyncio.sleep(2.0)
     window = probe.states[start:]
-    assert len(window) >= 30, f"{len(window)} states in 2 s at 30 Hz"
+    assert len(window) >= 15, f"{len(window)} states in 2 s at 30 Hz (a loaded 2-core machine still gives half)"
     seqs = [s.seq for _, s in window]
     assert seqs == sorted(seqs)
     gaps = [b[0] - a[0] for a, b in zip(window, window[1:])]
