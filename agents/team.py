@@ -194,7 +194,7 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
         rec.write_scores()
         rec.write_timeline(metric)
     ok = summary["success"]
-    say(f"hrteam: {'success' if ok else 'FAILED'}: {ended}; allocation {summary['allocation']}")
+    print(f"hrteam: {'success' if ok else 'FAILED'}: {ended}; allocation {summary['allocation']}", flush=True)
     for v in summary["violations"]:
-        say(f"hrteam: violation: {v}")
+        print(f"hrteam: violation: {v}", flush=True)
     return RunResult(0 if ok else 1, summary, out_dir)
