@@ -3,6 +3,8 @@
 It publishes ``WorldState`` at a steady wall-clock rate, renders each robot's head camera at its own
 staggered wall-clock rate (``world.camera``, binary frames on ``keys.camera``), and executes ``PickPlace``
 commands as real arm motion (``world.motion``), several arms at once, replying with what the physics saw.
+Each person of the scenario has a hand (``world.hand``) driven by ``HandCommand``s; an ``ArmStop`` halts a
+robot's pick-and-place where it is (fingers open, weld released, a short retreat up) and answers it "stopped".
 """
 
 from __future__ import annotations
@@ -20,10 +22,13 @@ import numpy as np
 import pybullet as p
 
 from bus.config import BusConfig
-from bus.messages import EffectorState, PickPlace, PickPlaceResult, Pose, WorldState, encode_frame
+from bus.messages import (
+    ArmStop, EffectorState, HandCommand, HandResult, PickPlace, PickPlaceResult, Pose, WorldState, encode_frame,
+)
 from bus.session import Bus
 from scenarios.schema import CameraSpec, Scenario, load_scenario
 from world.camera import render_head_camera
+from world.hand import HandController, build_hands
 from world.motion import IKSolver, MotionResult, pick_and_place
 from world.scene import TIMESTEP, Scene, build_scene
 
@@ -31,6 +36,10 @@ log = logging.getLogger("hrteam.world")
 
 BATCH_WALL = 0.01
 MAX_LAG = 0.25
+STOP_OPEN_STEPS = 60
+STOP_RETREAT = 0.06
+STOP_WAYPOINT_STEPS = 4
+STOP_SETTLE_STEPS = 20
 
 
 @dataclass
@@ -40,6 +49,51 @@ class Job:
     command: PickPlace
     motion: Generator[None, None, MotionResult]
     started: float
+    stopping: bool = False
+
+
+def stop_motion(scene: Scene, ik: IKSolver, robot: str) -> Generator[None, None, MotionResult]:
+    """Halt ``robot``'s arm where it is: hold the joints, open the fingers, then retreat ``STOP_RETREAT`` straight up.
+    The caller has already closed the interrupted pick-and-place (which removes its weld)."""
+    cid = scene.client
+    arm = scene.robots[robot]
+    joints = list(arm.arm_joints)
+    q = np.array([s[0] for s in p.getJointStates(arm.body, joints, physicsClientId=cid)])
+
+    def command(target: np.ndarray) -> None:
+        p.setJointMotorControlArray(
+            arm.body, joints, p.POSITION_CONTROL, targetPositions=list(target), forces=[87.0] * 4 + [12.0] * 3,
+            positionGains=[0.3] * 7, physicsClientId=cid,
+        )
+
+    command(q)
+    p.setJointMotorControlArray(
+        arm.body, list(arm.finger_joints), p.POSITION_CONTROL, targetPositions=[arm.finger_open] * 2,
+        forces=[20.0, 20.0], physicsClientId=cid,
+    )
+    steps = 0
+    for _ in range(STOP_OPEN_STEPS):
+        steps += 1
+        yield
+    s = p.getLinkState(arm.body, arm.grasp_link, computeForwardKinematics=True, physicsClientId=cid)
+    here = Pose(position=tuple(s[4]), orientation=tuple(s[5]))  # type: ignore[arg-type]
+    up = Pose(position=(s[4][0], s[4][1], s[4][2] + STOP_RETREAT), orientation=tuple(s[5]))  # type: ignore[arg-type]
+    now = np.array([st[0] for st in p.getJointStates(arm.body, joints, physicsClientId=cid)])
+    rise = ik.path(robot, here, up, now)
+    detail = "stopped; fingers open"
+    if rise is not None:
+        for target in rise:
+            command(target)
+            for _ in range(STOP_WAYPOINT_STEPS):
+                steps += 1
+                yield
+        for _ in range(STOP_SETTLE_STEPS):
+            steps += 1
+            yield
+        detail += f", retreated {STOP_RETREAT * 100:.0f} cm up"
+    else:
+        detail += ", no straight retreat up (stays where it is)"
+    return MotionResult("stopped", detail, steps, None)
 
 
 @dataclass
@@ -69,6 +123,7 @@ class WorldServer:
         specs = cameras if cameras is not None else {name: r.spec.camera for name, r in scene.robots.items()}
         self.cameras = [CameraRig(name, spec, 0.0) for name, spec in specs.items() if spec.hz > 0]
         self.render_cost = 0.0
+        self.hands: HandController = build_hands(scene)
 
     @property
     def sim_time(self) -> float:
@@ -101,9 +156,42 @@ class WorldServer:
         self.jobs[cmd.robot] = Job(cmd, motion, self.sim_time)
         log.info("%s %s %s: started", cmd.request_id, cmd.robot, cmd.object)
 
+    def on_hand(self, cmd: HandCommand, key: str) -> None:
+        if key.rsplit("/", 1)[-1] != cmd.human:
+            log.warning("hand command on %s names %s; ignored", key, cmd.human)
+            return
+        busy = {job.command.object for job in self.jobs.values() if not job.stopping}
+        for result in self.hands.command(cmd, self.sim_time, busy):
+            self._hand_reply(result)
+
+    def _hand_reply(self, result: HandResult) -> None:
+        self.bus.publish(self.bus.keys.world_hand_reply(result.human), result)
+        log.info("hand %s %s %s: %s %s", result.request_id, result.human, result.action,
+                 "ok" if result.ok else "not ok", result.detail)
+
+    def on_stop(self, msg: ArmStop, key: str) -> None:
+        """Stop the named robot's current pick-and-place where it is; its command is then answered "stopped"."""
+        if key.rsplit("/", 1)[-1] != msg.robot:
+            log.warning("stop on %s names robot %s; ignored", key, msg.robot)
+            return
+        job = self.jobs.get(msg.robot)
+        if job is None or job.stopping:
+            log.info("stop %s: nothing to stop", msg.robot)
+            return
+        if msg.request_id is not None and msg.request_id != job.command.request_id:
+            log.info("stop %s for %s: executing %s instead; ignored", msg.robot, msg.request_id, job.command.request_id)
+            return
+        job.motion.close()
+        job.motion = stop_motion(self.scene, self.ik, msg.robot)
+        job.stopping = True
+        log.info("%s %s %s: stopping", job.command.request_id, msg.robot, job.command.object)
+
     def step(self, n: int) -> None:
         cid = self.scene.client
         for _ in range(n):
+            if self.hands.hands:
+                for result in self.hands.advance(self.sim_time):
+                    self._hand_reply(result)
             if self.jobs:
                 for robot in list(self.jobs):
                     job = self.jobs[robot]
@@ -120,7 +208,11 @@ class WorldServer:
             self.steps += 1
 
     def _finish(self, job: Job, result: MotionResult) -> None:
-        self._reply(job.command, result.outcome, result.detail, result.object_pose, self.sim_time - job.started)
+        pose = result.object_pose
+        if pose is None and job.command.object in self.scene.objects:
+            pos, orn = p.getBasePositionAndOrientation(self.scene.objects[job.command.object], physicsClientId=self.scene.client)
+            pose = Pose(position=pos, orientation=orn)
+        self._reply(job.command, result.outcome, result.detail, pose, self.sim_time - job.started)
 
     def state(self) -> WorldState:
         cid = self.scene.client
@@ -133,7 +225,9 @@ class WorldServer:
             s = p.getLinkState(robot.body, robot.grasp_link, computeForwardKinematics=True, physicsClientId=cid)
             effectors[name] = EffectorState(pose=Pose(position=s[4], orientation=s[5]), busy=name in self.jobs)
         self.seq += 1
-        return WorldState(seq=self.seq, sim_time=self.sim_time, objects=objects, effectors=effectors)
+        return WorldState(
+            seq=self.seq, sim_time=self.sim_time, objects=objects, effectors=effectors, hands=self.hands.poses(),
+        )
 
     def schedule_cameras(self, start: float) -> None:
         """Stagger the first renders evenly over one period so that renders of different robots do not bunch."""
@@ -235,7 +329,10 @@ async def run(
         }
         server = WorldServer(scene, ik, bus, cameras)
         bus.subscribe(bus.keys.world_commands(), PickPlace, server.on_command)
-        log.info("world up: %d objects, robots %s, speed %.1fx", len(scene.objects), scene.robot_names, speed)
+        bus.subscribe(bus.keys.world_hands(), HandCommand, server.on_hand)
+        bus.subscribe(bus.keys.world_stops(), ArmStop, server.on_stop)
+        log.info("world up: %d objects, robots %s, hands %s, speed %.1fx", len(scene.objects), scene.robot_names,
+                 list(server.hands.hands), speed)
         for rig in server.cameras:
             log.info("camera %s: %dx%d at %.2f Hz", rig.robot, rig.spec.width, rig.spec.height, rig.spec.hz)
         stepping = asyncio.create_task(server.loop(speed, state_hz))

@@ -1,0 +1,624 @@
+"""A person at the table as its own process: a simulated (or, with ``--interactive``, a real) human teammate.
+
+The person knows the task (its own ``TaskTree``) and learns what the robots do only from what a person can see:
+the robots' ``PeerStatus`` (which object a robot goes for, what it has done) and the world (objects arriving at
+their goals). It never tells the robots its plan: no status, no claims. It moves its hand in the world with
+``HandCommand``s, answers the robots' questions, and publishes its true state on ``keys.truth`` for evaluation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import math
+import os
+import signal
+import sys
+import threading
+import time
+import zlib
+from dataclasses import dataclass
+from typing import Literal, TextIO
+
+import numpy as np
+
+from agents.human_policy import (
+    Choice, Decision, answer, carry_path, choose, clearance_lift, reach_path, reaction_delay,
+)
+from agents.tree import TaskTree
+from bus.config import BusConfig
+from bus.messages import DialogAnswer, HandCommand, HandResult, HumanTruth, PeerStatus, Question, WorldState
+from bus.session import Bus
+from scenarios.schema import HumanSpec, Scenario, load_scenario
+from world.hand import HAND_SIZE
+
+log = logging.getLogger("hrteam.human")
+
+HAND_HALF = HAND_SIZE[2] / 2.0
+GRASP_GAP = 0.01
+PLACE_GAP = 0.005
+REACH_MIN_LIFT = 0.04
+CARRY_MIN_LIFT = 0.06
+SETTLE_S = 0.15
+TAKEN_HOLD_S = 10.0
+DISPLACED = 0.04
+AT_GOAL_Z = 0.02
+WORLD_WAIT = 30.0
+WORLD_SILENT = 15.0
+COMMAND_MARGIN = 60.0
+IDLE_POLL_S = 0.25
+
+TruthState = Literal["idle", "deciding", "reaching", "carrying", "placed", "conceded", "done"]
+
+
+class GaveUp(Exception):
+    """The person stopped playing (stdin closed in interactive mode, or the world went away)."""
+
+
+class Interrupted(Exception):
+    """The current behavior ended early: conceded to a robot, done by someone else, or its object moved away."""
+
+    def __init__(self, why: str, conceded: bool = False) -> None:
+        super().__init__(why)
+        self.conceded = conceded
+
+
+@dataclass
+class Doing:
+    """The behavior the person is on right now and where it stands."""
+
+    choice: Choice
+    phase: str = "reaching"
+    start_pose: np.ndarray | None = None
+    interrupt: asyncio.Event | None = None
+    why: str = ""
+    conceded: bool = False
+
+
+class Console:
+    """Lines from stdin as an asyncio queue (``None`` on end of file), read without blocking the event loop."""
+
+    def __init__(self, stream: TextIO, out: TextIO) -> None:
+        self.stream = stream
+        self.out = out
+        self.queue: asyncio.Queue[str | None] = asyncio.Queue()
+        self._loop = asyncio.get_running_loop()
+        self._buf = b""
+        self._fd: int | None = None
+        try:
+            fd = stream.fileno()
+            self._loop.add_reader(fd, self._readable)  # pipes and terminals; regular files fall back to a thread
+            self._fd = fd
+        except (OSError, ValueError, AttributeError):
+            threading.Thread(target=self._pump, daemon=True, name="stdin").start()
+
+    def _readable(self) -> None:
+        assert self._fd is not None
+        try:
+            chunk = os.read(self._fd, 4096)
+        except BlockingIOError:
+            return
+        if not chunk:
+            if self._buf:
+                self.queue.put_nowait(self._buf.decode(errors="replace"))
+                self._buf = b""
+            self.queue.put_nowait(None)
+            self.close()
+            return
+        self._buf += chunk
+        *lines, self._buf = self._buf.split(b"\n")
+        for line in lines:
+            self.queue.put_nowait(line.decode(errors="replace"))
+
+    def _pump(self) -> None:
+        for line in self.stream:
+            self._loop.call_soon_threadsafe(self.queue.put_nowait, line.rstrip("\n"))
+        self._loop.call_soon_threadsafe(self.queue.put_nowait, None)
+
+    def say(self, text: str) -> None:
+        print(text, file=self.out, flush=True)
+
+    async def line(self) -> str | None:
+        return await self.queue.get()
+
+    def close(self) -> None:
+        if self._fd is not None:
+            try:
+                self._loop.remove_reader(self._fd)
+            except (ValueError, RuntimeError):
+                pass
+            self._fd = None
+
+
+class Human:
+    """One person: their tree of the task, what they see, their hand, their answers."""
+
+    def __init__(
+        self, scenario: Scenario, spec: HumanSpec, bus: Bus, seed: int, console: Console | None = None,
+    ) -> None:
+        self.scenario = scenario
+        self.spec = spec
+        self.name = spec.name
+        self.policy = spec.policy
+        self.bus = bus
+        self.keys = bus.keys
+        self.console = console
+        self.tree = TaskTree.from_spec(scenario.task)
+        self.rng = np.random.default_rng([seed, zlib.crc32(spec.name.encode())])
+        self.robots = {t.name for t in scenario.teammates}
+        self.state: WorldState | None = None
+        self.last_state_wall = 0.0
+        self.changed = asyncio.Event()
+        self.rest: np.ndarray | None = None
+        self.doing: Doing | None = None
+        self.taken: dict[str, float] = {}
+        self.step = 0
+        self.answered: dict[str, Decision] = {}
+        self.question_lock = asyncio.Lock()
+        self.pending: dict[str, asyncio.Future[HandResult]] = {}
+        self.n_commands = 0
+        self.last_status: dict[str, int] = {}
+        self.gave_up = False
+        self.tasks: set[asyncio.Task] = set()
+
+    # ------------------------------------------------------------------ wiring
+    def connect(self) -> None:
+        k = self.keys
+        self.bus.subscribe(k.world_state(), WorldState, self._on_state)
+        self.bus.subscribe(k.world_hand_reply(self.name), HandResult, self._on_hand)
+        self.bus.subscribe(k.statuses(), PeerStatus, self._on_status)
+        self.bus.subscribe(k.question(self.name), Question, self._on_question)
+        self.bus.declare_alive(self.name)
+
+    @property
+    def sim_time(self) -> float:
+        return self.state.sim_time if self.state is not None else 0.0
+
+    def truth(self, state: TruthState, choice: Choice | None = None) -> None:
+        msg = HumanTruth(
+            human=self.name, node=choice.node if choice else None, object=choice.object if choice else None,
+            state=state, wall_time=time.time(), sim_time=self.sim_time,  # type: ignore[arg-type]
+        )
+        self.bus.publish(self.keys.truth(self.name), msg)
+        log.info("%s %s %s", self.name, state, choice.node if choice else "")
+
+    # ------------------------------------------------------------------ what the person sees
+    def _on_state(self, msg: WorldState, _key: str) -> None:
+        if self.state is not None and msg.seq <= self.state.seq and msg.sim_time <= self.state.sim_time:
+            return
+        self.state = msg
+        self.last_state_wall = time.monotonic()
+        if self.rest is None and self.name in msg.hands:
+            self.rest = np.asarray(msg.hands[self.name].position, float)
+        self._see_goals(msg)
+        self._check_doing()
+        self.changed.set()
+
+    def _see_goals(self, msg: WorldState) -> None:
+        """An object resting at its goal, not in the person's own hand, counts as placed by whoever is nearest."""
+        tol = self.scenario.world.goal_tolerance
+        for name, b in self.tree.behaviors.items():
+            if b.done or b.object not in msg.objects:
+                continue
+            if self.doing is not None and self.doing.choice.node == name:
+                continue  # the person's own placement is recorded by the person
+            spec = self.scenario.objects[b.object]
+            pos = msg.objects[b.object].position
+            rest_z = self.scenario.world.table_top + (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
+            if math.hypot(pos[0] - spec.goal[0], pos[1] - spec.goal[1]) <= tol and abs(pos[2] - rest_z) < AT_GOAL_Z:
+                who = b.working_by or self._nearest(msg, pos)
+                self.tree.set_done(name, who)
+                log.info("%s sees %s at its goal (by %s)", self.name, b.object, who)
+
+    def _nearest(self, msg: WorldState, pos: tuple[float, float, float]) -> str:
+        best, dist = "someone", 0.35
+        for robot, eff in msg.effectors.items():
+            d = float(np.linalg.norm(np.subtract(eff.pose.position, pos)))
+            if d < dist:
+                best, dist = robot, d
+        return best
+
+    def _on_status(self, msg: PeerStatus, _key: str) -> None:
+        peer = msg.agent
+        if peer not in self.robots or msg.clock < self.last_status.get(peer, -1):
+            return
+        self.last_status[peer] = msg.clock
+        for node, doer in msg.done_by.items():
+            if node in self.tree.behaviors and not self.tree.behaviors[node].done:
+                self.tree.set_done(node, doer)
+        for r in msg.nodes:
+            b = self.tree.behaviors.get(r.node)
+            if b is None or b.done:
+                continue
+            if r.state == "done":
+                self.tree.set_done(r.node, peer)
+            elif r.state == "working" and b.working_by is None:
+                self.tree.set_working(r.node, peer)
+            elif r.state != "working" and b.working_by == peer:
+                self.tree.clear_working(r.node, peer)
+        self._check_doing()
+        self.changed.set()
+
+    def _check_doing(self) -> None:
+        d = self.doing
+        if d is None or d.phase != "reaching" or d.interrupt is None or d.interrupt.is_set():
+            return
+        b = self.tree.behaviors[d.choice.node]
+        if b.done:
+            self._interrupt(f"{d.choice.object} was placed by {b.done_by}")
+        elif self.state is not None and d.start_pose is not None:
+            now = np.asarray(self.state.objects[d.choice.object].position)
+            if float(np.linalg.norm(now - d.start_pose)) > DISPLACED:
+                self._interrupt(f"{d.choice.object} moved away")
+
+    def _interrupt(self, why: str, conceded: bool = False) -> None:
+        d = self.doing
+        if d is None or d.interrupt is None:
+            return
+        d.why, d.conceded = why, conceded
+        d.interrupt.set()
+
+    # ------------------------------------------------------------------ the hand
+    def _on_hand(self, msg: HandResult, _key: str) -> None:
+        fut = self.pending.pop(msg.request_id, None)
+        if fut is not None and not fut.done():
+            fut.set_result(msg)
+
+    def send(self, action: str, path: np.ndarray | None = None, duration: float = 0.0, obj: str | None = None) -> asyncio.Future[HandResult]:
+        """Publish one HandCommand; the future resolves with the world's HandResult."""
+        self.n_commands += 1
+        rid = f"{self.name}-{self.n_commands}"
+        fut: asyncio.Future[HandResult] = asyncio.get_running_loop().create_future()
+        self.pending[rid] = fut
+        cmd = HandCommand(
+            request_id=rid, human=self.name, action=action,  # type: ignore[arg-type]
+            path=[tuple(map(float, q)) for q in path] if path is not None else [], duration=duration, object=obj,
+        )
+        self.bus.publish(self.keys.world_hand(self.name), cmd)
+        return fut
+
+    async def command(
+        self, action: str, path: np.ndarray | None = None, duration: float = 0.0, obj: str | None = None,
+        interrupt: asyncio.Event | None = None,
+    ) -> HandResult | None:
+        """Send a command and wait for its result (None if ``interrupt`` fires first); the world gone -> GaveUp."""
+        fut = self.send(action, path, duration, obj)
+        waits: set[asyncio.Future] = {fut}
+        stop = asyncio.ensure_future(interrupt.wait()) if interrupt is not None else None
+        if stop is not None:
+            waits.add(stop)
+        try:
+            done, _ = await asyncio.wait(waits, timeout=COMMAND_MARGIN + duration, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            if stop is not None:
+                stop.cancel()
+        if fut in done:
+            return fut.result()
+        if stop is not None and stop in done:
+            return None
+        raise GaveUp(f"the world did not answer hand command {action} within {COMMAND_MARGIN + duration:.0f} s")
+
+    def hand(self) -> np.ndarray:
+        assert self.state is not None
+        return np.asarray(self.state.hands[self.name].position, float)
+
+    def _tallest(self, exclude: str | None) -> float:
+        assert self.state is not None
+        top = self.scenario.world.table_top
+        for name, pose in self.state.objects.items():
+            if name == exclude:
+                continue
+            spec = self.scenario.objects[name]
+            half = (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
+            top = max(top, pose.position[2] + half)
+        return top
+
+    def _half(self, obj: str) -> float:
+        spec = self.scenario.objects[obj]
+        return (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
+
+    async def retract(self) -> None:
+        """Bring the hand back toward its rest pose, clearing everything on the table."""
+        assert self.rest is not None
+        here = self.hand()
+        lift = clearance_lift(here[2], self.rest[2], self._tallest(None), HAND_HALF, REACH_MIN_LIFT)
+        p = self.policy
+        path, dur = reach_path(here, self.rest, p.reach_speed, p.curvature, p.timing_noise, self.rng, lift=lift)
+        await self.command("move", path, dur)
+
+    # ------------------------------------------------------------------ time
+    async def sim_sleep(self, seconds: float) -> None:
+        """Wait ``seconds`` of simulated time (the world's clock, whatever its speed)."""
+        end = self.sim_time + seconds
+        while self.sim_time < end:
+            await self.wait_change(WORLD_SILENT)
+
+    async def wait_change(self, timeout: float) -> None:
+        self.changed.clear()
+        try:
+            await asyncio.wait_for(self.changed.wait(), timeout)
+        except TimeoutError:
+            pass
+        if time.monotonic() - self.last_state_wall > WORLD_SILENT:
+            raise GaveUp(f"no world state for {WORLD_SILENT:.0f} s")
+
+    # ------------------------------------------------------------------ questions
+    def _on_question(self, msg: Question, _key: str) -> None:
+        if msg.human != self.name or msg.id in self.answered:
+            return
+        self.answered[msg.id] = "concede"  # placeholder until decided: a duplicate id is never answered twice
+        task = asyncio.ensure_future(self._answer(msg))
+        self.tasks.add(task)
+        task.add_done_callback(self.tasks.discard)
+
+    async def _answer(self, q: Question) -> None:
+        async with self.question_lock:
+            d = self.doing
+            mine = d is not None and d.choice.node == q.node and d.phase in ("deciding", "reaching")
+            decision: Decision
+            if not mine:
+                decision = "continue" if d is not None and d.choice.node == q.node else "concede"
+                if self.console is not None and decision == "concede":
+                    self.console.say(f"{q.robot} asked about {q.object}; you are not doing it, so it may go ahead.")
+            elif self.console is not None:
+                decision = await self._ask(q)
+            else:
+                await self.sim_sleep(self.policy.answer_delay_s)
+                d = self.doing
+                if d is None or d.choice.node != q.node:
+                    decision = "concede"
+                elif d.phase == "carrying":
+                    decision = "continue"
+                else:
+                    decision = answer(self.policy, d.choice.script, self.rng)
+            self.answered[q.id] = decision
+            self.bus.publish(self.keys.answer(q.robot), DialogAnswer(
+                id=q.id, human=self.name, robot=q.robot, node=q.node, decision=decision, wall_time=time.time(),
+            ))
+            log.info("%s answers %s on %s: %s", self.name, q.robot, q.node, decision)
+            d = self.doing
+            if decision == "concede" and d is not None and d.choice.node == q.node and d.phase in ("deciding", "reaching"):
+                self.taken[q.node] = self.sim_time
+                if self.tree.behaviors[q.node].working_by is None:
+                    self.tree.set_working(q.node, q.robot)
+                self._interrupt(f"conceded {q.object} to {q.robot}", conceded=True)
+
+    async def _ask(self, q: Question) -> Decision:
+        assert self.console is not None
+        while True:
+            self.console.say(f"{q.robot} also wants the {q.object}. Do you continue with it? [y = I continue / n = take it]")
+            line = await self.console.line()
+            if line is None:
+                self.gave_up = True
+                self.console.say("stdin closed: conceding and giving up")
+                return "concede"
+            text = line.strip().lower()
+            if text in ("y", "yes"):
+                return "continue"
+            if text in ("n", "no"):
+                return "concede"
+            self.console.say(f"please answer y or n (got {line.strip()!r})")
+
+    # ------------------------------------------------------------------ choosing
+    def _expire_taken(self) -> None:
+        now = self.sim_time
+        for node in [n for n, t in self.taken.items() if now - t > TAKEN_HOLD_S]:
+            if self.tree.behaviors[node].working_by is None:
+                del self.taken[node]
+
+    async def next_choice(self) -> Choice | None:
+        """Wait the reaction time, then choose (the policy, or the person at the terminal); None when complete."""
+        while not self.tree.complete:
+            if self.gave_up:
+                raise GaveUp("the person gave up")
+            self._expire_taken()
+            if self.console is not None:
+                choice = await self._prompt()
+                if choice is not None:
+                    return choice
+                continue
+            await self.sim_sleep(reaction_delay(self.policy, self.rng))
+            choice = choose(self.tree, self.policy, self.taken, self.rng, self.step)
+            if choice is None:
+                await self.wait_change(IDLE_POLL_S * 4)
+                continue
+            if choice.wait_s > 0:
+                await self.sim_sleep(choice.wait_s)
+                again = choose(self.tree, self.policy, self.taken, self.rng, self.step)
+                if again is None or again.node != choice.node:
+                    continue
+            if choice.step is None and not self.tree.is_eligible(choice.node):
+                continue  # a robot started on it meanwhile: choose another
+            return choice
+        return None
+
+    async def _prompt(self) -> Choice | None:
+        assert self.console is not None
+        options = [n for n in self.tree.eligible() if n not in self.taken]
+        if not options:
+            self.console.say("nothing you can do right now; waiting for your teammates...")
+            while not self.tree.complete and not [n for n in self.tree.eligible() if n not in self.taken]:
+                await self.wait_change(IDLE_POLL_S * 4)
+                self._expire_taken()
+            return None
+        self.console.say("Which object do you place next?")
+        for i, n in enumerate(options, 1):
+            self.console.say(f"  {i}. {self.tree.behaviors[n].object} ({n})")
+        while True:
+            line = await self.console.line()
+            if line is None:
+                self.console.say("stdin closed: giving up")
+                raise GaveUp("stdin closed")
+            text = line.strip()
+            if text.isdigit() and 1 <= int(text) <= len(options):
+                node = options[int(text) - 1]
+                if not self.tree.is_eligible(node):
+                    self.console.say(f"{self.tree.behaviors[node].object} was taken meanwhile; choose again")
+                    return None
+                return Choice(node, self.tree.behaviors[node].object)
+            self.console.say(f"please type a number from 1 to {len(options)} (got {text!r})")
+
+    # ------------------------------------------------------------------ doing
+    async def place(self, choice: Choice) -> bool:
+        """Reach, grasp, carry, release, retract; True when placed. Ends early (hand back to rest) when interrupted."""
+        assert self.state is not None
+        obj = choice.object
+        d = Doing(choice, interrupt=asyncio.Event(), start_pose=np.asarray(self.state.objects[obj].position, float))
+        self.doing = d
+        p = self.policy
+        try:
+            self.truth("reaching", choice)
+            pos = d.start_pose
+            target = pos + np.array([0.0, 0.0, self._half(obj) + HAND_HALF + GRASP_GAP])
+            here = self.hand()
+            lift = clearance_lift(here[2], target[2], self._tallest(obj), HAND_HALF, REACH_MIN_LIFT)
+            path, dur = reach_path(here, target, p.reach_speed, p.curvature, p.timing_noise, self.rng, lift=lift)
+            log.info("%s reaches for %s: %.2f s, %d waypoints", self.name, obj, dur, len(path))
+            res = await self.command("move", path, dur, interrupt=d.interrupt)
+            if res is None or d.interrupt.is_set():
+                raise Interrupted(d.why, d.conceded)
+            res = await self.command("grasp", obj=obj)
+            if res is None or not res.ok:
+                raise Interrupted(f"could not grasp {obj}: {res.detail if res else 'no answer'}")
+            d.phase = "carrying"
+            self.tree.set_working(choice.node, self.name)
+            self.truth("carrying", choice)
+            await self.sim_sleep(SETTLE_S)
+            hand = self.hand()
+            offset = hand - np.asarray(self.state.objects[obj].position, float)
+            spec = self.scenario.objects[obj]
+            goal = np.array([spec.goal[0], spec.goal[1], self.scenario.world.table_top + self._half(obj) + PLACE_GAP])
+            end = goal + offset
+            below = offset[2] + self._half(obj)
+            lift = clearance_lift(hand[2], end[2], self._tallest(obj), below, CARRY_MIN_LIFT)
+            path, dur = carry_path(hand, end, p.reach_speed, p.curvature, p.timing_noise, self.rng, lift=lift)
+            res = await self.command("move", path, dur)
+            await self.sim_sleep(SETTLE_S)
+            await self.command("release")
+            d.phase = "retracting"
+            await self.sim_sleep(SETTLE_S)
+            await self.retract()
+            self.tree.set_done(choice.node, self.name)
+            if choice.step is not None:
+                self.step = choice.step + 1
+            self.truth("placed", choice)
+            return True
+        except Interrupted as exc:
+            log.info("%s stops %s: %s", self.name, obj, exc)
+            self.truth("conceded" if exc.conceded else "idle", choice)
+            if self.tree.behaviors[choice.node].working_by == self.name:
+                self.tree.clear_working(choice.node, self.name)
+            if choice.step is not None:
+                self.step = choice.step + 1  # a scripted step is attempted once
+            elif not exc.conceded:
+                self.taken.setdefault(choice.node, self.sim_time)
+            await self.retract()
+            return False
+        finally:
+            self.doing = None
+
+    async def live(self) -> int:
+        """The person's whole run: until the task is complete (0), or they give up (0 in interactive mode)."""
+        deadline = time.monotonic() + WORLD_WAIT
+        while self.state is None or self.rest is None:
+            if time.monotonic() > deadline:
+                log.error("%s: no world state with this hand after %.0f s", self.name, WORLD_WAIT)
+                return 1
+            self.changed.clear()
+            try:
+                await asyncio.wait_for(self.changed.wait(), 0.5)
+            except TimeoutError:
+                pass
+        self.truth("idle")
+        try:
+            while True:
+                choice = await self.next_choice()
+                if choice is None:
+                    break
+                if self.console is not None:
+                    self.console.say(f"you reach for the {choice.object}")
+                await self.place(choice)
+        except GaveUp as exc:
+            log.warning("%s gives up: %s", self.name, exc)
+            self.truth("idle")
+            if self.console is not None:
+                self.console.say(f"giving up: {exc}")
+                return 0
+            return 1
+        self.truth("done")
+        if self.console is not None:
+            self.console.say("the task is complete, thank you!")
+        return 0
+
+
+async def run(
+    scenario: Scenario, name: str, bus_config: BusConfig, team: str, seed: int = 0, interactive: bool = False,
+    stdin: TextIO | None = None, stdout: TextIO | None = None,
+) -> int:
+    """Play person ``name`` of ``scenario`` on ``team`` until the task is complete, SIGTERM/SIGINT or giving up.
+    Exit code: 0 complete (or stopped, or an interactive person gave up), 1 the world never showed this hand or
+    went silent."""
+    spec = scenario.human(name)
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    installed: list[int] = []
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        try:
+            loop.add_signal_handler(sig, stop.set)
+            installed.append(sig)
+        except (NotImplementedError, RuntimeError, ValueError):
+            pass
+    bus = Bus(bus_config, team)
+    console: Console | None = None
+    human: Human | None = None
+    try:
+        bus.open()
+        if interactive:
+            console = Console(stdin or sys.stdin, stdout or sys.stdout)
+        human = Human(scenario, spec, bus, seed, console)
+        human.connect()
+        living = asyncio.ensure_future(human.live())
+        waiting = asyncio.ensure_future(stop.wait())
+        try:
+            done, _ = await asyncio.wait({living, waiting}, return_when=asyncio.FIRST_COMPLETED)
+            code = living.result() if living in done else 0
+        finally:
+            for t in (living, waiting, *human.tasks):
+                t.cancel()
+            await asyncio.gather(living, waiting, *human.tasks, return_exceptions=True)
+        await asyncio.sleep(0.2)  # let the last truth and answers leave
+        return code
+    except asyncio.CancelledError:
+        return 0
+    finally:
+        for sig in installed:
+            loop.remove_signal_handler(sig)
+        if console is not None:
+            console.close()
+        bus.close()
+        log.info("%s stopped", name)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="hrteam human teammate (simulated, or played from the terminal)")
+    ap.add_argument("--scenario", required=True)
+    ap.add_argument("--name", required=True)
+    ap.add_argument("--connect", action="append", default=[])
+    ap.add_argument("--listen", action="append", default=[])
+    ap.add_argument("--team", default="default")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--interactive", action="store_true", help="a real person chooses and answers at the terminal")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stderr)
+    scenario = load_scenario(args.scenario)
+    try:
+        scenario.human(args.name)
+    except KeyError:
+        ap.error(f"no human {args.name!r} in {args.scenario} (has {[h.name for h in scenario.humans]})")
+    config = BusConfig(listen=tuple(args.listen), connect=tuple(args.connect))
+    return asyncio.run(run(scenario, args.name, config, args.team, seed=args.seed, interactive=args.interactive))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
