@@ -117,18 +117,30 @@ def run(
     timeout: Annotated[float, typer.Option(help="give up after this many wall-clock seconds")] = 900.0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no live progress")] = False,
     metric: MetricOpt = None,
+    human: Annotated[
+        list[str], typer.Option("--human", help="NAME=interactive plays that person from this terminal (repeatable)")
+    ] = [],
 ) -> None:
     """Launch the world server and every teammate of SCENARIO on this machine and run the task to the end."""
     from agents.team import RunOptions, run_team
 
     sc, path = _load(scenario)
     _check_metric(metric)
+    interactive: list[str] = []
+    for item in human:
+        who, _, how = item.partition("=")
+        if how != "interactive" or who not in {h.name for h in sc.humans}:
+            typer.echo(f"error: --human {item!r}: expected NAME=interactive with NAME one of "
+                       f"{[h.name for h in sc.humans]}", err=True)
+            raise typer.Exit(2)
+        interactive.append(who)
     if speed <= 0:
         typer.echo("error: --speed must be > 0", err=True)
         raise typer.Exit(2)
     out_dir = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{sc.name}"
     _logging()
-    opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=quiet, metric=metric)
+    opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=quiet or bool(interactive), metric=metric,
+                      interactive=tuple(interactive))
     try:
         result = asyncio.run(run_team(sc, path, out_dir, opts))
     except KeyboardInterrupt:
@@ -195,6 +207,7 @@ def robot(
     team: Team = "team",
     mode: Mode = "auto",
     metric: MetricOpt = None,
+    seed: Annotated[int, typer.Option(help="fixes the robot's observation noise")] = 0,
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
 ) -> None:
     """Run one robot teammate alone."""
@@ -208,7 +221,31 @@ def robot(
         raise typer.Exit(2)
     _logging(verbose)
     cfg = _bus(mode, listen, connect)
-    raise typer.Exit(_serve(lambda: robot_process.run(sc, name, cfg, team)))
+    raise typer.Exit(_serve(lambda: robot_process.run(sc, name, cfg, team, seed=seed)))
+
+
+@app.command()
+def human(
+    name: Annotated[str, typer.Argument(help="the person's name in the scenario")],
+    scenario: ScenarioArg = None,
+    listen: Listen = [],
+    connect: Connect = [],
+    team: Team = "team",
+    mode: Mode = "auto",
+    seed: Annotated[int, typer.Option(help="fixes the person's choices, timing and answers")] = 0,
+    interactive: Annotated[bool, typer.Option("--interactive", help="play this person from the terminal")] = False,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+) -> None:
+    """Run one human teammate alone: simulated by its policy, or played from the terminal."""
+    from agents import human as human_process
+
+    sc, _ = _load(scenario)
+    if name not in {h.name for h in sc.humans}:
+        typer.echo(f"error: no person {name!r} in {sc.name} (have {[h.name for h in sc.humans]})", err=True)
+        raise typer.Exit(2)
+    _logging(verbose)
+    cfg = _bus(mode, listen, connect)
+    raise typer.Exit(_serve(lambda: human_process.run(sc, name, cfg, team, seed=seed, interactive=interactive)))
 
 
 @app.command()

@@ -45,6 +45,7 @@ TAKEN_HOLD_S = 10.0
 DISPLACED = 0.04
 AT_GOAL_Z = 0.02
 WORLD_WAIT = 30.0
+ROBOTS_WAIT = 60.0
 WORLD_SILENT = 15.0
 COMMAND_MARGIN = 60.0
 IDLE_POLL_S = 0.25
@@ -203,6 +204,8 @@ class Human:
                 continue
             if self.doing is not None and self.doing.choice.node == name:
                 continue  # the person's own placement is recorded by the person
+            if b.working_by in self.robots:
+                continue  # a robot still holds it while setting it down; its status will say when it is done
             spec = self.scenario.objects[b.object]
             pos = msg.objects[b.object].position
             rest_z = self.scenario.world.table_top + (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
@@ -519,7 +522,8 @@ class Human:
             self.doing = None
 
     async def live(self) -> int:
-        """The person's whole run: until the task is complete (0), or they give up (0 in interactive mode)."""
+        """The person's whole run: until the task is complete (0), or they give up (0 in interactive mode).
+        A person starts once the robots are seen ready (each has said what it is doing), or after ROBOTS_WAIT."""
         deadline = time.monotonic() + WORLD_WAIT
         while self.state is None or self.rest is None:
             if time.monotonic() > deadline:
@@ -530,6 +534,9 @@ class Human:
                 await asyncio.wait_for(self.changed.wait(), 0.5)
             except TimeoutError:
                 pass
+        deadline = time.monotonic() + ROBOTS_WAIT
+        while set(self.last_status) < set(self.robots) and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)
         self.truth("idle")
         try:
             while True:

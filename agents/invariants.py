@@ -39,7 +39,7 @@ def working_intervals(events: Iterable[Mapping]) -> list[Interval]:
     open_: dict[tuple[str, str], float] = {}
     out: list[Interval] = []
     last_t = 0.0
-    for e in sorted(events, key=lambda e: e["t"]):
+    for e in sorted((e for e in events if "state" in e), key=lambda e: e["t"]):
         key = (e["agent"], e["node"])
         last_t = max(last_t, e["t"])
         if e["state"] == "working":
@@ -64,9 +64,21 @@ def _behaviors(node: TaskNode) -> list[str]:
     return [n.label for _, n in node.walk() if n.type == "PLACE"]
 
 
-def check(task: TaskNode, events: Iterable[Mapping], *, require_complete: bool = True) -> list[Violation]:
-    """All violations of the task's constraints in a run's events."""
-    events = list(events)
+def teammate_rows(events: Iterable[Mapping]) -> list[Mapping]:
+    """Node-state rows of real teammates: not a robot's model of a person, not intent or dialog records."""
+    return [e for e in events if "kind" not in e and "/" not in e["agent"]]
+
+
+def check(
+    task: TaskNode, events: Iterable[Mapping], *, require_complete: bool = True, people: Iterable[str] = ()
+) -> list[Violation]:
+    """All violations of the task's constraints in a run's events.
+
+    A person and a robot on the same behavior overlap by design while the robot stops and asks; that is
+    not counted as an overlap (it is bounded by the dialog), every other rule holds for people too.
+    """
+    people = set(people)
+    events = teammate_rows(events)
     ivs = working_intervals(events)
     done = completions(ivs)
     out: list[Violation] = []
@@ -82,7 +94,7 @@ def check(task: TaskNode, events: Iterable[Mapping], *, require_complete: bool =
     for node, spans in by_node.items():
         spans.sort(key=lambda iv: iv.start)
         for a, b in zip(spans, spans[1:]):
-            if b.start < a.end and a.agent != b.agent:
+            if b.start < a.end and a.agent != b.agent and not {a.agent, b.agent} & people:
                 out.append(Violation("overlap", f"{node} worked by {a.agent} and {b.agent} at once ({b.start:.2f}s)"))
 
     def first_start(n: TaskNode) -> float:
@@ -123,4 +135,5 @@ def check(task: TaskNode, events: Iterable[Mapping], *, require_complete: bool =
 
 def allocation(events: Iterable[Mapping]) -> dict[str, str]:
     """behavior -> the teammate whose work on it ended in done."""
-    return {node: finishes[0].agent for node, finishes in completions(working_intervals(events)).items()}
+    rows = teammate_rows(events)
+    return {node: finishes[0].agent for node, finishes in completions(working_intervals(rows)).items()}

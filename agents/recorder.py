@@ -9,7 +9,7 @@ from pathlib import Path
 
 from agents.invariants import allocation, check
 from agents.timeline import draw
-from bus.messages import GraspScores, NodeEvent
+from bus.messages import DialogAnswer, GraspScores, HumanTruth, IntentEvent, NodeEvent, Question
 from scenarios.schema import Scenario
 
 
@@ -30,6 +30,44 @@ class Recorder:
         self.scores: dict[str, GraspScores] = {}
         self.allocations: list[dict] = []
 
+    TRUTH_STATE = {"reaching": "working", "carrying": "working", "placed": "done", "conceded": "inactive"}
+
+    def _t(self, wall_time: float) -> float:
+        return round(wall_time - self.started, 4)
+
+    def _write(self, row: dict) -> None:
+        self.events.append(row)
+        self._file.write(json.dumps(row) + "\n")
+        self._file.flush()
+
+    def on_truth(self, msg: HumanTruth, _key: str = "") -> None:
+        """A person's true state (ground truth, evaluation only) as a node event of that person."""
+        state = self.TRUTH_STATE.get(msg.state)
+        if msg.node is None or state is None:
+            return
+        row = {"t": self._t(msg.wall_time), "agent": msg.human, "node": msg.node, "state": state,
+               "sim_time": round(msg.sim_time, 4), "truth": msg.state}
+        if state == "done":
+            row["by"] = msg.human
+        self.current.setdefault(msg.human, {})[msg.node] = state
+        self._write(row)
+
+    def on_intent(self, msg: IntentEvent, _key: str = "") -> None:
+        self._write({"t": self._t(msg.wall_time), "kind": "intent", "agent": msg.robot, "human": msg.human,
+                     "object": msg.object, "node": msg.node, "confidence": round(msg.confidence, 3),
+                     "sim_time": round(msg.sim_time, 4)})
+
+    def on_question(self, msg: Question, _key: str = "") -> None:
+        self._write({"t": self._t(msg.wall_time), "kind": "question", "id": msg.id, "agent": msg.robot,
+                     "human": msg.human, "node": msg.node})
+
+    def on_answer(self, msg: DialogAnswer, _key: str = "") -> None:
+        asked = next((e["t"] for e in self.events if e.get("kind") == "question" and e.get("id") == msg.id), None)
+        t = self._t(msg.wall_time)
+        self._write({"t": t, "kind": "answer", "id": msg.id, "agent": msg.human, "robot": msg.robot,
+                     "node": msg.node, "decision": msg.decision, "timed_out": msg.timed_out,
+                     "latency_s": round(t - asked, 3) if asked is not None else None})
+
     def on_grasps(self, msg: GraspScores, _key: str = "") -> None:
         self.scores[msg.robot] = msg
 
@@ -40,7 +78,7 @@ class Recorder:
 
     def on_event(self, msg: NodeEvent, _key: str = "") -> None:
         row = {
-            "t": round(msg.wall_time - self.started, 4),
+            "t": self._t(msg.wall_time),
             "agent": msg.agent,
             "node": msg.node,
             "state": msg.state,
@@ -50,19 +88,17 @@ class Recorder:
             row["by"] = msg.by
         if msg.detail:
             row["detail"] = msg.detail
-        self.events.append(row)
+        self._write(row)
         self.current.setdefault(msg.agent, {})[msg.node] = msg.state
-        if msg.state == "working" and msg.node in self.object_of:
+        if msg.state == "working" and msg.node in self.object_of and "/" not in msg.agent:
             obj = self.object_of[msg.node]
             self.allocations.append(
                 {"t": row["t"], "object": obj, "allocated_to": msg.agent, **{r: self._score(r, obj) for r in self.robots}}
             )
-        self._file.write(json.dumps(row) + "\n")
-        self._file.flush()
 
     def working(self) -> dict[str, str]:
         """teammate -> the behavior it works on now."""
-        return {a: n for a, nodes in self.current.items() for n, s in nodes.items() if s == "working"}
+        return {a: n for a, nodes in self.current.items() for n, s in nodes.items() if s == "working" and "/" not in a}
 
     def done_count(self) -> int:
         return len(allocation(self.events))
@@ -84,8 +120,8 @@ class Recorder:
 
     def summary(self, scenario: Scenario, *, ended: str, wall_s: float, extra: dict | None = None) -> dict:
         """Write ``summary.json``: allocation, makespan, conflicts, success and the invariant violations."""
-        violations = check(scenario.task, self.events)
-        finished = [e for e in self.events if e["state"] == "done" and e.get("by") == e["agent"]]
+        violations = check(scenario.task, self.events, people=[h.name for h in scenario.humans])
+        finished = [e for e in self.events if e.get("state") == "done" and e.get("by") == e["agent"]]
         done_times = [e["t"] for e in finished]
         summary = {
             "scenario": scenario.name,
@@ -98,6 +134,42 @@ class Recorder:
             "ended": ended,
             "violations": [str(v) for v in violations],
         }
+        if scenario.humans:
+            summary["people"] = people_figures(self.events, [t.name for t in scenario.teammates])
         summary.update(extra or {})
         (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
         return summary
+
+
+def people_figures(events: list[dict], robots: list[str]) -> dict:
+    """Intent-recognition accuracy and delay against ground truth, model reaction delay, dialogs by outcome."""
+    reaches = [e for e in events if e.get("truth") == "reaching"]
+    intents = [e for e in events if e.get("kind") == "intent"]
+    model_active = [e for e in events if "/model:" in e["agent"] and e.get("state") in ("working", "active")]
+    hits, delays, model_delays = 0, [], []
+    for r in reaches:
+        later = [e for e in reaches if e["agent"] == r["agent"] and e["t"] > r["t"]]
+        end = min((e["t"] for e in later), default=float("inf"))
+        for robot in robots:
+            seen = [i for i in intents if i["agent"] == robot and i["human"] == r["agent"] and r["t"] <= i["t"] < end]
+            if seen and seen[0]["node"] == r["node"]:
+                hits += 1
+                delays.append(seen[0]["t"] - r["t"])
+            turned = [m for m in model_active if m["agent"] == f"{robot}/model:{r['agent']}" and m["node"] == r["node"]
+                      and r["t"] <= m["t"] < end]
+            if turned:
+                model_delays.append(turned[0]["t"] - r["t"])
+    answers = [e for e in events if e.get("kind") == "answer"]
+    total = len(reaches) * len(robots)
+    return {
+        "reaches": len(reaches),
+        "intent_accuracy": round(hits / total, 3) if total else None,
+        "intent_delay_s": round(sum(delays) / len(delays), 3) if delays else None,
+        "model_active_delay_s": round(sum(model_delays) / len(model_delays), 3) if model_delays else None,
+        "dialogs": {
+            "asked": sum(1 for e in events if e.get("kind") == "question"),
+            "continue": sum(1 for a in answers if a["decision"] == "continue" and not a["timed_out"]),
+            "concede": sum(1 for a in answers if a["decision"] == "concede"),
+            "timed_out": sum(1 for a in answers if a["timed_out"]),
+        },
+    }

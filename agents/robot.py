@@ -16,9 +16,21 @@ from dataclasses import dataclass
 from agents.metric import activation_potential, distance_metric
 from agents.peer import PeerProtocol, PeerTiming
 from agents.tree import TaskTree
+from agents.watch import PersonWatch
 from bus.config import BusConfig
 from bus.faults import FaultPlan
-from bus.messages import GraspScores, PickPlace, PickPlaceResult, Pose, WorldState
+from bus.messages import (
+    ArmStop,
+    DialogAnswer,
+    GraspScores,
+    IntentEvent,
+    NodeEvent,
+    PickPlace,
+    PickPlaceResult,
+    Pose,
+    Question,
+    WorldState,
+)
 from bus.session import Bus
 from grasping.nominal import nominal_grasp, snap_to_gripper
 from scenarios.schema import Scenario
@@ -54,6 +66,7 @@ class RobotTeammate:
         bus: Bus,
         timing: RobotTiming = RobotTiming(),
         peer_timing: PeerTiming = PeerTiming(),
+        seed: int = 0,
     ) -> None:
         self.scenario = scenario
         self.me = name
@@ -71,12 +84,26 @@ class RobotTeammate:
         self.peers = PeerProtocol(name, self.tree, teammates, bus, peer_timing, sim_time=self._sim_time)
         self._results: dict[str, asyncio.Future[PickPlaceResult]] = {}
         self._request_ids = itertools.count(1)
+        self.robots = teammates
+        self.watch = PersonWatch(scenario, seed=seed + sum(map(ord, name))) if scenario.humans else None
+        self.conflict = asyncio.Event()
+        self._conflict_with: tuple[str, str] | None = None
+        self._conceded: dict[str, str] = {}
+        self._answers: dict[str, asyncio.Future[DialogAnswer]] = {}
+        self._question_ids = itertools.count(1)
+        self.dialogs = 0
 
     def connect(self) -> None:
         self.bus.subscribe(self.keys.world_state(), WorldState, self._on_world)
         self.bus.subscribe(self.keys.world_reply(self.me), PickPlaceResult, self._on_result)
         self.bus.subscribe(self.keys.grasp_scores(self.me), GraspScores, self._on_grasps)
+        self.bus.subscribe(self.keys.answer(self.me), DialogAnswer, self._on_answer)
         self.peers.connect()
+
+    def _on_answer(self, msg: DialogAnswer, _key: str) -> None:
+        fut = self._answers.get(msg.id)
+        if msg.robot == self.me and fut is not None and not fut.done():
+            fut.set_result(msg)
 
     def _on_grasps(self, msg: GraspScores, _key: str) -> None:
         if msg.robot == self.me and (self.grasps is None or msg.seq > self.grasps.seq or msg.seq == 0):
@@ -87,6 +114,41 @@ class RobotTeammate:
         if self.world is None or msg.seq > self.world.seq or msg.sim_time < self.world.sim_time:
             self.world = msg
             self.world_seen.set()
+            if self.watch is not None:
+                self._watch_people(msg)
+
+    def _watch_people(self, world: WorldState) -> None:
+        """Theory of mind: fold the observed hands into each person's model and mirror it into this tree."""
+        assert self.watch is not None
+        robot_working = {n for n, b in self.tree.behaviors.items() if b.working_by in self.robots}
+        for obs in self.watch.observe(world, robot_working):
+            model = self.watch.models[obs.human]
+            if obs.intent is not None and obs.node is not None:
+                self.bus.publish(self.keys.intent(self.me), IntentEvent(
+                    robot=self.me, human=obs.human, object=obs.intent, node=obs.node, confidence=obs.confidence,
+                    wall_time=time.time(), sim_time=world.sim_time,
+                ))
+            for node in obs.placed:
+                self.tree.set_done(node, obs.human)
+        for human, model in self.watch.models.items():
+            for node, state in model.changes().items():
+                self.bus.publish(self.keys.event(self.me), NodeEvent(
+                    agent=f"{self.me}/model:{human}", node=node, state=state, wall_time=time.time(),
+                    sim_time=world.sim_time,
+                ))
+            on = model.working_on()
+            for name, b in self.tree.behaviors.items():
+                if b.working_by == human and name != on:
+                    self.tree.clear_working(name, human)
+            if on is None or self.tree.behaviors[on].done or self._conceded.get(human) == on:
+                continue
+            b = self.tree.behaviors[on]
+            if b.working_by is None and self.tree.is_eligible(on):
+                self.tree.set_working(on, human)
+            elif b.working_by == self.me and self._conflict_with is None:
+                self._conflict_with = (human, on)
+                self.conflict.set()
+        self.peers.emit_changes()
 
     def _on_result(self, msg: PickPlaceResult, _key: str) -> None:
         fut = self._results.get(msg.request_id)
@@ -154,14 +216,76 @@ class RobotTeammate:
             cmd = PickPlace(request_id=rid, robot=self.me, object=b.object, grasp=grasp, goal=goal)
             self.bus.publish(self.keys.world_command(self.me), cmd)
             try:
-                result = await asyncio.wait_for(fut, self.timing.command_timeout)
+                result, decision = await self._await_result(node, rid, fut)
             finally:
                 self._results.pop(rid, None)
+            if decision == "concede":
+                grasp = self.grasp_for(b.object)
+                continue
             if result.outcome != "busy":
                 break
             await asyncio.sleep(self.timing.busy_retry)
         log.info("%s: %s -> %s %s", self.me, node, result.outcome, result.detail)
         return result
+
+    async def _await_result(
+        self, node: str, rid: str, fut: asyncio.Future[PickPlaceResult]
+    ) -> tuple[PickPlaceResult, str | None]:
+        """Wait for the world's result; if a person turns out to want the same node meanwhile (case c), stop the
+        arm and ask them once: (result, "continue" | "concede" | None when nobody interfered)."""
+        self.conflict.clear()
+        self._conflict_with = None
+        conflict = asyncio.ensure_future(self.conflict.wait())
+        try:
+            done, _ = await asyncio.wait({fut, conflict}, timeout=self.timing.command_timeout,
+                                         return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            conflict.cancel()
+        if fut in done:
+            return fut.result(), None
+        if self._conflict_with is None:
+            raise TimeoutError(f"no result for {rid}")
+        human, _ = self._conflict_with
+        self.bus.publish(self.keys.world_stop(self.me), ArmStop(robot=self.me, request_id=rid))
+        decision = await self.ask(human, node)
+        result = await asyncio.wait_for(fut, self.timing.command_timeout)
+        self._conflict_with = None
+        if decision == "concede":
+            self._conceded[human] = node
+            self.tree.clear_working(node, human)
+            if self.watch is not None:
+                self.watch.models[human].on_idle()
+            return result, "concede"
+        return result, "continue"
+
+    async def ask(self, human: str, node: str) -> str:
+        """One yes/no question to the person; no answer within the scenario's timeout means they continue."""
+        qid = f"{self.me}-q{next(self._question_ids)}"
+        fut: asyncio.Future[DialogAnswer] = asyncio.get_running_loop().create_future()
+        self._answers[qid] = fut
+        self.dialogs += 1
+        obj = self.tree.behaviors[node].object
+        self.bus.publish(self.keys.question(human), Question(
+            id=qid, robot=self.me, human=human, node=node, object=obj, wall_time=time.time(),
+        ))
+        asked = self._sim_time()
+        try:
+            while not fut.done() and self._sim_time() - asked < self.scenario.intent.dialog_timeout_s:
+                await asyncio.wait({fut}, timeout=self.timing.cycle)
+        finally:
+            self._answers.pop(qid, None)
+        decision = fut.result().decision if fut.done() else "continue"
+        log.info("%s asked %s about %s: %s", self.me, human, node, decision)
+        return decision
+
+    def person_has(self, node: str) -> str | None:
+        """Case (b): the person whose model already works on ``node`` (or an OR alternative of it), if any."""
+        if self.watch is None:
+            return None
+        hit = self.watch.person_on(node)
+        if hit is None or self._conceded.get(hit[0]) == node:
+            return None
+        return hit[0]
 
     async def _await_inputs(self) -> None:
         await self.world_seen.wait()
@@ -179,9 +303,18 @@ class RobotTeammate:
             self.check_possible()
             choice = self.tree.update(self.potentials())
             self.peers.emit_changes()
+            if choice is not None and (human := self.person_has(choice)) is not None:
+                self.tree.lower_activation(choice, self.peers.timing.lower_cycles)
+                self.tree.behaviors[choice].active = False
+                self.peers.emit_changes({choice: f"conceded to {human} (already active)"})
+                continue
             if choice is not None and await self.peers.claim(choice):
                 result = await self.perform(choice)
                 placed = result.outcome == "placed"
+                if result.outcome == "stopped":
+                    self.peers.finish(choice, False, self.peers.timing.lower_cycles * 5, "stopped: the person continues")
+                    progress = time.monotonic()
+                    continue
                 self.attempts[choice] = self.attempts.get(choice, 0) + 1
                 give_up = not placed and self.attempts[choice] >= self.timing.max_attempts
                 lower = 10**9 if give_up else self.timing.failed_lower_cycles
@@ -204,12 +337,12 @@ EXIT_IMPOSSIBLE = 3
 
 
 async def run(
-    scenario: Scenario, name: str, bus_config: BusConfig, team: str, faults: FaultPlan | None = None
+    scenario: Scenario, name: str, bus_config: BusConfig, team: str, faults: FaultPlan | None = None, seed: int = 0
 ) -> int:
     """Process entry: one bus session, one robot, the session closed on every exit path."""
     bus = Bus(bus_config, team, faults=faults).open()
     try:
-        robot = RobotTeammate(scenario, name, bus)
+        robot = RobotTeammate(scenario, name, bus, seed=seed)
         robot.connect()
         try:
             await robot.run()

@@ -21,7 +21,7 @@ from typing import TextIO
 from agents.recorder import Recorder
 from bus.config import BusConfig, loopback_endpoint
 from agents.robot import EXIT_IMPOSSIBLE
-from bus.messages import GraspScores, NodeEvent, WorldState
+from bus.messages import DialogAnswer, GraspScores, HumanTruth, IntentEvent, NodeEvent, Question, WorldState
 from bus.session import Bus
 from scenarios.schema import Scenario
 
@@ -50,13 +50,14 @@ class Children:
 
     items: list[Child] = field(default_factory=list)
 
-    def start(self, name: str, args: list[str], log_path: Path) -> Child:
+    def start(self, name: str, args: list[str], log_path: Path, terminal: bool = False) -> Child:
+        """Start ``hrteam ARGS`` logging to ``log_path``; a ``terminal`` child keeps this terminal for its dialog."""
         log_file = log_path.open("w", encoding="utf-8")
         proc = subprocess.Popen(
             [sys.executable, "-m", "cli", *args],
-            stdin=subprocess.DEVNULL,
-            stdout=log_file,
-            stderr=subprocess.STDOUT,
+            stdin=None if terminal else subprocess.DEVNULL,
+            stdout=None if terminal else log_file,
+            stderr=log_file if terminal else subprocess.STDOUT,
             preexec_fn=_die_with_parent,
             env={**os.environ, "PYTHONUNBUFFERED": "1"},
             cwd=Path(__file__).resolve().parent.parent,
@@ -89,6 +90,7 @@ class RunOptions:
     quiet: bool = False
     metric: str | None = None
     grasping: bool = True
+    interactive: tuple[str, ...] = ()
 
 
 @dataclass
@@ -141,6 +143,10 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
     try:
         bus.subscribe(bus.keys.events(), NodeEvent, rec.on_event)
         bus.subscribe(bus.keys.grasp_scores_all(), GraspScores, rec.on_grasps)
+        bus.subscribe(bus.keys.truths(), HumanTruth, rec.on_truth)
+        bus.subscribe(bus.keys.intents(), IntentEvent, rec.on_intent)
+        bus.subscribe(bus.keys.questions(), Question, rec.on_question)
+        bus.subscribe(bus.keys.answers(), DialogAnswer, rec.on_answer)
         bus.subscribe(bus.keys.world_state(), WorldState, lambda _m, _k: world_seen.append(True) if not world_seen else None)
         bus.declare_alive("launcher")
         common = ["--connect", endpoint, "--team", opts.team]
@@ -154,10 +160,15 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
             for name in robot_names:
                 children.start(f"grasp-{name}", ["grasp", name, scen, *common, "--seed", str(opts.seed)],
                                out_dir / f"grasp-{name}.log")
-        robots = [
-            children.start(name, ["robot", name, scen, *common, "--metric", metric], out_dir / f"{name}.log")
+        members = [
+            children.start(name, ["robot", name, scen, *common, "--metric", metric, "--seed", str(opts.seed)],
+                           out_dir / f"{name}.log")
             for name in robot_names
         ]
+        for h in scenario.humans:
+            play = h.name in opts.interactive
+            args = ["human", h.name, scen, *common, "--seed", str(opts.seed), *(["--interactive"] if play else [])]
+            members.append(children.start(h.name, args, out_dir / f"{h.name}.log", terminal=play))
         say(f"hrteam: {scenario.name} ({metric}): {len(children.items)} processes started, events in {out_dir}")
         last = ""
         deadline = time.monotonic() + opts.timeout
@@ -166,11 +177,11 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
             if line.split("|", 1)[1] != last.split("|", 1)[-1]:
                 say(line)
                 last = line
-            dead = [c for c in children.items if c.proc.poll() is not None and (c.proc.returncode != 0 or c not in robots)]
+            dead = [c for c in children.items if c.proc.poll() is not None and (c.proc.returncode != 0 or c not in members)]
             if dead:
                 ended = _why(dead[0], out_dir)
                 break
-            if all(r.proc.poll() == 0 for r in robots):
+            if all(r.proc.poll() == 0 for r in members):
                 ended = "complete"
                 break
             if time.monotonic() > deadline:

@@ -21,7 +21,7 @@ def spans(events: Sequence[Mapping], agent: str, end: float) -> dict[str, list[t
     """node -> [(start, duration, state)] for one teammate in simulated time, each state lasting until its next change."""
     rows: dict[str, list[tuple[float, float, str]]] = {}
     last: dict[str, tuple[float, str]] = {}
-    for e in sorted((e for e in events if e["agent"] == agent), key=lambda e: e["t"]):
+    for e in sorted((e for e in events if e["agent"] == agent and "state" in e), key=lambda e: e["t"]):
         node, t = e["node"], e[TIME]
         if node in last:
             t0, s0 = last[node]
@@ -48,7 +48,7 @@ def _panel(ax, events: Sequence[Mapping], agent: str, nodes: Sequence[str], end:
 def agents_of(events: Sequence[Mapping]) -> list[str]:
     seen: list[str] = []
     for e in events:
-        if e["agent"] not in seen:
+        if "state" in e and e["agent"] not in seen:
             seen.append(e["agent"])
     return seen
 
@@ -61,7 +61,7 @@ def draw(runs: Sequence[tuple[str, Sequence[Mapping]]], nodes: Sequence[str], pa
         squeeze=False,
     )
     for r, (label, events) in enumerate(runs):
-        end = max((e[TIME] for e in events), default=1.0) * 1.02 or 1.0
+        end = max((e[TIME] for e in events if TIME in e), default=1.0) * 1.02 or 1.0
         for c, agent in enumerate(agents):
             _panel(axes[r][c], events, agent, nodes, end, f"{agent} — {label}" if label else agent)
     fig.legend(handles=[Patch(color=c, label=s) for s, c in COLORS.items()], loc="lower center", ncol=4, frameon=False)

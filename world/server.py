@@ -40,6 +40,9 @@ STOP_OPEN_STEPS = 60
 STOP_RETREAT = 0.06
 STOP_WAYPOINT_STEPS = 4
 STOP_SETTLE_STEPS = 20
+# State goes out at ``state_hz`` of simulated time (so hand tracking sees the same samples at any --speed),
+# never slower than ``state_hz`` of wall time and never faster than this.
+MAX_STATE_HZ = 240.0
 
 
 @dataclass
@@ -260,7 +263,7 @@ class WorldServer:
     async def loop(self, speed: float, state_hz: float) -> None:
         """Advance simulated time ``speed`` times as fast as wall time, publishing state at ``state_hz`` and
         camera frames as they fall due. A render's wall time is caught up in later batches, not skipped."""
-        period = 1.0 / state_hz
+        period = 1.0 / min(MAX_STATE_HZ, max(state_hz, state_hz * speed))
         t0 = time.monotonic()
         sim0 = self.sim_time
         next_state = t0
