@@ -46,6 +46,7 @@ DISPLACED = 0.04
 AT_GOAL_Z = 0.02
 WORLD_WAIT = 30.0
 ROBOTS_WAIT = 60.0
+LIVELINESS_GRACE = 0.5
 WORLD_SILENT = 15.0
 COMMAND_MARGIN = 60.0
 IDLE_POLL_S = 0.25
@@ -148,6 +149,7 @@ class Human:
         self.tree = TaskTree.from_spec(scenario.task)
         self.rng = np.random.default_rng([seed, zlib.crc32(spec.name.encode())])
         self.robots = {t.name for t in scenario.teammates}
+        self.alive_robots: set[str] = set()
         self.state: WorldState | None = None
         self.last_state_wall = 0.0
         self.changed = asyncio.Event()
@@ -169,6 +171,7 @@ class Human:
         self.bus.subscribe(k.world_state(), WorldState, self._on_state)
         self.bus.subscribe(k.world_hand_reply(self.name), HandResult, self._on_hand)
         self.bus.subscribe(k.statuses(), PeerStatus, self._on_status)
+        self.bus.watch_alive(self._on_alive)
         self.bus.subscribe(k.question(self.name), Question, self._on_question)
         self.bus.declare_alive(self.name)
 
@@ -221,6 +224,10 @@ class Human:
             if d < dist:
                 best, dist = robot, d
         return best
+
+    def _on_alive(self, agent: str, alive: bool) -> None:
+        if agent in self.robots:
+            (self.alive_robots.add if alive else self.alive_robots.discard)(agent)
 
     def _on_status(self, msg: PeerStatus, _key: str) -> None:
         peer = msg.agent
@@ -523,7 +530,7 @@ class Human:
 
     async def live(self) -> int:
         """The person's whole run: until the task is complete (0), or they give up (0 in interactive mode).
-        A person starts once the robots are seen ready (each has said what it is doing), or after ROBOTS_WAIT."""
+        A person starts once every robot seen alive is seen ready (has said what it is doing), or after ROBOTS_WAIT."""
         deadline = time.monotonic() + WORLD_WAIT
         while self.state is None or self.rest is None:
             if time.monotonic() > deadline:
@@ -534,8 +541,9 @@ class Human:
                 await asyncio.wait_for(self.changed.wait(), 0.5)
             except TimeoutError:
                 pass
+        await asyncio.sleep(LIVELINESS_GRACE)
         deadline = time.monotonic() + ROBOTS_WAIT
-        while set(self.last_status) < set(self.robots) and time.monotonic() < deadline:
+        while not self.alive_robots <= set(self.last_status) and time.monotonic() < deadline:
             await asyncio.sleep(0.05)
         self.truth("idle")
         try:
