@@ -1,0 +1,67 @@
+"""End to end with every process kind: grasp modules steering allocation, and a person the robots watch."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import pytest
+
+from agents.invariants import check, working_intervals
+from conftest import processes_with
+from scenarios.schema import SHIPPED, load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _run(tmp_path: Path, *args: str) -> tuple[subprocess.CompletedProcess, Path, str]:
+    team = "e2e" + uuid.uuid4().hex[:8]
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "cli", "run", *args, "--out", str(out), "--team", team, "--timeout", "240"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=280)
+    return r, out, team
+
+
+def _events(out: Path) -> list[dict]:
+    return [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+
+
+@pytest.mark.timeout(300)
+def test_grasp_scores_keep_the_sideways_robot_off_what_it_cannot_hold(tmp_path: Path) -> None:
+    r, out, team = _run(tmp_path, "multi-robot-1", "--speed", "10", "--metric", "distance-and-grasp")
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    events = _events(out)
+    assert check(load_scenario(SHIPPED / "multi-robot-1.yaml").task, events) == []
+    pr2_tried = {iv.node for iv in working_intervals(events) if iv.agent == "pr2"}
+    assert not pr2_tried & {"PLACE-sandwich", "PLACE-orange"}, pr2_tried
+    rows = list(csv.DictReader((out / "grasp_scores.csv").open()))
+    assert rows and all(row["allocated_to"] in ("pr2", "baxter") for row in rows)
+    for row in rows:
+        if row["object"] in ("sandwich", "orange") and row["pr2"]:
+            assert float(row["pr2"]) < 20, row
+    assert (out / "timeline.png").stat().st_size > 10_000
+    assert processes_with(team) == []
+
+
+@pytest.mark.timeout(300)
+def test_human_robot_task_with_a_watched_person(tmp_path: Path) -> None:
+    scenario = load_scenario(SHIPPED / "human-robot.yaml")
+    r, out, team = _run(tmp_path, "human-robot", "--speed", "3")
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    events = _events(out)
+    summary = json.loads((out / "summary.json").read_text())
+    assert check(scenario.task, events, people=["human"]) == []
+    assert summary["success"] is True
+    truths = [e for e in events if e.get("truth")]
+    assert [t["truth"] for t in truths][:1] == ["reaching"], truths
+    assert any(t["truth"] == "placed" for t in truths), "the person placed nothing"
+    models = {e["agent"] for e in events if "/model:" in e["agent"]}
+    assert models == {"pr2/model:human", "baxter/model:human"}, models
+    assert any(e.get("kind") == "intent" for e in events), "no robot recognised any intent"
+    people = summary["people"]
+    assert people["reaches"] >= 1 and set(people["dialogs"]) == {"asked", "continue", "concede", "timed_out"}
+    assert processes_with(team) == []
