@@ -506,13 +506,13 @@ class Human:
             res = await self.command("move", path, dur)
             await self.sim_sleep(SETTLE_S)
             await self.command("release")
-            d.phase = "retracting"
-            await self.sim_sleep(SETTLE_S)
-            await self.retract()
             self.tree.set_done(choice.node, self.name)
             if choice.step is not None:
                 self.step = choice.step + 1
             self.truth("placed", choice)
+            d.phase = "retracting"
+            await self.sim_sleep(SETTLE_S)
+            await self.retract()
             return True
         except Interrupted as exc:
             log.info("%s stops %s: %s", self.name, obj, exc)

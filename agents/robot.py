@@ -92,6 +92,7 @@ class RobotTeammate:
         self._answers: dict[str, asyncio.Future[DialogAnswer]] = {}
         self._question_ids = itertools.count(1)
         self.dialogs = 0
+        self.running = False
 
     def connect(self) -> None:
         self.bus.subscribe(self.keys.world_state(), WorldState, self._on_world)
@@ -148,7 +149,8 @@ class RobotTeammate:
             elif b.working_by == self.me and self._conflict_with is None:
                 self._conflict_with = (human, on)
                 self.conflict.set()
-        self.peers.emit_changes()
+        if self.running:
+            self.peers.emit_changes()
 
     def _on_result(self, msg: PickPlaceResult, _key: str) -> None:
         fut = self._results.get(msg.request_id)
@@ -298,6 +300,7 @@ class RobotTeammate:
         """Run the update loop until the whole task is done in this robot's tree."""
         await self._await_inputs()
         await self.peers.join()
+        self.running = True
         progress = time.monotonic()
         while not self.tree.complete:
             self.check_possible()

@@ -19,7 +19,8 @@ from bus.messages import WorldState
 from perception.intent import IntentTracker, noisy
 from scenarios.schema import Scenario
 
-HAND_CLEAR = 0.06
+STILL = 0.002
+HAND_ON = 0.04
 
 
 @dataclass(frozen=True)
@@ -44,9 +45,10 @@ class PersonWatch:
         self.models = {h.name: HumanModel(h.name, TaskTree.from_spec(scenario.task)) for h in scenario.humans}
         self.goal_of = {name: spec.goal for name, spec in scenario.objects.items()}
         self._intent: dict[str, str | None] = {h.name: None for h in scenario.humans}
+        self._last: dict[str, tuple[float, float, float]] = {}
 
     def at_goal(self, world: WorldState, obj: str) -> bool:
-        """The object rests at its goal and no hand is on it any more (a person has let go)."""
+        """The object stands still at its goal, upright on the table, and no hand is on it (a person let go)."""
         pose = world.objects.get(obj)
         if pose is None:
             return False
@@ -54,8 +56,11 @@ class PersonWatch:
         spec = self.scenario.objects[obj]
         resting = abs(pose.position[2] - (self.scenario.world.table_top + spec.size[2] / 2)) < 0.01
         near = math.hypot(pose.position[0] - gx, pose.position[1] - gy) <= self.scenario.world.goal_tolerance
-        free = all(math.dist(h.position, pose.position) > spec.size[2] / 2 + HAND_CLEAR for h in world.hands.values())
-        return resting and near and free
+        before = self._last.get(obj)
+        self._last[obj] = pose.position
+        still = before is not None and math.dist(before, pose.position) < STILL
+        free = all(math.dist(h.position, pose.position) > spec.size[2] / 2 + HAND_ON for h in world.hands.values())
+        return resting and near and still and free
 
     def observe(self, world: WorldState, robot_working: set[str]) -> list[Observation]:
         """Fold one world state into every person's model; returns what changed."""
@@ -63,11 +68,12 @@ class PersonWatch:
         names = list(self.scenario.objects)
         positions = np.array([world.objects[n].position for n in names if n in world.objects])
         names = [n for n in names if n in world.objects]
+        settled = {n for n in names if self.at_goal(world, n)}
         for human, tracker in self.trackers.items():
             model = self.models[human]
             placed = tuple(
                 node for node, b in model.tree.behaviors.items()
-                if not b.done and node not in robot_working and self.at_goal(world, b.object)
+                if not b.done and node not in robot_working and b.object in settled
             )
             for node in placed:
                 model.on_object_placed(node, human)

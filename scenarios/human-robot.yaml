@@ -10,12 +10,12 @@ world:
   table_top: 0.625
   goal_tolerance: 0.05
 objects:
-  cup:    {shape: cylinder, size: [0.060, 0.060, 0.090], mass: 0.20, start: [ 0.05,  0.18], goal: [-0.32,  0.08], color: [0.9, 0.9, 0.95, 1]}
-  sugar:  {shape: cylinder, size: [0.055, 0.055, 0.080], mass: 0.15, start: [ 0.08, -0.08], goal: [-0.32, -0.08], color: [0.95, 0.95, 0.8, 1]}
+  cup:    {shape: cylinder, size: [0.060, 0.060, 0.090], mass: 0.20, start: [ 0.00,  0.18], goal: [-0.32,  0.08], color: [0.9, 0.9, 0.95, 1]}
+  sugar:  {shape: cylinder, size: [0.055, 0.055, 0.080], mass: 0.15, start: [ 0.10, -0.02], goal: [-0.32, -0.08], color: [0.95, 0.95, 0.8, 1]}
   teapot: {shape: cylinder, size: [0.060, 0.060, 0.130], mass: 0.35, start: [-0.12,  0.16], goal: [ 0.32, -0.08], color: [0.55, 0.3, 0.2, 1]}
-  burger: {shape: cylinder, size: [0.060, 0.060, 0.045], mass: 0.12, start: [-0.12, -0.16], goal: [ 0.32,  0.08], color: [0.6, 0.4, 0.15, 1]}
+  burger: {shape: cylinder, size: [0.060, 0.060, 0.045], mass: 0.12, start: [-0.12,  0.00], goal: [ 0.32,  0.08], color: [0.6, 0.4, 0.15, 1]}
 teammates:
-  - {name: pr2,    model: panda, base: [0.0, -0.55,  90.0], gripper: {orientation: sideways, max_opening: 0.065}}
+  - {name: pr2,    model: panda, base: [0.0, -0.62,  90.0], gripper: {orientation: sideways, max_opening: 0.065}}
   - {name: baxter, model: panda, base: [0.0,  0.55, -90.0], gripper: {orientation: top-down, max_opening: 0.080}}
 humans:
   - name: human
