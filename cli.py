@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import signal
 import sys
 import time
 from pathlib import Path
@@ -68,20 +67,9 @@ def _bus(mode: str, listen: list[str], connect: list[str]):
 
 
 def _serve(coro_factory) -> int:
-    """Run one process's coroutine; SIGTERM and SIGINT cancel it so that its bus session closes cleanly."""
+    from bus.lifecycle import serve
 
-    async def main() -> int:
-        loop = asyncio.get_running_loop()
-        task = asyncio.current_task()
-        assert task is not None
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.add_signal_handler(sig, task.cancel)
-        try:
-            return await coro_factory()
-        except asyncio.CancelledError:
-            return 0
-
-    return asyncio.run(main())
+    return serve(coro_factory)
 
 
 @app.command()

@@ -13,7 +13,6 @@ import asyncio
 import logging
 import math
 import os
-import signal
 import sys
 import threading
 import time
@@ -29,6 +28,8 @@ from agents.human_policy import (
 from agents.tree import TaskTree
 from bus.config import BusConfig
 from bus.messages import DialogAnswer, HandCommand, HandResult, HumanTruth, PeerStatus, Question, WorldState
+from agents.peer import apply_status
+from bus.lifecycle import on_signals
 from bus.session import Bus
 from scenarios.schema import HumanSpec, Scenario, load_scenario
 from world.hand import HAND_SIZE
@@ -234,19 +235,7 @@ class Human:
         if peer not in self.robots or msg.clock < self.last_status.get(peer, -1):
             return
         self.last_status[peer] = msg.clock
-        for node, doer in msg.done_by.items():
-            if node in self.tree.behaviors and not self.tree.behaviors[node].done:
-                self.tree.set_done(node, doer)
-        for r in msg.nodes:
-            b = self.tree.behaviors.get(r.node)
-            if b is None or b.done:
-                continue
-            if r.state == "done":
-                self.tree.set_done(r.node, peer)
-            elif r.state == "working" and b.working_by is None:
-                self.tree.set_working(r.node, peer)
-            elif r.state != "working" and b.working_by == peer:
-                self.tree.clear_working(r.node, peer)
+        apply_status(self.tree, msg)
         self._check_doing()
         self.changed.set()
 
@@ -575,15 +564,8 @@ async def run(
     Exit code: 0 complete (or stopped, or an interactive person gave up), 1 the world never showed this hand or
     went silent."""
     spec = scenario.human(name)
-    loop = asyncio.get_running_loop()
     stop = asyncio.Event()
-    installed: list[int] = []
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        try:
-            loop.add_signal_handler(sig, stop.set)
-            installed.append(sig)
-        except (NotImplementedError, RuntimeError, ValueError):
-            pass
+    restore_signals = on_signals(stop.set)
     bus = Bus(bus_config, team)
     console: Console | None = None
     human: Human | None = None
@@ -607,8 +589,7 @@ async def run(
     except asyncio.CancelledError:
         return 0
     finally:
-        for sig in installed:
-            loop.remove_signal_handler(sig)
+        restore_signals()
         if console is not None:
             console.close()
         bus.close()

@@ -30,6 +30,25 @@ class PeerTiming:
     lower_cycles: int = 20
 
 
+def apply_status(tree: TaskTree, msg: PeerStatus) -> None:
+    """Fold a teammate's reported node states into ``tree``: its done and working nodes, and releases."""
+    peer = msg.agent
+    for node, doer in msg.done_by.items():
+        b = tree.behaviors.get(node)
+        if b is not None and not b.done:
+            tree.set_done(node, doer)
+    for r in msg.nodes:
+        b = tree.behaviors.get(r.node)
+        if b is None or b.done:
+            continue
+        if r.state == "done":
+            tree.set_done(r.node, peer)
+        elif r.state == "working" and b.working_by is None:
+            tree.set_working(r.node, peer)
+        elif r.state != "working" and b.working_by == peer:
+            tree.clear_working(r.node, peer)
+
+
 class PeerProtocol:
     """Keeps ``tree`` in step with the live teammates and decides, by claims, whether this teammate may work."""
 
@@ -164,20 +183,7 @@ class PeerProtocol:
             return
         self._last_status[peer] = msg.clock
         self.clock.observe(msg.clock)
-        for node, doer in msg.done_by.items():
-            b = self.tree.behaviors.get(node)
-            if b is not None and not b.done:
-                self.tree.set_done(node, doer)
-        for r in msg.nodes:
-            b = self.tree.behaviors.get(r.node)
-            if b is None or b.done:
-                continue
-            if r.state == "done":
-                self.tree.set_done(r.node, peer)
-            elif r.state == "working" and b.working_by is None:
-                self.tree.set_working(r.node, peer)
-            elif r.state != "working" and b.working_by == peer:
-                self.tree.clear_working(r.node, peer)
+        apply_status(self.tree, msg)
         self.wake.set()
 
     # ------------------------------------------------------------------ outbound

@@ -13,7 +13,6 @@ import argparse
 import asyncio
 from collections import deque
 import logging
-import signal
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -22,6 +21,7 @@ import numpy as np
 
 from bus.config import BusConfig
 from bus.messages import CameraHeader, GraspScores, ObjectGrasp, WorldState, decode_frame
+from bus.lifecycle import serve
 from bus.session import Bus
 from grasping.candidates import complete_by_half_turn
 from grasping.filters import Reachability
@@ -219,18 +219,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"no teammate {args.robot!r} in {scenario.name}")
     config = BusConfig(listen=tuple(args.listen), connect=tuple(args.connect))
 
-    async def serve() -> int:
-        loop = asyncio.get_running_loop()
-        task = asyncio.current_task()
-        assert task is not None
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.add_signal_handler(sig, task.cancel)
-        try:
-            return await run(scenario, args.robot, config, args.team, seed=args.seed)
-        except asyncio.CancelledError:
-            return 0
-
-    return asyncio.run(serve())
+    return serve(lambda: run(scenario, args.robot, config, args.team, seed=args.seed))
 
 
 if __name__ == "__main__":

@@ -13,7 +13,6 @@ import argparse
 import asyncio
 import logging
 import os
-import signal
 import time
 from collections.abc import Generator, Mapping
 from dataclasses import dataclass
@@ -25,6 +24,7 @@ from bus.config import BusConfig
 from bus.messages import (
     ArmStop, EffectorState, HandCommand, HandResult, PickPlace, PickPlaceResult, Pose, WorldState, encode_frame,
 )
+from bus.lifecycle import on_signals
 from bus.session import Bus
 from scenarios.schema import CameraSpec, Scenario, load_scenario
 from world.camera import render_head_camera
@@ -307,15 +307,8 @@ async def run(
 ) -> int:
     """Serve the world of ``scenario`` to ``team`` until SIGTERM/SIGINT or cancellation; returns 0.
     ``camera_hz`` overrides every robot's head-camera rate (0 turns the cameras off)."""
-    loop = asyncio.get_running_loop()
     stop = asyncio.Event()
-    installed: list[int] = []
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        try:
-            loop.add_signal_handler(sig, stop.set)
-            installed.append(sig)
-        except (NotImplementedError, RuntimeError, ValueError):
-            pass
+    restore_signals = on_signals(stop.set)
     np.random.seed(seed)
     bus = Bus(bus_config, team)
     client: int | None = None
@@ -351,8 +344,7 @@ async def run(
     except asyncio.CancelledError:
         pass
     finally:
-        for sig in installed:
-            loop.remove_signal_handler(sig)
+        restore_signals()
         if ik is not None:
             ik.close()
         if client is not None:
