@@ -23,6 +23,13 @@ MetricOpt = Annotated[
     Optional[str], typer.Option("--metric", help="distance or distance-and-grasp (default: the scenario's)")
 ]
 METRICS = ("distance", "distance-and-grasp")
+Latency = Annotated[float, typer.Option("--latency", help="added delay on every message published, ms")]
+Jitter = Annotated[float, typer.Option("--jitter", help="uniform jitter around --latency, ms")]
+Loss = Annotated[float, typer.Option("--loss", help="probability that a published message is dropped")]
+Dup = Annotated[float, typer.Option("--dup", help="probability that a published message is sent twice")]
+Reorder = Annotated[float, typer.Option("--reorder", help="probability that a message is held back past later ones")]
+FaultKeys = Annotated[list[str], typer.Option(
+    "--fault-keys", help="key expressions the faults apply to (repeatable; default: all teammate traffic)")]
 Mode = Annotated[str, typer.Option("--mode", help="Zenoh mode: peer, client, router, or auto (client when only --connect is given, else peer)")]
 
 
@@ -55,15 +62,39 @@ def _logging(verbose: bool = False) -> None:
     )
 
 
-def _bus(mode: str, listen: list[str], connect: list[str]):
+# What teammates say to each other and to the world; the recorder's evaluation channels are left alone.
+TEAM_TRAFFIC = tuple(f"hrteam/*/{k}/**" for k in ("peer", "world", "grasp", "camera", "dialog"))
+
+
+def _faults(latency: float, jitter: float, loss: float, dup: float, reorder: float, keys: list[str], seed: int):
+    from bus.faults import FaultPlan
+
+    for name, p in (("--loss", loss), ("--dup", dup), ("--reorder", reorder)):
+        if not 0.0 <= p <= 1.0:
+            typer.echo(f"error: {name}: a probability in [0, 1], got {p}", err=True)
+            raise typer.Exit(2)
+    if latency < 0 or jitter < 0:
+        typer.echo("error: --latency and --jitter must be >= 0", err=True)
+        raise typer.Exit(2)
+    return FaultPlan(latency, jitter, loss, dup, reorder, tuple(keys) or TEAM_TRAFFIC, seed)
+
+
+def fault_args(latency: float, jitter: float, loss: float, dup: float, reorder: float, keys: list[str]) -> list[str]:
+    """The fault options again, for a child process's command line."""
+    args = [f"--latency={latency}", f"--jitter={jitter}", f"--loss={loss}", f"--dup={dup}", f"--reorder={reorder}"]
+    return args + [f"--fault-keys={k}" for k in keys]
+
+
+def _bus(mode: str, listen: list[str], connect: list[str], faults=None):
     from bus.config import BusConfig
+    from bus.faults import FaultPlan
 
     if mode == "auto":
         mode = "client" if connect and not listen else "peer"
     if mode not in ("peer", "client", "router"):
         typer.echo(f"error: --mode: expected auto, peer, client or router, got {mode!r}", err=True)
         raise typer.Exit(2)
-    return BusConfig(mode=mode, listen=tuple(listen), connect=tuple(connect))  # type: ignore[arg-type]
+    return BusConfig(mode=mode, listen=tuple(listen), connect=tuple(connect), faults=faults or FaultPlan())  # type: ignore[arg-type]
 
 
 def _serve(coro_factory) -> int:
@@ -108,6 +139,12 @@ def run(
     human: Annotated[
         list[str], typer.Option("--human", help="NAME=interactive plays that person from this terminal (repeatable)")
     ] = [],
+    latency: Latency = 0.0,
+    jitter: Jitter = 0.0,
+    loss: Loss = 0.0,
+    dup: Dup = 0.0,
+    reorder: Reorder = 0.0,
+    fault_keys: FaultKeys = [],
 ) -> None:
     """Launch the world server and every teammate of SCENARIO on this machine and run the task to the end."""
     from agents.team import RunOptions, run_team
@@ -127,8 +164,10 @@ def run(
         raise typer.Exit(2)
     out_dir = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{sc.name}"
     _logging()
+    _faults(latency, jitter, loss, dup, reorder, fault_keys, seed)
     opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=quiet or bool(interactive), metric=metric,
-                      interactive=tuple(interactive))
+                      interactive=tuple(interactive),
+                      fault_args=tuple(fault_args(latency, jitter, loss, dup, reorder, fault_keys)))
     try:
         result = asyncio.run(run_team(sc, path, out_dir, opts))
     except KeyboardInterrupt:
@@ -176,13 +215,19 @@ def world(
     seed: Annotated[int, typer.Option()] = 0,
     gui: Annotated[bool, typer.Option("--gui", help="open a pybullet window where there is a display")] = False,
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+    latency: Latency = 0.0,
+    jitter: Jitter = 0.0,
+    loss: Loss = 0.0,
+    dup: Dup = 0.0,
+    reorder: Reorder = 0.0,
+    fault_keys: FaultKeys = [],
 ) -> None:
     """Run the pybullet world server alone."""
     from world import server
 
     sc, _ = _load(scenario)
     _logging(verbose)
-    cfg = _bus(mode, listen, connect)
+    cfg = _bus(mode, listen, connect, _faults(latency, jitter, loss, dup, reorder, fault_keys, seed))
     raise typer.Exit(_serve(lambda: server.run(sc, cfg, team, speed=speed, gui=gui, seed=seed)))
 
 
@@ -197,6 +242,12 @@ def robot(
     metric: MetricOpt = None,
     seed: Annotated[int, typer.Option(help="fixes the robot's observation noise")] = 0,
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+    latency: Latency = 0.0,
+    jitter: Jitter = 0.0,
+    loss: Loss = 0.0,
+    dup: Dup = 0.0,
+    reorder: Reorder = 0.0,
+    fault_keys: FaultKeys = [],
 ) -> None:
     """Run one robot teammate alone."""
     from agents import robot as robot_process
@@ -208,7 +259,7 @@ def robot(
         typer.echo(f"error: no teammate {name!r} in {sc.name} (have {[t.name for t in sc.teammates]})", err=True)
         raise typer.Exit(2)
     _logging(verbose)
-    cfg = _bus(mode, listen, connect)
+    cfg = _bus(mode, listen, connect, _faults(latency, jitter, loss, dup, reorder, fault_keys, seed))
     raise typer.Exit(_serve(lambda: robot_process.run(sc, name, cfg, team, seed=seed)))
 
 
@@ -223,6 +274,12 @@ def human(
     seed: Annotated[int, typer.Option(help="fixes the person's choices, timing and answers")] = 0,
     interactive: Annotated[bool, typer.Option("--interactive", help="play this person from the terminal")] = False,
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+    latency: Latency = 0.0,
+    jitter: Jitter = 0.0,
+    loss: Loss = 0.0,
+    dup: Dup = 0.0,
+    reorder: Reorder = 0.0,
+    fault_keys: FaultKeys = [],
 ) -> None:
     """Run one human teammate alone: simulated by its policy, or played from the terminal."""
     from agents import human as human_process
@@ -232,7 +289,7 @@ def human(
         typer.echo(f"error: no person {name!r} in {sc.name} (have {[h.name for h in sc.humans]})", err=True)
         raise typer.Exit(2)
     _logging(verbose)
-    cfg = _bus(mode, listen, connect)
+    cfg = _bus(mode, listen, connect, _faults(latency, jitter, loss, dup, reorder, fault_keys, seed))
     raise typer.Exit(_serve(lambda: human_process.run(sc, name, cfg, team, seed=seed, interactive=interactive)))
 
 
@@ -246,6 +303,12 @@ def grasp(
     mode: Mode = "auto",
     seed: Annotated[int, typer.Option()] = 0,
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+    latency: Latency = 0.0,
+    jitter: Jitter = 0.0,
+    loss: Loss = 0.0,
+    dup: Dup = 0.0,
+    reorder: Reorder = 0.0,
+    fault_keys: FaultKeys = [],
 ) -> None:
     """Run one robot's grasp module alone: camera frames in, per-object filtered grasp scores out."""
     from grasping import module
@@ -255,7 +318,7 @@ def grasp(
         typer.echo(f"error: no teammate {name!r} in {sc.name}", err=True)
         raise typer.Exit(2)
     _logging(verbose)
-    cfg = _bus(mode, listen, connect)
+    cfg = _bus(mode, listen, connect, _faults(latency, jitter, loss, dup, reorder, fault_keys, seed))
     raise typer.Exit(_serve(lambda: module.run(sc, name, cfg, team, seed=seed)))
 
 

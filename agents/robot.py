@@ -44,6 +44,7 @@ class RobotTiming:
 
     cycle: float = 0.05
     command_timeout: float = 600.0
+    command_resend: float = 2.0
     busy_retry: float = 0.2
     failed_lower_cycles: int = 100
     max_attempts: int = 2
@@ -218,7 +219,7 @@ class RobotTeammate:
             cmd = PickPlace(request_id=rid, robot=self.me, object=b.object, grasp=grasp, goal=goal)
             self.bus.publish(self.keys.world_command(self.me), cmd)
             try:
-                result, decision = await self._await_result(node, rid, fut)
+                result, decision = await self._await_result(node, cmd, fut)
             finally:
                 self._results.pop(rid, None)
             if decision == "concede":
@@ -231,24 +232,29 @@ class RobotTeammate:
         return result
 
     async def _await_result(
-        self, node: str, rid: str, fut: asyncio.Future[PickPlaceResult]
+        self, node: str, command: PickPlace, fut: asyncio.Future[PickPlaceResult]
     ) -> tuple[PickPlaceResult, str | None]:
         """Wait for the world's result; if a person turns out to want the same node meanwhile (case c), stop the
         arm and ask them once: (result, "continue" | "concede" | None when nobody interfered)."""
         self.conflict.clear()
         self._conflict_with = None
         conflict = asyncio.ensure_future(self.conflict.wait())
+        deadline = time.monotonic() + self.timing.command_timeout
         try:
-            done, _ = await asyncio.wait({fut, conflict}, timeout=self.timing.command_timeout,
-                                         return_when=asyncio.FIRST_COMPLETED)
+            while True:
+                done, _ = await asyncio.wait({fut, conflict}, timeout=self.timing.command_resend,
+                                             return_when=asyncio.FIRST_COMPLETED)
+                if done or time.monotonic() > deadline:
+                    break
+                self.bus.publish(self.keys.world_command(self.me), command)  # lost command or reply: the world dedups
         finally:
             conflict.cancel()
         if fut in done:
             return fut.result(), None
         if self._conflict_with is None:
-            raise TimeoutError(f"no result for {rid}")
+            raise TimeoutError(f"no result for {command.request_id}")
         human, _ = self._conflict_with
-        self.bus.publish(self.keys.world_stop(self.me), ArmStop(robot=self.me, request_id=rid))
+        self.bus.publish(self.keys.world_stop(self.me), ArmStop(robot=self.me, request_id=command.request_id))
         decision = await self.ask(human, node)
         result = await asyncio.wait_for(fut, self.timing.command_timeout)
         self._conflict_with = None

@@ -91,6 +91,7 @@ class RunOptions:
     metric: str | None = None
     grasping: bool = True
     interactive: tuple[str, ...] = ()
+    fault_args: tuple[str, ...] = ()
 
 
 @dataclass
@@ -149,7 +150,7 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
         bus.subscribe(bus.keys.answers(), DialogAnswer, rec.on_answer)
         bus.subscribe(bus.keys.world_state(), WorldState, lambda _m, _k: world_seen.append(True) if not world_seen else None)
         bus.declare_alive("launcher")
-        common = ["--connect", endpoint, "--team", opts.team]
+        common = ["--connect", endpoint, "--team", opts.team, *opts.fault_args]
         scen = str(scenario_path)
         world = children.start(
             "world", ["world", scen, *common, "--speed", str(opts.speed), "--seed", str(opts.seed)], out_dir / "world.log"

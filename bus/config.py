@@ -9,12 +9,15 @@ from typing import Literal
 
 import zenoh
 
+from bus.faults import FaultPlan
+
 Mode = Literal["peer", "client", "router"]
 
 
 @dataclass(frozen=True)
 class BusConfig:
-    """How one process joins the bus. With neither listen nor connect it listens on a free loopback port."""
+    """How one process joins the bus (with neither listen nor connect it listens on a free loopback port), and
+    the faults to inject into what it publishes."""
 
     mode: Mode = "peer"
     listen: tuple[str, ...] = ()
@@ -22,6 +25,7 @@ class BusConfig:
     multicast: bool = False
     lease_ms: int = 2000
     extra: dict = field(default_factory=dict)
+    faults: FaultPlan = FaultPlan()
 
     def to_zenoh(self) -> zenoh.Config:
         conf = zenoh.Config()

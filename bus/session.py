@@ -38,7 +38,7 @@ class Bus:
         faults: FaultPlan | None = None,
     ) -> None:
         self.config = config
-        self.faults = FaultInjector(faults or FaultPlan())
+        self.faults = FaultInjector(faults or config.faults)
         self.keys = Keys(team)
         self.loop = loop
         self._session: zenoh.Session | None = None

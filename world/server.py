@@ -121,6 +121,7 @@ class WorldServer:
         self.ik = ik
         self.bus = bus
         self.jobs: dict[str, Job] = {}
+        self.answered: dict[str, PickPlaceResult] = {}
         self.steps = 0
         self.seq = 0
         specs = cameras if cameras is not None else {name: r.spec.camera for name, r in scene.robots.items()}
@@ -137,6 +138,8 @@ class WorldServer:
             request_id=cmd.request_id, robot=cmd.robot, object=cmd.object, outcome=outcome,  # type: ignore[arg-type]
             detail=detail, object_pose=pose, sim_duration=duration,
         )
+        if outcome != "busy":
+            self.answered[cmd.request_id] = result
         self.bus.publish(self.bus.keys.world_reply(cmd.robot), result)
         log.info("%s %s %s: %s %s", cmd.request_id, cmd.robot, cmd.object, outcome, detail)
 
@@ -144,6 +147,11 @@ class WorldServer:
         if key.rsplit("/", 1)[-1] != cmd.robot:
             log.warning("command on %s names robot %s; ignored", key, cmd.robot)
             return
+        if cmd.request_id in self.answered:
+            return self.bus.publish(self.bus.keys.world_reply(cmd.robot), self.answered[cmd.request_id])
+        running = self.jobs.get(cmd.robot)
+        if running is not None and running.command.request_id == cmd.request_id:
+            return  # a resent command that is already under way
         if cmd.robot not in self.scene.robots:
             return self._reply(cmd, "rejected", f"no robot {cmd.robot!r}")
         if cmd.object not in self.scene.objects:
