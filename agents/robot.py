@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import itertools
+import math
 import logging
 import time
 from dataclasses import dataclass
@@ -51,6 +52,11 @@ class RobotTiming:
     grasp_wait: float = 30.0
     stall: float = 60.0
     linger: float = 1.0
+
+
+# The detected centre of a one-view crop is off by a centimetre or two (it leans towards the camera); the
+# grasp is moved with the object only when the object itself has moved since the frame, by more than that.
+MOVED_SINCE_FRAME = 0.03
 
 
 class TaskImpossible(Exception):
@@ -188,11 +194,13 @@ class RobotTeammate:
         g = self.grasps.objects.get(obj) if self.grasps is not None else None
         if g is not None and g.score > 0 and g.grasp is not None:
             grasp = g.grasp
-            if g.position is not None:
-                shift = [now - then for now, then in zip(pose.position, g.position)]
+            shift = [now - then for now, then in zip(pose.position, g.position)] if g.position is not None else [0.0]
+            if math.hypot(*shift) > MOVED_SINCE_FRAME:
                 moved = tuple(p + d for p, d in zip(grasp.position, shift))
                 grasp = Pose(position=moved, orientation=grasp.orientation)  # type: ignore[arg-type]
-            return snap_to_gripper(grasp, self.spec.gripper, self.spec.base, self.scenario.world.table_top)
+            return snap_to_gripper(
+                grasp, self.spec.gripper, self.spec.base, self.scenario.world.table_top, pose.orientation
+            )
         spec = self.scenario.objects[obj]
         return nominal_grasp(pose.position, pose.orientation, spec, self.spec.gripper, self.spec.base)
 

@@ -12,10 +12,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from grasping.nominal import frame_quat, quat_to_matrix
+from bus.messages import Pose
+from grasping.nominal import frame_quat, quat_to_matrix, snap_to_gripper
 from scenarios.schema import GripperSpec
 from world.ik import SEEDS, IKSolver
-from world.motion import APPROACH, SIDE_APPROACH
+from world.motion import APPROACH, CARRY_CLEARANCE, SIDE_APPROACH
 
 UP = np.array([0.0, 0.0, 1.0])
 POS_TOL = 0.005
@@ -99,3 +100,56 @@ def chain(raw: np.ndarray, reachable: np.ndarray, oriented: np.ndarray) -> np.nd
     """The paper's filter chain on raw scores: zero where unreachable, then zero where wrongly oriented."""
     after_reach = np.where(reachable, raw, 0.0)
     return np.where(oriented, after_reach, 0.0)
+
+
+class Delivery:
+    """Reachability of the whole behavior for one object: the grasp as the arm will execute it (snapped to the
+    gripper's posture) and the matching place pose over the object's goal, both reachable.
+
+    It stands in for ``Reachability`` in ``score_object``, so an arm that can take an object but not put it
+    where it belongs scores 0 on it, as the paper's filter would for a grasp it cannot reach.
+    """
+
+    def __init__(
+        self, reach: Reachability, gripper: GripperSpec, base: Sequence[float], table_top: float,
+        centre: Sequence[float], goal: Sequence[float], object_orientation: Sequence[float] | None = None,
+    ) -> None:
+        self.reach = reach
+        self.gripper = gripper
+        self.base = base
+        self.table_top = table_top
+        self.centre = np.asarray(centre, dtype=float)
+        self.goal = np.asarray(goal, dtype=float)
+        self.object_orientation = object_orientation
+        self.checks = 0
+
+    def within_reach(self, positions: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+        return self.reach.within_reach(positions, rotations)
+
+    def executed(self, position: Sequence[float], rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The pose the arm will actually go to for this grasp."""
+        orn = frame_quat(rotation[:, 0], rotation[:, 1], rotation[:, 2])
+        pose = snap_to_gripper(
+            Pose(position=tuple(float(v) for v in position), orientation=orn),  # type: ignore[arg-type]
+            self.gripper, self.base, self.table_top, self.object_orientation,
+        )
+        return np.asarray(pose.position), quat_to_matrix(pose.orientation)
+
+    def place(self, position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Where the hand ends when the object rests at its goal (turned about the base as the arm carries it)."""
+        bx, by = self.base[0], self.base[1]
+        a0 = math.atan2(self.centre[1] - by, self.centre[0] - bx)
+        a1 = math.atan2(self.goal[1] - by, self.goal[0] - bx)
+        c, s = math.cos(a1 - a0), math.sin(a1 - a0)
+        turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return self.goal + turn @ (position - self.centre), turn @ rotation
+
+    def reachable(self, position: Sequence[float], rotation: np.ndarray) -> bool:
+        """Grasp, lift, the carry height over the goal and the place pose: every pose the carry passes."""
+        self.checks += 1
+        pos, rot = self.executed(position, np.asarray(rotation, dtype=float))
+        up = np.array([0.0, 0.0, CARRY_CLEARANCE])
+        place, place_rot = self.place(pos, rot)
+        return all(
+            self.reach.reachable(p, r) for p, r in ((pos, rot), (pos + up, rot), (place + up, place_rot), (place, place_rot))
+        )

@@ -24,7 +24,7 @@ from bus.messages import CameraHeader, GraspScores, ObjectGrasp, WorldState, dec
 from bus.lifecycle import serve
 from bus.session import Bus
 from grasping.candidates import complete_by_half_turn
-from grasping.filters import Reachability
+from grasping.filters import Delivery, Reachability
 from grasping.score import ScoringParams, score_object
 from perception.cloud import depth_to_points
 from perception.crops import Crop, ObjectCrops
@@ -93,6 +93,19 @@ class GraspScorer:
         best = next((g for g in reversed(hist) if g.score > 0 and g.grasp is not None), latest)
         return best.model_copy(update={"score": score})
 
+    def _delivery(self, name: str, centre: np.ndarray, world: WorldState | None) -> Delivery | None:
+        """The reachability filter for this object: its grasp as executed, and its placement at the goal."""
+        if self.reach is None:
+            return None
+        spec = self.scenario.objects[name]
+        top = self.scenario.world.table_top
+        rest = top + (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
+        pose = world.objects.get(name) if world is not None else None
+        return Delivery(
+            self.reach, self.gripper, self.scenario.robot(self.robot).base, top, centre,
+            (spec.goal[0], spec.goal[1], rest), pose.orientation if pose is not None else None,
+        )
+
     def _held(self, world: WorldState | None) -> set[str]:
         if world is None:
             return set()
@@ -117,11 +130,11 @@ class GraspScorer:
                 objects[name] = ObjectGrasp(object=name, score=0.0)
                 continue
             cloud = complete_by_half_turn(crop.points) if self.complete else crop.points
-            result = score_object(
-                cloud, crop.obstacles, table_height(crop), self.gripper, self.reach, self.rng, base=h.base,
-                params=self.params,
-            )
             centre = crop.to_world(crop.centre[None])[0]
+            result = score_object(
+                cloud, crop.obstacles, table_height(crop), self.gripper, self._delivery(name, centre, world),
+                self.rng, base=h.base, params=self.params,
+            )
             latest = result.message(name, (float(centre[0]), float(centre[1]), float(centre[2])))
             objects[name] = self.smoothed(name, latest)
         self.seq += 1

@@ -152,14 +152,21 @@ def pregrasp(grasp: Pose, distance: float = PREGRASP_DISTANCE) -> Pose:
     return Pose(position=(float(pos[0]), float(pos[1]), float(pos[2])), orientation=grasp.orientation)
 
 
-def snap_to_gripper(grasp: Pose, gripper: GripperSpec, base: Sequence[float], table_top: float = 0.625) -> Pose:
+def snap_to_gripper(
+    grasp: Pose,
+    gripper: GripperSpec,
+    base: Sequence[float],
+    table_top: float = 0.625,
+    object_orientation: Sequence[float] | None = None,
+) -> Pose:
     """A perceived grasp turned into the exact posture the gripper constraint names, keeping where it grasps.
 
     The orientation filter admits grasps within ``max_tilt_deg`` of the ideal, but a table-height arm that
     executes a tilted or off-axis grasp often cannot carry afterwards (measured). So execution keeps the
     grasp centre and, top-down, the perceived closing axis; sideways it approaches along the line from the
     base, level, which is the one posture in which a sideways panda carries (the filters already checked
-    that the object fits the jaws that way).
+    that the object fits the jaws that way). Top-down, given the object's orientation, the closing axis turns
+    to the nearer of the object's two horizontal axes: a box is held square, not across its diagonal.
     """
     r = quat_to_matrix(grasp.orientation)
     c = np.asarray(grasp.position, dtype=float)
@@ -174,6 +181,10 @@ def snap_to_gripper(grasp: Pose, gripper: GripperSpec, base: Sequence[float], ta
         radial = _horizontal(c - np.array([base[0], base[1], c[2]]))
         left = np.array([-radial[1], radial[0], 0.0])
         y = _horizontal(r[:, 1])
+        if object_orientation is not None:
+            o = quat_to_matrix(object_orientation)
+            axes = [_horizontal(o[:, 0]), _horizontal(o[:, 1])]
+            y = max(axes, key=lambda a: abs(float(np.dot(a, y))))
         if float(np.dot(y, left)) > 0:
             y = -y
         x = np.cross(y, down)
