@@ -71,3 +71,16 @@ def test_human_robot_task_with_a_watched_person(tmp_path: Path) -> None:
     robot_spans = [iv for iv in working_intervals(events) if iv.agent in ("pr2", "baxter")]
     assert robot_spans, "the robots did nothing"
     assert processes_with(team) == []
+
+
+@pytest.mark.timeout(300)
+def test_a_failed_action_returns_to_the_team_and_the_other_robot_finishes_it(tmp_path: Path) -> None:
+    r, out, team = _run(tmp_path, "failed-action", "--speed", "10")
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    events = _events(out)
+    assert check(load_scenario(SHIPPED / "failed-action.yaml").task, events) == []
+    tries = [(iv.agent, iv.finished) for iv in working_intervals(events) if iv.node == "PLACE-sandwich"]
+    assert ("pr2", False) in tries and tries[-1] == ("baxter", True), tries
+    failed = [e for e in events if e["agent"] == "pr2" and e["node"] == "PLACE-sandwich" and "failed" in e.get("detail", "")]
+    assert failed and "too wide" in failed[0]["detail"], failed
+    assert processes_with(team) == []

@@ -1,0 +1,48 @@
+# Failed actions, beyond the paper: by distance alone the sideways pr2 goes for the sandwich, which is too wide
+# for its jaws that way; the world reports it not grasped, the behavior returns to the team and baxter places it.
+# Table 1.5 m (x) by 1.0 m (y), centred at the origin, top at z = 0.625.
+# pr2 (sideways gripper) stands on the -y side facing +y, baxter (top-down) on the +y side facing -y.
+name: failed-action
+description: >
+  pr2 fails the sandwich (too wide for sideways jaws), notices it from the world, and the team reallocates it to baxter.
+world:
+  table_top: 0.625
+  goal_tolerance: 0.05
+objects:
+  cup:      {shape: cylinder, size: [0.060, 0.060, 0.090], mass: 0.20, start: [ 0.00,  0.14], goal: [ 0.30,  0.14], color: [0.9, 0.9, 0.95, 1]}
+  sugar:    {shape: cylinder, size: [0.055, 0.055, 0.080], mass: 0.15, start: [ 0.18,  0.05], goal: [ 0.16,  0.18], color: [0.95, 0.95, 0.8, 1]}
+  teapot:   {shape: cylinder, size: [0.060, 0.060, 0.130], mass: 0.35, start: [-0.31,  0.16], goal: [ 0.30, -0.02], color: [0.55, 0.3, 0.2, 1]}
+  apple:    {shape: sphere,   size: [0.070, 0.070, 0.070], mass: 0.15, start: [-0.12,  0.22], goal: [ 0.42,  0.06], color: [0.8, 0.1, 0.1, 1]}
+  orange:   {shape: sphere,   size: [0.075, 0.075, 0.075], mass: 0.18, start: [ 0.05, -0.03], goal: [ 0.42, -0.06], color: [1.0, 0.55, 0.0, 1]}
+  burger:   {shape: cylinder, size: [0.060, 0.060, 0.045], mass: 0.12, start: [-0.15, -0.02], goal: [-0.42,  0.09], color: [0.6, 0.4, 0.15, 1]}
+  sandwich: {shape: box,      size: [0.100, 0.075, 0.040], mass: 0.15, start: [-0.28, -0.10], goal: [-0.42, -0.05], color: [0.95, 0.85, 0.6, 1]}
+teammates:
+  - {name: pr2,    model: panda, base: [0.0, -0.62,  90.0], gripper: {orientation: sideways, max_opening: 0.065}}
+  - {name: baxter, model: panda, base: [0.0,  0.55, -90.0], gripper: {orientation: top-down, max_opening: 0.080}}
+metric:
+  w_distance: 1.0
+  w_grasp: 0.02
+  mode: distance
+task:
+  type: AND
+  name: set-table
+  children:
+    - type: THEN
+      name: tea
+      children:
+        - {type: PLACE, object: cup}
+        - type: AND
+          name: sweeten
+          children:
+            - {type: PLACE, object: sugar}
+            - {type: PLACE, object: teapot}
+    - type: THEN
+      name: food
+      children:
+        - {type: PLACE, object: sandwich}
+        - type: OR
+          name: fruit
+          children:
+            - {type: PLACE, object: orange}
+            - {type: PLACE, object: apple}
+        - {type: PLACE, object: burger}
