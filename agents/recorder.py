@@ -29,6 +29,7 @@ class Recorder:
         self.object_of = {b.label: b.object for b in scenario.behaviors()}
         self.scores: dict[str, GraspScores] = {}
         self.allocations: list[dict] = []
+        self.asked: dict[str, float] = {}
 
     TRUTH_STATE = {"reaching": "working", "carrying": "working", "placed": "done", "conceded": "inactive"}
 
@@ -58,11 +59,12 @@ class Recorder:
                      "sim_time": round(msg.sim_time, 4)})
 
     def on_question(self, msg: Question, _key: str = "") -> None:
+        self.asked.setdefault(msg.id, self._t(msg.wall_time))
         self._write({"t": self._t(msg.wall_time), "kind": "question", "id": msg.id, "agent": msg.robot,
                      "human": msg.human, "node": msg.node})
 
     def on_answer(self, msg: DialogAnswer, _key: str = "") -> None:
-        asked = next((e["t"] for e in self.events if e.get("kind") == "question" and e.get("id") == msg.id), None)
+        asked = self.asked.get(msg.id)
         t = self._t(msg.wall_time)
         self._write({"t": t, "kind": "answer", "id": msg.id, "agent": msg.human, "robot": msg.robot,
                      "node": msg.node, "decision": msg.decision, "timed_out": msg.timed_out,

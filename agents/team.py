@@ -116,9 +116,9 @@ def _why(child: Child, out_dir: Path) -> str:
     return f"{child.name} died (exit {code}, see {log_path})"
 
 
-async def _wait_for(flag: list, proc: Child, what: str, log_path: Path, seconds: float = 60) -> None:
+async def _wait_for(up: asyncio.Event, proc: Child, what: str, log_path: Path, seconds: float = 60) -> None:
     deadline = time.monotonic() + seconds
-    while not flag:
+    while not up.is_set():
         if proc.proc.poll() is not None or time.monotonic() > deadline:
             raise RuntimeError(f"{what} did not start (see {log_path})")
         await asyncio.sleep(0.05)
@@ -136,7 +136,7 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
     bus = Bus(BusConfig(mode="router", listen=(endpoint,)), opts.team).open()
     rec = Recorder(out_dir, scenario, started)
     children = Children()
-    world_seen: list[bool] = []
+    world_up = asyncio.Event()
     total = goal_count(scenario)
     metric = opts.metric or scenario.metric.mode
     ended = "timeout"
@@ -148,14 +148,14 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
         bus.subscribe(bus.keys.intents(), IntentEvent, rec.on_intent)
         bus.subscribe(bus.keys.questions(), Question, rec.on_question)
         bus.subscribe(bus.keys.answers(), DialogAnswer, rec.on_answer)
-        bus.subscribe(bus.keys.world_state(), WorldState, lambda _m, _k: world_seen.append(True) if not world_seen else None)
+        bus.subscribe(bus.keys.world_state(), WorldState, lambda _m, _k: world_up.set())
         bus.declare_alive("launcher")
         common = ["--connect", endpoint, "--team", opts.team, *opts.fault_args]
         scen = str(scenario_path)
         world = children.start(
             "world", ["world", scen, *common, "--speed", str(opts.speed), "--seed", str(opts.seed)], out_dir / "world.log"
         )
-        await _wait_for(world_seen, world, "world server", out_dir / "world.log")
+        await _wait_for(world_up, world, "world server", out_dir / "world.log")
         robot_names = [t.name for t in scenario.teammates]
         if opts.grasping:
             for name in robot_names:
