@@ -73,14 +73,29 @@ def test_human_robot_task_with_a_watched_person(tmp_path: Path) -> None:
     assert processes_with(team) == []
 
 
-@pytest.mark.timeout(300)
-def test_a_failed_action_returns_to_the_team_and_the_other_robot_finishes_it(tmp_path: Path) -> None:
-    r, out, team = _run(tmp_path, "failed-action", "--speed", "10")
-    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
-    events = _events(out)
-    assert check(load_scenario(SHIPPED / "failed-action.yaml").task, events) == []
-    tries = [(iv.agent, iv.finished) for iv in working_intervals(events) if iv.node == "PLACE-sandwich"]
+@pytest.mark.timeout(400)
+def test_compare_failed_action_distance_fails_and_recovers_grasp_score_avoids(tmp_path: Path) -> None:
+    """`hrteam compare`: by distance pr2 fails the too-wide sandwich and baxter finishes it; with the grasp
+    score pr2 never goes for it. Both timelines land in one picture."""
+    team = "cmp" + uuid.uuid4().hex[:8]
+    out = tmp_path / "cmp"
+    r = subprocess.run([sys.executable, "-m", "cli", "compare", "failed-action", "--speed", "10", "--out", str(out),
+                        "--team", team, "--timeout", "180", "--quiet"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=380)
+    assert "PLACE-sandwich" in r.stdout and "distance-and-grasp" in r.stdout, r.stdout[-3000:] + r.stderr[-2000:]
+    task = load_scenario(SHIPPED / "failed-action.yaml").task
+
+    by_distance = _events(out / "distance")
+    assert check(task, by_distance) == []
+    tries = [(iv.agent, iv.finished) for iv in working_intervals(by_distance) if iv.node == "PLACE-sandwich"]
     assert ("pr2", False) in tries and tries[-1] == ("baxter", True), tries
-    failed = [e for e in events if e["agent"] == "pr2" and e["node"] == "PLACE-sandwich" and "failed" in e.get("detail", "")]
+    failed = [e for e in by_distance if e["agent"] == "pr2" and e["node"] == "PLACE-sandwich" and "failed" in e.get("detail", "")]
     assert failed and "too wide" in failed[0]["detail"], failed
-    assert processes_with(team) == []
+
+    with_grasp = _events(out / "distance-and-grasp")
+    kinds = {v.kind for v in check(task, with_grasp)}
+    assert not kinds & {"overlap", "done-twice", "then-order", "or-exclusive"}, kinds
+    assert all(iv.node != "PLACE-sandwich" for iv in working_intervals(with_grasp) if iv.agent == "pr2")
+    assert (out / "compare.png").stat().st_size > 10_000
+    assert "pr2 FAILED -> baxter placed" in r.stdout
+    assert processes_with(team + "-distance") == [] and processes_with(team + "-distance-and-grasp") == []
