@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
-import math
 import os
 import sys
 import threading
@@ -31,6 +30,7 @@ from bus.messages import DialogAnswer, HandCommand, HandResult, HumanTruth, Peer
 from agents.peer import apply_status
 from bus.lifecycle import on_signals
 from bus.session import Bus
+from scenarios.goals import at_goal
 from scenarios.schema import HumanSpec, Scenario, load_scenario
 from world.hand import HAND_SIZE
 
@@ -202,7 +202,6 @@ class Human:
 
     def _see_goals(self, msg: WorldState) -> None:
         """An object resting at its goal, not in the person's own hand, counts as placed by whoever is nearest."""
-        tol = self.scenario.world.goal_tolerance
         for name, b in self.tree.behaviors.items():
             if b.done or b.object not in msg.objects:
                 continue
@@ -210,10 +209,9 @@ class Human:
                 continue  # the person's own placement is recorded by the person
             if b.working_by in self.robots:
                 continue  # a robot still holds it while setting it down; its status will say when it is done
-            spec = self.scenario.objects[b.object]
-            pos = msg.objects[b.object].position
-            rest_z = self.scenario.world.table_top + (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
-            if math.hypot(pos[0] - spec.goal[0], pos[1] - spec.goal[1]) <= tol and abs(pos[2] - rest_z) < AT_GOAL_Z:
+            pose = msg.objects[b.object]
+            pos = pose.position
+            if at_goal(self.scenario, b.object, pos, pose.orientation, z_tol=AT_GOAL_Z):
                 who = b.working_by or self._nearest(msg, pos)
                 self.tree.set_done(name, who)
                 log.info("%s sees %s at its goal (by %s)", self.name, b.object, who)

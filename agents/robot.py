@@ -8,6 +8,7 @@ pick-and-place through the world server. A node is done only when the world repo
 from __future__ import annotations
 
 import asyncio
+import collections
 import itertools
 import math
 import logging
@@ -100,6 +101,7 @@ class RobotTeammate:
         self._question_ids = itertools.count(1)
         self.dialogs = 0
         self.running = False
+        self.state_gaps: collections.deque[float] = collections.deque(maxlen=20_000)
 
     def connect(self) -> None:
         self.bus.subscribe(self.keys.world_state(), WorldState, self._on_world)
@@ -119,7 +121,9 @@ class RobotTeammate:
             self.grasps_seen.set()
 
     def _on_world(self, msg: WorldState, _key: str) -> None:
-        if self.world is None or msg.seq > self.world.seq or msg.sim_time < self.world.sim_time:
+        if self.world is None or msg.seq > self.world.seq:
+            if self.world is not None:
+                self.state_gaps.append(msg.sim_time - self.world.sim_time)
             self.world = msg
             self.world_seen.set()
             if self.watch is not None:
@@ -351,6 +355,8 @@ class RobotTeammate:
 
 
 EXIT_IMPOSSIBLE = 3
+# World states further apart than this (simulated seconds) starve hand tracking; worth a warning at exit.
+STARVED_GAP_S = 0.1
 
 
 async def run(
@@ -358,6 +364,7 @@ async def run(
 ) -> int:
     """Process entry: one bus session, one robot, the session closed on every exit path."""
     bus = Bus(bus_config, team, faults=faults).open()
+    robot: RobotTeammate | None = None
     try:
         robot = RobotTeammate(scenario, name, bus, seed=seed)
         robot.connect()
@@ -371,4 +378,9 @@ async def run(
         log.info("%s: task complete (%d claims lost)", name, robot.peers.claims_lost)
         return 0
     finally:
+        if robot is not None and robot.state_gaps:
+            gaps = sorted(robot.state_gaps)
+            starved = gaps[int(0.95 * (len(gaps) - 1))] > STARVED_GAP_S
+            (log.warning if starved else log.info)("%s: %d world states, simulated gap median %.3fs p95 %.3fs max %.3fs", name, len(gaps) + 1,
+                     gaps[len(gaps) // 2], gaps[int(0.95 * (len(gaps) - 1))], gaps[-1])
         bus.close()

@@ -13,10 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.human_model import HumanModel, node_for_object
+from agents.human_model import HumanModel
 from agents.tree import TaskTree
 from bus.messages import WorldState
-from perception.intent import IntentTracker, noisy
+from perception.intent import IntentEstimate, IntentTracker, noisy
+from scenarios.goals import at_goal
 from scenarios.schema import Scenario
 
 STILL = 0.002
@@ -43,24 +44,23 @@ class PersonWatch:
         self.noise = scenario.intent.observation_noise
         self.trackers = {h.name: IntentTracker(scenario.intent) for h in scenario.humans}
         self.models = {h.name: HumanModel(h.name, TaskTree.from_spec(scenario.task)) for h in scenario.humans}
-        self.goal_of = {name: spec.goal for name, spec in scenario.objects.items()}
         self._intent: dict[str, str | None] = {h.name: None for h in scenario.humans}
         self._last: dict[str, tuple[float, float, float]] = {}
+        self._fed: dict[str, float] = {}
+        self._est: dict[str, IntentEstimate | None] = {}
+        self.half_size = {name: np.asarray(spec.size, dtype=float) / 2 for name, spec in scenario.objects.items()}
 
     def at_goal(self, world: WorldState, obj: str) -> bool:
         """The object stands still at its goal, upright on the table, and no hand is on it (a person let go)."""
         pose = world.objects.get(obj)
         if pose is None:
             return False
-        gx, gy = self.goal_of[obj]
         spec = self.scenario.objects[obj]
-        resting = abs(pose.position[2] - (self.scenario.world.table_top + spec.size[2] / 2)) < 0.01
-        near = math.hypot(pose.position[0] - gx, pose.position[1] - gy) <= self.scenario.world.goal_tolerance
         before = self._last.get(obj)
         self._last[obj] = pose.position
         still = before is not None and math.dist(before, pose.position) < STILL
         free = all(math.dist(h.position, pose.position) > spec.size[2] / 2 + HAND_ON for h in world.hands.values())
-        return resting and near and still and free
+        return still and free and at_goal(self.scenario, obj, pose.position, pose.orientation, z_tol=0.01)
 
     def observe(self, world: WorldState, robot_working: set[str]) -> list[Observation]:
         """Fold one world state into every person's model; returns what changed."""
@@ -82,8 +82,10 @@ class PersonWatch:
                 if placed:
                     out.append(Observation(human, placed=placed))
                 continue
-            seen = noisy(np.asarray(hand.position, dtype=float), self.noise, self.rng)
-            est = tracker.observe(world.sim_time, seen, (names, positions))
+            # a person goes for objects the task still needs: placed ones are no candidates
+            unfinished = {b.object for b in model.tree.behaviors.values() if not b.done}
+            keep = [i for i, n in enumerate(names) if n in unfinished]
+            est = self._track(human, world, [names[i] for i in keep], positions[keep].reshape(-1, 3))
             obj = est.object if est is not None else None
             node = None
             if obj is not None and obj != self._intent[human]:
@@ -94,6 +96,19 @@ class PersonWatch:
             if node is not None or placed:
                 out.append(Observation(human, obj if node else None, node, est.confidence if est else 0.0, placed))
         return out
+
+    def _track(self, human: str, world: WorldState, names: list[str], positions: np.ndarray) -> IntentEstimate | None:
+        """Feed the tracker every hand sample it has not seen yet (the world repeats its last few in each state)."""
+        last = self._fed.get(human, -math.inf)
+        samples = [(s.t, s.position) for s in world.hand_track.get(human, ()) if s.t > last]
+        if not samples and human not in world.hand_track and world.sim_time > last:
+            samples = [(world.sim_time, world.hands[human].position)]
+        extents = np.array([self.half_size[n] for n in names]).reshape(-1, 3)
+        for t, position in samples:
+            seen = noisy(np.asarray(position, dtype=float), self.noise, self.rng)
+            self._est[human] = self.trackers[human].observe(t, seen, (names, positions), extents)
+            self._fed[human] = t
+        return self._est.get(human)
 
     def mark_done(self, node: str, by: str | None) -> None:
         """The robot's own tree learned that ``node`` is done: every person sees that too."""

@@ -35,14 +35,25 @@ class EffectorState(Message):
     busy: bool = False
 
 
+class HandSample(Message):
+    """Where a person's hand was at simulated time ``t``: one sample of the world's hand tracker."""
+
+    t: Finite
+    position: Vec3
+
+
 class WorldState(Message):
-    """Physical truth, published by the world server at a steady rate (``hands``: each person's hand)."""
+    """Physical truth, published by the world server at a steady rate (``hands``: each person's hand now).
+
+    ``hand_track`` repeats each hand's last samples at a fixed simulated rate, so a watcher that loses a state, or
+    gets states unevenly while the world renders, still sees the hand's path sample by sample."""
 
     seq: int
     sim_time: Finite
     objects: dict[Name, Pose]
     effectors: dict[Name, EffectorState]
     hands: dict[Name, Pose] = Field(default_factory=dict)
+    hand_track: dict[Name, Annotated[list[HandSample], Field(max_length=64)]] = Field(default_factory=dict)
 
 
 class PickPlace(Message):

@@ -39,7 +39,7 @@ implements it robustly for noisy samples arriving at the world-state rate:
 * **Hysteresis.** A sample *supports* its best candidate when it beats the runner-up by ``margin``; a new
   object becomes the intent after ``confirm`` consecutive supporting samples (0.1 s at 30 Hz), so a tie
   (two objects on one ray before the reach decelerates) commits to neither. *Arrival* also supports: the
-  hand within ``contact_radius`` of an object, slowed below half the movement's peak speed. The intent is
+  hand within ``contact_radius`` of an object (of its surface, when the caller gives the objects' half-sizes), slowed below half the movement's peak speed. The intent is
   then *held*: while the hand is within ``contact_radius`` of it (grasping, or carrying it — the held
   object moves with the hand, and its motion towards the goal is no new intent) it stays at confidence
   >= 0.9 and nothing else can take over; otherwise, without support, its confidence decays as
@@ -262,15 +262,19 @@ class IntentTracker:
 
     # ------------------------------------------------------------------ observing
     def observe(
-        self, t: float, hand: ArrayLike, objects: Mapping[str, ArrayLike] | tuple[tuple[str, ...], ArrayLike]
+        self, t: float, hand: ArrayLike, objects: Mapping[str, ArrayLike] | tuple[tuple[str, ...], ArrayLike],
+        extents: ArrayLike | None = None,
     ) -> IntentEstimate | None:
         """Take one hand sample at time ``t`` with the objects' current positions (a mapping name -> (3,), or
-        ``(names, (M, 3) array)``); returns the intent held after it, or None."""
+        ``(names, (M, 3) array)``) and optionally their half-sizes ``extents`` (M, 3): then contact and arrival are
+        judged from the object's surface, not its centre (a hand grasps a tall object well above its centre).
+        Returns the intent held after it, or None."""
         if isinstance(objects, tuple):
             names, pos = tuple(objects[0]), np.asarray(objects[1], dtype=np.float64).reshape(-1, 3)
         else:
             names = tuple(objects)
             pos = np.array([objects[k] for k in names], dtype=np.float64).reshape(-1, 3)
+        half = np.zeros_like(pos) if extents is None else np.asarray(extents, dtype=np.float64).reshape(-1, 3)
         self._push(float(t), np.asarray(hand, dtype=np.float64).reshape(3))
         if self._n < self.min_samples:
             if self._onset is None:
@@ -289,16 +293,16 @@ class IntentTracker:
 
         index = {k: i for i, k in enumerate(names)}
         cur_i = index.get(self._current) if self._current is not None else None
-        in_contact = cur_i is not None and float(np.linalg.norm(pos[cur_i] - p)) <= self.contact_radius
+        gap = np.linalg.norm(np.maximum(np.abs(pos - p) - half, 0.0), axis=1) if len(names) else np.zeros(0)
+        in_contact = cur_i is not None and float(gap[cur_i]) <= self.contact_radius
         # a held object in reach is being grasped or carried: nothing else can become the intent meanwhile
 
         winner: str | None = None
         angle = 0.0
         near = None
         if len(names) and not in_contact:
-            dist = np.sqrt(np.einsum("ij,ij->i", pos - p, pos - p))
-            k = int(np.argmin(dist))
-            near = k if dist[k] <= self.contact_radius else None
+            k = int(np.argmin(gap))
+            near = k if gap[k] <= self.contact_radius else None
         if near is not None and self._peak > 0 and speed < 0.5 * self._peak:
             # arrival: the hand slowed down at an object after moving; that is the strongest evidence there is
             winner, conf = names[near], 0.9

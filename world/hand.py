@@ -15,13 +15,14 @@ commanded path smoothly and pushes objects through real contact. ``HandCommand``
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet as p
 
-from bus.messages import HandCommand, HandResult, Pose
+from bus.messages import HandCommand, HandResult, HandSample, Pose
 from scenarios.schema import HumanSpec
 from world.scene import Scene, yaw_quaternion
 
@@ -36,6 +37,8 @@ REST_INSET = 0.15
 REST_HEIGHT = 0.12
 SETTLE_TOL = 0.005
 SETTLE_MAX_S = 0.5
+# Samples of a hand's track repeated in every world state (0.5 s at 30 Hz): enough to bridge lost or late states.
+TRACK_KEEP = 15
 
 
 def rest_position(
@@ -120,10 +123,21 @@ def add_hand(scene: Scene, spec: HumanSpec) -> Hand:
 class HandController:
     """Executes every person's hand commands, one physics step at a time, inside the world server's step loop."""
 
-    def __init__(self, scene: Scene, hands: dict[str, Hand]) -> None:
+    def __init__(self, scene: Scene, hands: dict[str, Hand], keep: int = TRACK_KEEP) -> None:
         self.scene = scene
         self.cid = scene.client
         self.hands = hands
+        self._track: dict[str, deque[HandSample]] = {name: deque(maxlen=keep) for name in hands}
+
+    def record(self, now: float) -> None:
+        """One hand-tracker sample of every hand at simulated time ``now``."""
+        for name, hand in self.hands.items():
+            pos = p.getBasePositionAndOrientation(hand.body, physicsClientId=self.cid)[0]
+            self._track[name].append(HandSample(t=now, position=tuple(pos)))  # type: ignore[arg-type]
+
+    def track(self) -> dict[str, list[HandSample]]:
+        """Every hand's last samples, oldest first."""
+        return {name: list(samples) for name, samples in self._track.items()}
 
     def pose(self, human: str) -> Pose:
         pos, orn = p.getBasePositionAndOrientation(self.hands[human].body, physicsClientId=self.cid)

@@ -16,6 +16,7 @@ import pybullet as p
 
 from bus.messages import Pose
 from grasping.nominal import flipped, quat_to_matrix, width_along
+from scenarios.goals import tilt_deg, upright
 from world.ik import SEEDS, IKSolver
 from world.scene import HOME, Robot, Scene
 
@@ -32,7 +33,6 @@ RETREAT = 0.12
 CARRY_CLEARANCE = 0.17
 PLACE_GAP = 0.004
 LIFT_CHECK = 0.04
-TILT_LIMIT_DEG = 25.0
 WELD_FORCE = 200.0
 
 Q = tuple[float, float, float, float]
@@ -296,7 +296,7 @@ class ArmMotion:
 
     def _finish(self, too_wide: bool, width: float, opening: float, detail: str) -> MotionResult:
         pos, orn = self._object_pose()
-        tilt = math.degrees(math.acos(max(-1.0, min(1.0, quat_to_matrix(orn)[2, 2]))))
+        tilt = tilt_deg(orn)
         miss = math.hypot(pos[0] - self.goal[0], pos[1] - self.goal[1])
         tol = self.scene.scenario.world.goal_tolerance
         if too_wide:
@@ -304,7 +304,7 @@ class ArmMotion:
             return self._result("failed", f"{detail}; {why}" if detail else why)
         if detail:
             return self._result("failed", detail)
-        if self.spec.shape != "sphere" and tilt > TILT_LIMIT_DEG:
+        if not upright(self.scene.scenario, self.obj_name, orn):
             return self._result("failed", f"tipped over ({tilt:.0f} deg)")
         if pos[2] < self.scene.table_top - 0.02:
             return self._result("failed", "dropped off the table")

@@ -40,6 +40,8 @@ STOP_OPEN_STEPS = 60
 STOP_RETREAT = 0.06
 STOP_WAYPOINT_STEPS = 4
 STOP_SETTLE_STEPS = 20
+# The hand tracker samples every hand at this simulated rate; each state repeats the last HAND_TRACK_KEEP samples.
+HAND_TRACK_HZ = 30.0
 # State goes out at ``state_hz`` of simulated time (so hand tracking sees the same samples at any --speed),
 # never slower than ``state_hz`` of wall time and never faster than this.
 MAX_STATE_HZ = 240.0
@@ -116,7 +118,10 @@ class CameraRig:
 class WorldServer:
     """Owns the simulation, the active motions and the bus traffic of the world process."""
 
-    def __init__(self, scene: Scene, ik: IKSolver, bus: Bus, cameras: Mapping[str, CameraSpec] | None = None) -> None:
+    def __init__(
+        self, scene: Scene, ik: IKSolver, bus: Bus, cameras: Mapping[str, CameraSpec] | None = None,
+        track_hz: float = HAND_TRACK_HZ,
+    ) -> None:
         self.scene = scene
         self.ik = ik
         self.bus = bus
@@ -128,6 +133,7 @@ class WorldServer:
         self.cameras = [CameraRig(name, spec, 0.0) for name, spec in specs.items() if spec.hz > 0]
         self.render_cost = 0.0
         self.hands: HandController = build_hands(scene)
+        self.track_every = max(1, round(1.0 / (track_hz * TIMESTEP)))
 
     @property
     def sim_time(self) -> float:
@@ -217,6 +223,8 @@ class WorldServer:
                         self._reply(job.command, "failed", f"internal error: {exc}", duration=self.sim_time - job.started)
             p.stepSimulation(physicsClientId=cid)
             self.steps += 1
+            if self.hands.hands and self.steps % self.track_every == 0:
+                self.hands.record(self.sim_time)
 
     def _finish(self, job: Job, result: MotionResult) -> None:
         pose = result.object_pose
@@ -238,6 +246,7 @@ class WorldServer:
         self.seq += 1
         return WorldState(
             seq=self.seq, sim_time=self.sim_time, objects=objects, effectors=effectors, hands=self.hands.poses(),
+            hand_track=self.hands.track(),
         )
 
     def schedule_cameras(self, start: float) -> None:
@@ -331,7 +340,7 @@ async def run(
             t.name: t.camera if camera_hz is None else t.camera.model_copy(update={"hz": camera_hz})
             for t in scenario.teammates
         }
-        server = WorldServer(scene, ik, bus, cameras)
+        server = WorldServer(scene, ik, bus, cameras, track_hz=state_hz)
         bus.subscribe(bus.keys.world_commands(), PickPlace, server.on_command)
         bus.subscribe(bus.keys.world_hands(), HandCommand, server.on_hand)
         bus.subscribe(bus.keys.world_stops(), ArmStop, server.on_stop)

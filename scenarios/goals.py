@@ -1,0 +1,49 @@
+"""What counts as an object placed at its goal: the one rule the world, the robots' watch and people share.
+
+Upright (a tipped cup at its goal is not a placed cup; spheres are exempt), resting on the table top, and within
+the scenario's ``goal_tolerance`` of the goal in x, y.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from scenarios.schema import Scenario
+
+TILT_LIMIT_DEG = 25.0
+REST_Z_TOL = 0.02
+
+
+def tilt_deg(orientation: Sequence[float]) -> float:
+    """Angle between an object's z axis and the world's vertical, from its (x, y, z, w) quaternion."""
+    x, y = float(orientation[0]), float(orientation[1])
+    n = sum(float(c) * float(c) for c in orientation) or 1.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y) / n))))
+
+
+def rest_height(scenario: Scenario, obj: str) -> float:
+    """The z of ``obj``'s centre when it stands on the table."""
+    spec = scenario.objects[obj]
+    return scenario.world.table_top + (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
+
+
+def upright(scenario: Scenario, obj: str, orientation: Sequence[float]) -> bool:
+    return scenario.objects[obj].shape == "sphere" or tilt_deg(orientation) <= TILT_LIMIT_DEG
+
+
+def goal_miss(scenario: Scenario, obj: str, position: Sequence[float]) -> float:
+    """Horizontal distance (m) from ``obj`` at ``position`` to its goal."""
+    gx, gy = scenario.objects[obj].goal
+    return math.hypot(float(position[0]) - gx, float(position[1]) - gy)
+
+
+def at_goal(
+    scenario: Scenario, obj: str, position: Sequence[float], orientation: Sequence[float], z_tol: float = REST_Z_TOL,
+) -> bool:
+    """``obj`` stands upright on the table within the goal tolerance of its goal."""
+    return (
+        goal_miss(scenario, obj, position) <= scenario.world.goal_tolerance
+        and abs(float(position[2]) - rest_height(scenario, obj)) < z_tol
+        and upright(scenario, obj, orientation)
+    )
