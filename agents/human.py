@@ -30,7 +30,7 @@ from bus.messages import DialogAnswer, HandCommand, HandResult, HumanTruth, Peer
 from agents.peer import apply_status
 from bus.lifecycle import on_signals
 from bus.session import Bus
-from scenarios.goals import at_goal
+from scenarios.goals import at_goal, goal_miss, tilt_deg
 from scenarios.schema import HumanSpec, Scenario, load_scenario
 from world.hand import HAND_SIZE
 
@@ -360,12 +360,16 @@ class Human:
                     self.console.say(f"{q.robot} asked about {q.object}; you are not doing it, so it may go ahead.")
             elif self.console is not None:
                 decision = await self._ask(q)
+                d = self.doing
+                if decision == "concede" and d is not None and d.choice.node == q.node and d.phase in ("grasping", "carrying"):
+                    decision = "continue"
+                    self.console.say(f"you already hold the {q.object}; telling {q.robot} you continue")
             else:
                 await self.sim_sleep(self.policy.answer_delay_s)
                 d = self.doing
                 if d is None or d.choice.node != q.node:
                     decision = "concede"
-                elif d.phase == "carrying":
+                elif d.phase in ("grasping", "carrying"):
                     decision = "continue"
                 else:
                     decision = answer(self.policy, d.choice.script, self.rng)
@@ -475,6 +479,7 @@ class Human:
             res = await self.command("move", path, dur, interrupt=d.interrupt)
             if res is None or d.interrupt.is_set():
                 raise Interrupted(d.why, d.conceded)
+            d.phase = "grasping"  # from here a question is answered "I continue": the hand is on the object
             res = await self.command("grasp", obj=obj)
             if res is None or not res.ok:
                 raise Interrupted(f"could not grasp {obj}: {res.detail if res else 'no answer'}")
@@ -493,6 +498,12 @@ class Human:
             res = await self.command("move", path, dur)
             await self.sim_sleep(SETTLE_S)
             await self.command("release")
+            await self.sim_sleep(SETTLE_S)
+            if self.state is not None:
+                pose = self.state.objects[obj]
+                log.info("%s released %s at %s (tilt %.0f deg), %.1f cm from its goal", self.name, obj,
+                         tuple(round(c, 3) for c in pose.position), tilt_deg(pose.orientation),
+                         100 * goal_miss(self.scenario, obj, pose.position))
             self.tree.set_done(choice.node, self.name)
             if choice.step is not None:
                 self.step = choice.step + 1

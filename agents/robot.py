@@ -235,6 +235,7 @@ class RobotTeammate:
             finally:
                 self._results.pop(rid, None)
             if decision == "concede":
+                await self._hands_clear(b.object)
                 grasp = self.grasp_for(b.object)
                 continue
             if result.outcome != "busy":
@@ -242,6 +243,20 @@ class RobotTeammate:
             await asyncio.sleep(self.timing.busy_retry)
         log.info("%s: %s -> %s %s", self.me, node, result.outcome, result.detail)
         return result
+
+    async def _hands_clear(self, obj: str) -> None:
+        """Before resuming on an object a person has just left to us: wait until every hand is ``HAND_CLEAR``
+        from it and it stands still, at most ``CLEAR_WAIT_S`` simulated seconds (their hand is still withdrawing)."""
+        start = self._sim_time()
+        last = None
+        while self._sim_time() - start < CLEAR_WAIT_S and self.world is not None:
+            here = self.world.objects[obj].position
+            hands = [h.position for h in self.world.hands.values()]
+            still = last is not None and math.dist(last, here) < 0.002
+            if still and all(math.dist(h, here) > HAND_CLEAR for h in hands):
+                return
+            last = here
+            await asyncio.sleep(self.timing.cycle)
 
     async def _await_result(
         self, node: str, command: PickPlace, fut: asyncio.Future[PickPlaceResult]
@@ -355,6 +370,9 @@ class RobotTeammate:
 
 
 EXIT_IMPOSSIBLE = 3
+# A person's hand this far (m) from an object they conceded counts as withdrawn; never waited for longer than that.
+HAND_CLEAR = 0.2
+CLEAR_WAIT_S = 4.0
 # World states further apart than this (simulated seconds) starve hand tracking; worth a warning at exit.
 STARVED_GAP_S = 0.1
 

@@ -150,7 +150,7 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
         bus.subscribe(bus.keys.answers(), DialogAnswer, rec.on_answer)
         bus.subscribe(bus.keys.world_state(), WorldState, lambda _m, _k: world_up.set())
         bus.declare_alive("launcher")
-        common = ["--connect", endpoint, "--team", opts.team, *opts.fault_args]
+        common = ["--connect", endpoint, "--team", opts.team, "--verbose", *opts.fault_args]
         scen = str(scenario_path)
         world = children.start(
             "world", ["world", scen, *common, "--speed", str(opts.speed), "--seed", str(opts.seed)], out_dir / "world.log"

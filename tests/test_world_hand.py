@@ -19,6 +19,7 @@ from bus.config import BusConfig, loopback_endpoint
 from bus.messages import ArmStop, HandCommand, HandResult, PickPlace, PickPlaceResult, WorldState
 from bus.session import Bus
 from grasping.nominal import nominal_grasp
+from scenarios.goals import tilt_deg
 from scenarios.schema import load_scenario, resolve
 from tests.conftest import Procs
 from world.hand import HandController, build_hands
@@ -85,6 +86,8 @@ def _place(sim: Sim, obj: str, rng: np.random.Generator) -> float:
                            lift=clearance_lift(sim.hand()[2], rest[2], sim.tallest(None), 0.015, 0.04))
     sim.run("move", path, dur)
     at = sim.pos(obj)
+    orn = p.getBasePositionAndOrientation(sim.scene.objects[obj], physicsClientId=sim.scene.client)[1]
+    assert tilt_deg(orn) < 10, f"{obj} put down upright"
     return math.hypot(at[0] - spec.goal[0], at[1] - spec.goal[1])
 
 

@@ -11,8 +11,9 @@ import pytest
 from bus.messages import Pose
 
 from grasping.nominal import nominal_grasp
+from scenarios.goals import tilt_deg
 from scenarios.schema import Scenario, load_scenario, resolve
-from world.motion import IKSolver, MotionResult, pick_and_place, run_to_end
+from world.motion import ArmMotion, IKSolver, MotionResult, pick_and_place, run_to_end
 from world.scene import Scene, build_scene
 
 SCENARIO: Scenario = load_scenario(resolve("multi-robot-1"))
@@ -93,3 +94,39 @@ def test_unreachable_grasp_fails_without_moving(world: tuple[Scene, IKSolver]) -
     (result,) = run_to_end(scene, [pick_and_place(scene, ik, "baxter", "cup", far, (0.3, 0.14, 0.7))])
     assert result.outcome == "failed" and "IK unreachable" in result.detail
     assert result.steps == 0
+
+
+def _stopped_after(scene: Scene, ik: IKSolver, robot: str, obj: str, steps: int) -> MotionResult:
+    pos, orn = p.getBasePositionAndOrientation(scene.objects[obj], physicsClientId=scene.client)
+    team, spec = SCENARIO.robot(robot), SCENARIO.objects[obj]
+    arm = ArmMotion(scene, ik, robot, obj, nominal_grasp(pos, orn, spec, team.gripper, team.base, scene.table_top),
+                    (*spec.goal, scene.table_top))
+    run = arm.run()
+    for _ in range(steps):
+        next(run)
+        p.stepSimulation(physicsClientId=scene.client)
+    stopping = arm.stop()
+    run.close()
+    return run_to_end(scene, [stopping])[0]
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("robot,obj", [("baxter", "cup"), ("baxter", "teapot"), ("pr2", "burger")])
+def test_a_stopped_arm_puts_a_held_object_back_upright_and_can_start_again(
+    world: tuple[Scene, IKSolver], robot: str, obj: str,
+) -> None:
+    """Stopped while reaching, lifting or carrying (a person wants the object): the object ends up standing on the
+    table, never dropped from the lift, and a fresh pick-and-place from there succeeds."""
+    scene, ik = world
+    start = p.saveState(physicsClientId=scene.client)
+    put_back = 0
+    for steps in (200, 450, 600, 750):
+        p.restoreState(start, physicsClientId=scene.client)
+        stopped = _stopped_after(scene, ik, robot, obj, steps)
+        assert stopped.outcome == "stopped", stopped
+        put_back += "put" in stopped.detail
+        _, orn = p.getBasePositionAndOrientation(scene.objects[obj], physicsClientId=scene.client)
+        assert tilt_deg(orn) < 10, f"{obj} upright after a stop at step {steps}: {stopped.detail}"
+        again = run_to_end(scene, [_motion(scene, ik, robot, obj)])[0]
+        assert again.outcome == "placed", (steps, again)
+    assert put_back >= 1, "some stop came while the object was held"

@@ -30,6 +30,11 @@ APPROACH = 0.10
 SIDE_APPROACH = 0.07
 HOVER = 0.08
 RETREAT = 0.12
+# Stopping: hold the arm this many steps; a held object lifted more than PUT_BACK_MIN (m) goes back where it was
+# picked, PUT_BACK_GAP above it.
+STOP_HOLD_STEPS = 20
+PUT_BACK_GAP = 0.003
+PUT_BACK_MIN = 0.008
 CARRY_CLEARANCE = 0.17
 PLACE_GAP = 0.004
 LIFT_CHECK = 0.04
@@ -84,6 +89,8 @@ class ArmMotion:
         self.goal = (float(goal[0]), float(goal[1]))
         self.steps = 0
         self.weld: int | None = None
+        self.stopping = False
+        self.picked_at: Pose | None = None
         self.q = self._joints()
 
     # low-level -------------------------------------------------------------
@@ -237,7 +244,40 @@ class ArmMotion:
         try:
             return (yield from self._run())
         finally:
+            if not self.stopping:
+                self._detach()
+
+    def stop(self) -> Generator[None, None, MotionResult]:
+        """Abandon the pick-and-place where it is (a person wants the object): a held object is lowered straight
+        back onto the table before the fingers open (dropped from the lift it would tip), then the arm retreats up
+        and goes home, out of the person's way. Replaces ``run()``, which must not be stepped again."""
+        self.stopping = True
+        return self._stop()
+
+    def _stop(self) -> Generator[None, None, MotionResult]:
+        self._command(self._joints())
+        yield from self._wait(STOP_HOLD_STEPS)
+        detail = "stopped"
+        if self.weld is not None and self.picked_at is not None:
+            lifted = float(self._object_pose()[0][2]) - self._rest_z()
+            if lifted > PUT_BACK_MIN:
+                # back where it was picked: straight down from mid-carry could land it on another object
+                pos, orn = self._hand_pose()
+                here = _pose(pos, orn)
+                g = self.picked_at
+                above = _pose((g.position[0], g.position[1], pos[2]), g.orientation)
+                back = self.ik.path(self.name, here, above, self._joints(), spacing=0.01)
+                down = self.ik.path(self.name, above, _offset(g, dz=PUT_BACK_GAP), back[-1], spacing=0.01) if back else None
+                if back is not None and down is not None:
+                    yield from self._follow(back)
+                    yield from self._follow(down, steps_each=CM_STEPS + 2, settle=40)
+                    detail += f", put {self.obj_name} back where it was"
+                else:
+                    detail += f", could not put {self.obj_name} back (IK)"
             self._detach()
+        yield from self._retreat()
+        pos, orn = self._object_pose()
+        return MotionResult("stopped", detail + ", fingers open, back home", self.steps, _pose(pos, orn))
 
     def _run(self) -> Generator[None, None, MotionResult]:
         opening = 2.0 * self.robot.finger_open
@@ -262,6 +302,7 @@ class ArmMotion:
         ta, tb = self._touching()
         if ta and tb and not too_wide:
             self._attach()
+            self.picked_at = _pose(*self._hand_pose())
 
         hand_pos, _ = self._hand_pose()
         obj_pos, _ = self._object_pose()

@@ -29,18 +29,14 @@ from bus.session import Bus
 from scenarios.schema import CameraSpec, Scenario, load_scenario
 from world.camera import render_head_camera
 from world.hand import HandController, build_hands
-from world.motion import IKSolver, MotionResult, pick_and_place
+from world.motion import ArmMotion, IKSolver, MotionResult
 from world.scene import TIMESTEP, Scene, build_scene
 
 log = logging.getLogger("hrteam.world")
 
 BATCH_WALL = 0.01
 MAX_LAG = 0.25
-STOP_OPEN_STEPS = 60
-STOP_RETREAT = 0.06
-STOP_WAYPOINT_STEPS = 4
-STOP_SETTLE_STEPS = 20
-# The hand tracker samples every hand at this simulated rate; each state repeats the last HAND_TRACK_KEEP samples.
+# The hand tracker samples every hand at this simulated rate; each state repeats its last samples (world.hand.TRACK_KEEP).
 HAND_TRACK_HZ = 30.0
 # State goes out at ``state_hz`` of simulated time (so hand tracking sees the same samples at any --speed),
 # never slower than ``state_hz`` of wall time and never faster than this.
@@ -52,53 +48,10 @@ class Job:
     """One command being executed by one arm."""
 
     command: PickPlace
+    arm: ArmMotion
     motion: Generator[None, None, MotionResult]
     started: float
     stopping: bool = False
-
-
-def stop_motion(scene: Scene, ik: IKSolver, robot: str) -> Generator[None, None, MotionResult]:
-    """Halt ``robot``'s arm where it is: hold the joints, open the fingers, then retreat ``STOP_RETREAT`` straight up.
-    The caller has already closed the interrupted pick-and-place (which removes its weld)."""
-    cid = scene.client
-    arm = scene.robots[robot]
-    joints = list(arm.arm_joints)
-    q = np.array([s[0] for s in p.getJointStates(arm.body, joints, physicsClientId=cid)])
-
-    def command(target: np.ndarray) -> None:
-        p.setJointMotorControlArray(
-            arm.body, joints, p.POSITION_CONTROL, targetPositions=list(target), forces=[87.0] * 4 + [12.0] * 3,
-            positionGains=[0.3] * 7, physicsClientId=cid,
-        )
-
-    command(q)
-    p.setJointMotorControlArray(
-        arm.body, list(arm.finger_joints), p.POSITION_CONTROL, targetPositions=[arm.finger_open] * 2,
-        forces=[20.0, 20.0], physicsClientId=cid,
-    )
-    steps = 0
-    for _ in range(STOP_OPEN_STEPS):
-        steps += 1
-        yield
-    s = p.getLinkState(arm.body, arm.grasp_link, computeForwardKinematics=True, physicsClientId=cid)
-    here = Pose(position=tuple(s[4]), orientation=tuple(s[5]))  # type: ignore[arg-type]
-    up = Pose(position=(s[4][0], s[4][1], s[4][2] + STOP_RETREAT), orientation=tuple(s[5]))  # type: ignore[arg-type]
-    now = np.array([st[0] for st in p.getJointStates(arm.body, joints, physicsClientId=cid)])
-    rise = ik.path(robot, here, up, now)
-    detail = "stopped; fingers open"
-    if rise is not None:
-        for target in rise:
-            command(target)
-            for _ in range(STOP_WAYPOINT_STEPS):
-                steps += 1
-                yield
-        for _ in range(STOP_SETTLE_STEPS):
-            steps += 1
-            yield
-        detail += f", retreated {STOP_RETREAT * 100:.0f} cm up"
-    else:
-        detail += ", no straight retreat up (stays where it is)"
-    return MotionResult("stopped", detail, steps, None)
 
 
 @dataclass
@@ -169,8 +122,8 @@ class WorldServer:
         for other, job in self.jobs.items():
             if job.command.object == cmd.object:
                 return self._reply(cmd, "busy", f"{cmd.object} is being handled by {other}")
-        motion = pick_and_place(self.scene, self.ik, cmd.robot, cmd.object, cmd.grasp, cmd.goal)
-        self.jobs[cmd.robot] = Job(cmd, motion, self.sim_time)
+        arm = ArmMotion(self.scene, self.ik, cmd.robot, cmd.object, cmd.grasp, cmd.goal)
+        self.jobs[cmd.robot] = Job(cmd, arm, arm.run(), self.sim_time)
         log.info("%s %s %s: started", cmd.request_id, cmd.robot, cmd.object)
 
     def on_hand(self, cmd: HandCommand, key: str) -> None:
@@ -198,8 +151,9 @@ class WorldServer:
         if msg.request_id is not None and msg.request_id != job.command.request_id:
             log.info("stop %s for %s: executing %s instead; ignored", msg.robot, msg.request_id, job.command.request_id)
             return
+        stopping = job.arm.stop()
         job.motion.close()
-        job.motion = stop_motion(self.scene, self.ik, msg.robot)
+        job.motion = stopping
         job.stopping = True
         log.info("%s %s %s: stopping", job.command.request_id, msg.robot, job.command.object)
 
