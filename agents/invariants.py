@@ -70,12 +70,14 @@ def teammate_rows(events: Iterable[Mapping]) -> list[Mapping]:
 
 
 def check(
-    task: TaskNode, events: Iterable[Mapping], *, require_complete: bool = True, people: Iterable[str] = ()
+    task: TaskNode, events: Iterable[Mapping], *, require_complete: bool = True, people: Iterable[str] = (),
+    person_overlap_s: float = INF,
 ) -> list[Violation]:
     """All violations of the task's constraints in a run's events.
 
-    A person and a robot on the same behavior overlap by design while the robot stops and asks; that is
-    not counted as an overlap (it is bounded by the dialog), every other rule holds for people too.
+    A person and a robot on the same behavior overlap by design while the robot stops and asks; that counts
+    as an overlap only when it lasts longer than ``person_overlap_s`` (the time a dialog may take, in the
+    events' clock). Every other rule holds for people too.
     """
     people = set(people)
     events = teammate_rows(events)
@@ -94,8 +96,14 @@ def check(
     for node, spans in by_node.items():
         spans.sort(key=lambda iv: iv.start)
         for a, b in zip(spans, spans[1:]):
-            if b.start < a.end and a.agent != b.agent and not {a.agent, b.agent} & people:
+            if b.start >= a.end or a.agent == b.agent:
+                continue
+            both = min(a.end, b.end) - b.start
+            if not {a.agent, b.agent} & people:
                 out.append(Violation("overlap", f"{node} worked by {a.agent} and {b.agent} at once ({b.start:.2f}s)"))
+            elif both > person_overlap_s:
+                out.append(Violation("overlap", f"{node} worked by {a.agent} and {b.agent} at once for {both:.2f}s"
+                                                f" from {b.start:.2f}s, longer than a dialog ({person_overlap_s:.2f}s)"))
 
     def first_start(n: TaskNode) -> float:
         return min((iv.start for b in _behaviors(n) for iv in by_node.get(b, [])), default=INF)

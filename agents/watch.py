@@ -22,6 +22,9 @@ from scenarios.schema import Scenario
 
 STILL = 0.002
 HAND_ON = 0.04
+# The pseudo-object standing for a person's seat (at hand height above the table edge they sit at).
+WITHDRAW = "withdraw:"
+SEAT_HEIGHT = 0.12
 
 
 @dataclass(frozen=True)
@@ -48,6 +51,8 @@ class PersonWatch:
         self._last: dict[str, tuple[float, float, float]] = {}
         self._fed: dict[str, float] = {}
         self._est: dict[str, IntentEstimate | None] = {}
+        top = scenario.world.table_top + SEAT_HEIGHT
+        self.seat = {h.name: np.array([h.base[0], h.base[1], top]) for h in scenario.humans}
         self.half_size = {name: np.asarray(spec.size, dtype=float) / 2 for name, spec in scenario.objects.items()}
 
     def at_goal(self, world: WorldState, obj: str) -> bool:
@@ -85,8 +90,10 @@ class PersonWatch:
             # a person goes for objects the task still needs: placed ones are no candidates
             unfinished = {b.object for b in model.tree.behaviors.values() if not b.done}
             keep = [i for i, n in enumerate(names) if n in unfinished]
-            est = self._track(human, world, [names[i] for i in keep], positions[keep].reshape(-1, 3))
-            obj = est.object if est is not None else None
+            # the person's own seat is a candidate too: a hand heading back there is withdrawing, not reaching
+            est = self._track(human, world, [*(names[i] for i in keep), WITHDRAW],
+                              np.vstack([positions[keep].reshape(-1, 3), self.seat[human]]))
+            obj = est.object if est is not None and est.object != WITHDRAW else None
             node = None
             if obj is not None and obj != self._intent[human]:
                 node = model.on_object_intent(obj, world.sim_time)
@@ -103,7 +110,7 @@ class PersonWatch:
         samples = [(s.t, s.position) for s in world.hand_track.get(human, ()) if s.t > last]
         if not samples and human not in world.hand_track and world.sim_time > last:
             samples = [(world.sim_time, world.hands[human].position)]
-        extents = np.array([self.half_size[n] for n in names]).reshape(-1, 3)
+        extents = np.array([self.half_size.get(n, np.zeros(3)) for n in names]).reshape(-1, 3)
         for t, position in samples:
             seen = noisy(np.asarray(position, dtype=float), self.noise, self.rng)
             self._est[human] = self.trackers[human].observe(t, seen, (names, positions), extents)

@@ -1,0 +1,137 @@
+"""The paper's three ways a robot and a person meet over one behavior, each end to end with real processes.
+
+One robot (baxter) and one scripted person share AND(PLACE-cup, PLACE-sugar) (tests/scenarios/). Each case sets
+the person's script and pace so that the case arises: (a) they never want the same thing, (b) the person is
+already at it when the robot looks, (c) the person turns to the robot's object while the robot moves, and answers
+"I continue" or "take it". The robot learns what the person does only from the tracked hand.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from agents.invariants import check, working_intervals
+from conftest import processes_with
+from scenarios.schema import load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+BASE = Path(__file__).resolve().parent / "scenarios" / "one-robot-one-person.yaml"
+# How long (wall seconds at --speed 3) a robot and the person may both work on one behavior: the robot stopping
+# and the dialog (answer delay 0.5 s simulated, the arm's stop 1-3 s simulated).
+DIALOG_WALL_S = 1.5
+
+
+def _scenario(tmp_path: Path, policy: dict[str, Any], objects: dict[str, dict[str, Any]] | None = None) -> Path:
+    doc = yaml.safe_load(BASE.read_text())
+    doc["humans"][0]["policy"].update(policy)
+    for name, fields in (objects or {}).items():
+        doc["objects"][name].update(fields)
+    path = tmp_path / "case.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def _run(tmp_path: Path, scenario: Path, seed: int = 1) -> tuple[list[dict], dict]:
+    team = "case" + uuid.uuid4().hex[:8]
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "cli", "run", str(scenario), "--speed", "3", "--seed", str(seed),
+                        "--out", str(out), "--team", team, "--timeout", "150"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=200)
+    assert "hrteam: " in r.stdout, r.stdout[-3000:] + r.stderr[-2000:]
+    assert processes_with(team) == []
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    summary = json.loads((out / "summary.json").read_text())
+    violations = check(load_scenario(scenario).task, events, people={"person"}, person_overlap_s=DIALOG_WALL_S)
+    assert violations == [], violations
+    return events, summary
+
+
+def _questions(events: list[dict]) -> list[dict]:
+    return [e for e in events if e.get("kind") == "question"]
+
+
+def _answers(events: list[dict]) -> list[dict]:
+    return [e for e in events if e.get("kind") == "answer"]
+
+
+def _robot_tried(events: list[dict], node: str) -> list:
+    return [iv for iv in working_intervals(events) if iv.agent == "baxter" and iv.node == node]
+
+
+def _placed_by_person(events: list[dict]) -> set[str]:
+    return {e["node"] for e in events if e.get("truth") == "placed"}
+
+
+@pytest.mark.timeout(240)
+def test_case_a_no_overlap_robot_and_person_each_proceed(tmp_path: Path) -> None:
+    """The person goes for the sugar, the robot for the cup: nobody asks anybody, each does their own."""
+    events, summary = _run(tmp_path, _scenario(tmp_path, {"script": [{"object": "sugar"}]}))
+    assert summary["success"], summary["ended"]
+    assert _questions(events) == []
+    assert _placed_by_person(events) == {"PLACE-sugar"}
+    assert _robot_tried(events, "PLACE-sugar") == []
+    assert [iv.finished for iv in _robot_tried(events, "PLACE-cup")] == [True]
+    assert any(e.get("kind") == "intent" and e["object"] == "sugar" for e in events), "the robot saw the person's intent"
+
+
+@pytest.mark.timeout(240)
+def test_case_b_person_already_active_robot_concedes_at_once(tmp_path: Path) -> None:
+    """The robot is busy with the sugar (its nearest) while the person slowly takes the cup; when the robot looks
+    for its next behavior the person's cup is active in its model, so it leaves the cup without asking."""
+    path = _scenario(
+        tmp_path, {"script": [{"object": "cup"}], "reach_speed": 0.1},
+        objects={"sugar": {"start": [0.0, 0.22]}, "cup": {"start": [0.32, -0.12]}},
+    )
+    events, summary = _run(tmp_path, path)
+    assert summary["success"], summary["ended"]
+    assert _questions(events) == []
+    assert _placed_by_person(events) == {"PLACE-cup"}
+    assert _robot_tried(events, "PLACE-cup") == [], "the robot never works on what the person does"
+    sugar = _robot_tried(events, "PLACE-sugar")
+    assert [iv.finished for iv in sugar] == [True]
+    model_cup = [e for e in events if e["agent"] == "baxter/model:person" and e.get("node") == "PLACE-cup"
+                 and e.get("state") == "working"]
+    assert model_cup and model_cup[0]["t"] < sugar[0].end, "the person's cup was active when the robot chose again"
+
+
+def _case_c(tmp_path: Path, answer: str) -> tuple[list[dict], dict]:
+    path = _scenario(tmp_path, {"script": [{"object": "cup", "wait_s": 0.3, "answer": answer}], "reach_speed": 0.6})
+    events, summary = _run(tmp_path, path)
+    questions = _questions(events)
+    assert [(q["agent"], q["node"]) for q in questions] == [("baxter", "PLACE-cup")], questions
+    answers = _answers(events)
+    assert [(a["id"], a["decision"]) for a in answers] == [(questions[0]["id"], answer)], answers
+    tried = _robot_tried(events, "PLACE-cup")
+    assert tried and tried[0].start < questions[0]["t"], "the robot had started on the cup when the person came"
+    return events, summary
+
+
+@pytest.mark.timeout(240)
+def test_case_c_yes_person_continues_robot_stops_and_moves_on(tmp_path: Path) -> None:
+    events, summary = _case_c(tmp_path, "continue")
+    assert summary["success"], summary["ended"]
+    stopped = [e for e in events if e["agent"] == "baxter" and e.get("node") == "PLACE-cup"
+               and "the person continues" in e.get("detail", "")]
+    assert stopped, "the robot stopped its motion and released the cup"
+    assert _placed_by_person(events) == {"PLACE-cup"}
+    assert all(not iv.finished for iv in _robot_tried(events, "PLACE-cup"))
+    assert [iv.finished for iv in _robot_tried(events, "PLACE-sugar")] == [True]
+    assert summary["people"]["dialogs"]["continue"] == 1
+
+
+@pytest.mark.timeout(240)
+def test_case_c_no_person_concedes_robot_resumes(tmp_path: Path) -> None:
+    events, summary = _case_c(tmp_path, "concede")
+    assert summary["success"], summary["ended"]
+    assert [iv.finished for iv in _robot_tried(events, "PLACE-cup")][-1:] == [True], "the robot took the cup"
+    assert "PLACE-cup" not in _placed_by_person(events)
+    assert any(e.get("truth") == "conceded" and e.get("node") == "PLACE-cup" for e in events)
+    assert summary["people"]["dialogs"]["concede"] == 1
