@@ -6,7 +6,7 @@ world:
   table_top: 0.625
   goal_tolerance: 0.05
 objects:
-  cup:    {shape: cylinder, size: [0.060, 0.060, 0.090], mass: 0.20, start: [ 0.12,  0.15], goal: [-0.32,  0.12], color: [0.9, 0.9, 0.95, 1]}
+  cup:    {shape: cylinder, size: [0.060, 0.060, 0.090], mass: 0.20, start: [ 0.15,  0.25], goal: [-0.32,  0.15], color: [0.9, 0.9, 0.95, 1]}
   sugar:  {shape: cylinder, size: [0.055, 0.055, 0.080], mass: 0.15, start: [-0.25, -0.05], goal: [-0.35, -0.05], color: [0.95, 0.95, 0.8, 1]}
 teammates:
   - {name: baxter, model: panda, base: [0.0, 0.55, -90.0], gripper: {orientation: top-down, max_opening: 0.080}}
