@@ -355,7 +355,8 @@ class Human:
             mine = d is not None and d.choice.node == q.node and d.phase in ("deciding", "reaching")
             decision: Decision
             if not mine:
-                decision = "continue" if d is not None and d.choice.node == q.node else "concede"
+                holding = d is not None and d.choice.node == q.node and d.phase in ("grasping", "carrying")
+                decision = "continue" if holding else "concede"
                 if self.console is not None and decision == "concede":
                     self.console.say(f"{q.robot} asked about {q.object}; you are not doing it, so it may go ahead.")
             elif self.console is not None:
@@ -513,6 +514,7 @@ class Human:
             await self.retract()
             return True
         except Interrupted as exc:
+            d.phase = "withdrawing"  # a question from now on is answered "take it"
             log.info("%s stops %s: %s", self.name, obj, exc)
             self.truth("conceded" if exc.conceded else "idle", choice)
             if self.tree.behaviors[choice.node].working_by == self.name:

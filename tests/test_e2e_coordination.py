@@ -9,6 +9,7 @@ already at it when the robot looks, (c) the person turns to the robot's object w
 from __future__ import annotations
 
 import json
+import random
 import subprocess
 import sys
 import uuid
@@ -24,16 +25,21 @@ from scenarios.schema import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 BASE = Path(__file__).resolve().parent / "scenarios" / "one-robot-one-person.yaml"
-# How long (wall seconds at --speed 3) a robot and the person may both work on one behavior: the robot stopping
-# and the dialog (answer delay 0.5 s simulated, the arm's stop 1-3 s simulated).
-DIALOG_WALL_S = 1.5
+# How long (wall seconds at --speed 3) a robot and the person may both work on one behavior: the question, the
+# answer (at most 0.8 s simulated here) and the arm's stop (putting a held object back, retreating, going home:
+# up to about 5 s simulated) before the robot's state changes.
+DIALOG_WALL_S = 2.5
+# A third object for the random-policy runs: on the person's right, where no other object lies in its direction.
+BURGER = {"shape": "cylinder", "size": [0.06, 0.06, 0.045], "mass": 0.12, "start": [0.05, -0.2], "goal": [0.35, 0.08]}
 
 
 def _scenario(tmp_path: Path, policy: dict[str, Any], objects: dict[str, dict[str, Any]] | None = None) -> Path:
     doc = yaml.safe_load(BASE.read_text())
     doc["humans"][0]["policy"].update(policy)
     for name, fields in (objects or {}).items():
-        doc["objects"][name].update(fields)
+        if name not in doc["objects"]:
+            doc["task"]["children"].append({"type": "PLACE", "object": name})
+        doc["objects"].setdefault(name, {}).update(fields)
     path = tmp_path / "case.yaml"
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
@@ -135,3 +141,28 @@ def test_case_c_no_person_concedes_robot_resumes(tmp_path: Path) -> None:
     assert "PLACE-cup" not in _placed_by_person(events)
     assert any(e.get("truth") == "conceded" and e.get("node") == "PLACE-cup" for e in events)
     assert summary["people"]["dialogs"]["concede"] == 1
+
+
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("seed", [11, 12, 13, 14])
+def test_random_person_policies_task_completes_and_overlap_stays_within_a_dialog(tmp_path: Path, seed: int) -> None:
+    """Property over seeds: whatever the person prefers, however fast they react and move and whatever they
+    answer, the task completes, each behavior once, and the robot never works on what the person works on for
+    longer than a dialog takes (checked inside ``_run``)."""
+    rng = random.Random(seed)
+    objects = ["cup", "sugar", "burger"]
+    policy = {
+        # a script is deliberate (the person goes even for what the robot is seen doing): conflicts arise
+        "script": [{"object": o, "wait_s": round(rng.uniform(0.0, 1.5), 2), "answer": rng.choice(["continue", "concede"])}
+                   for o in rng.sample(objects, rng.randint(1, 3))],
+        "preferences": rng.sample(objects, 3),
+        "reaction_s": round(rng.uniform(0.2, 1.5), 2),
+        "reach_speed": round(rng.uniform(0.3, 0.9), 2),
+        "answer": "random",
+        "answer_delay_s": round(rng.uniform(0.1, 0.8), 2),
+    }
+    events, summary = _run(tmp_path, _scenario(tmp_path, policy, objects={"burger": BURGER}), seed=seed)
+    assert summary["success"], (policy, summary["ended"])
+    done = [e for e in events if e.get("state") == "done" and "kind" not in e and "/" not in e["agent"]
+            and (e["agent"] == "person" or e.get("detail", "").startswith("placed"))]
+    assert sorted(e["node"] for e in done) == ["PLACE-burger", "PLACE-cup", "PLACE-sugar"], (policy, done)

@@ -11,7 +11,7 @@ import pytest
 from bus.messages import Pose
 
 from grasping.nominal import nominal_grasp
-from scenarios.goals import tilt_deg
+from scenarios.goals import at_goal, tilt_deg
 from scenarios.schema import Scenario, load_scenario, resolve
 from world.motion import ArmMotion, IKSolver, MotionResult, pick_and_place, run_to_end
 from world.scene import Scene, build_scene
@@ -116,17 +116,21 @@ def test_a_stopped_arm_puts_a_held_object_back_upright_and_can_start_again(
     world: tuple[Scene, IKSolver], robot: str, obj: str,
 ) -> None:
     """Stopped while reaching, lifting or carrying (a person wants the object): the object ends up standing on the
-    table, never dropped from the lift, and a fresh pick-and-place from there succeeds."""
+    table, never dropped from the lift, and a fresh pick-and-place from there succeeds; stopped while setting it
+    down, it stands at its goal and the stop reports it placed."""
     scene, ik = world
     start = p.saveState(physicsClientId=scene.client)
     put_back = 0
     for steps in (200, 450, 600, 750):
         p.restoreState(start, physicsClientId=scene.client)
         stopped = _stopped_after(scene, ik, robot, obj, steps)
-        assert stopped.outcome == "stopped", stopped
+        assert stopped.outcome in ("stopped", "placed"), stopped
         put_back += "put" in stopped.detail
-        _, orn = p.getBasePositionAndOrientation(scene.objects[obj], physicsClientId=scene.client)
+        pos, orn = p.getBasePositionAndOrientation(scene.objects[obj], physicsClientId=scene.client)
         assert tilt_deg(orn) < 10, f"{obj} upright after a stop at step {steps}: {stopped.detail}"
+        if stopped.outcome == "placed":  # stopped while setting it down: done after all
+            assert at_goal(SCENARIO, obj, pos, orn), stopped
+            continue
         again = run_to_end(scene, [_motion(scene, ik, robot, obj)])[0]
         assert again.outcome == "placed", (steps, again)
     assert put_back >= 1, "some stop came while the object was held"

@@ -16,7 +16,7 @@ import pybullet as p
 
 from bus.messages import Pose
 from grasping.nominal import flipped, quat_to_matrix, width_along
-from scenarios.goals import tilt_deg, upright
+from scenarios.goals import at_goal, tilt_deg, upright
 from world.ik import SEEDS, IKSolver
 from world.scene import HOME, Robot, Scene
 
@@ -277,6 +277,9 @@ class ArmMotion:
             self._detach()
         yield from self._retreat()
         pos, orn = self._object_pose()
+        if at_goal(self.scene.scenario, self.obj_name, pos, orn):
+            # stopped while setting it down: the object stands at its goal, so the behavior is done after all
+            return MotionResult("placed", detail + " at the goal, fingers open, back home", self.steps, _pose(pos, orn))
         return MotionResult("stopped", detail + ", fingers open, back home", self.steps, _pose(pos, orn))
 
     def _run(self) -> Generator[None, None, MotionResult]:
