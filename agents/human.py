@@ -51,6 +51,9 @@ LIVELINESS_GRACE = 0.5
 WORLD_SILENT = 15.0
 COMMAND_MARGIN = 60.0
 IDLE_POLL_S = 0.25
+# How long a person's hand waits at an object for a stopping robot to let go of it (simulated seconds).
+LET_GO_WAIT_S = 8.0
+LET_GO_POLL_S = 0.2
 
 TruthState = Literal["idle", "deciding", "reaching", "carrying", "placed", "conceded", "done"]
 
@@ -482,6 +485,14 @@ class Human:
                 raise Interrupted(d.why, d.conceded)
             d.phase = "grasping"  # from here a question is answered "I continue": the hand is on the object
             res = await self.command("grasp", obj=obj)
+            waited = 0.0
+            while res is not None and not res.ok and "handled by a robot" in res.detail and waited < LET_GO_WAIT_S:
+                await self.sim_sleep(LET_GO_POLL_S)  # a robot that just stopped is still letting go of it
+                waited += LET_GO_POLL_S
+                b = self.tree.behaviors[choice.node]
+                if b.done:
+                    raise Interrupted(f"{obj} was placed by {b.done_by}")
+                res = await self.command("grasp", obj=obj)
             if res is None or not res.ok:
                 raise Interrupted(f"could not grasp {obj}: {res.detail if res else 'no answer'}")
             d.phase = "carrying"

@@ -166,3 +166,55 @@ def test_random_person_policies_task_completes_and_overlap_stays_within_a_dialog
     done = [e for e in events if e.get("state") == "done" and "kind" not in e and "/" not in e["agent"]
             and (e["agent"] == "person" or e.get("detail", "").startswith("placed"))]
     assert sorted(e["node"] for e in done) == ["PLACE-burger", "PLACE-cup", "PLACE-sugar"], (policy, done)
+
+
+@pytest.mark.timeout(240)
+def test_interactive_person_plays_from_the_terminal(tmp_path: Path) -> None:
+    """`hrteam run SCENARIO --human person=interactive`: the person is played from stdin (choose an object by its
+    number, answer questions y/n); the robot still learns what they do only from the simulated hand."""
+    team = "play" + uuid.uuid4().hex[:8]
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cli", "run", str(BASE), "--speed", "3", "--seed", "1", "--out", str(out),
+         "--team", team, "--timeout", "150", "--human", "person=interactive"],
+        cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
+    )
+    try:
+        lines, chose = _play(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, "".join(lines[-40:])
+    assert chose, "".join(lines[-40:])
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    assert _placed_by_person(events) == {"PLACE-sugar"}, "".join(lines[-40:])
+    assert any(e.get("kind") == "intent" and e["object"] == "sugar" for e in events)
+    assert [iv.finished for iv in _robot_tried(events, "PLACE-cup")] == [True]
+    assert processes_with(team) == []
+
+
+def _play(proc: subprocess.Popen) -> tuple[list[str], bool]:
+    """Play the person: choose the sugar when it is offered, answer every question "y"; returns the output."""
+    assert proc.stdin is not None and proc.stdout is not None
+    lines: list[str] = []
+    options: dict[str, str] = {}
+    chose = False
+    for line in proc.stdout:
+        lines.append(line)
+        text = line.strip()
+        if text.startswith(tuple(f"{i}. " for i in range(1, 10))):
+            number, label = text.split(". ", 1)
+            options[label.split(" ")[0]] = number
+        elif "Do you continue with it?" in text:
+            proc.stdin.write("y\n")
+            proc.stdin.flush()
+        elif text.startswith("hrteam: "):
+            break
+        if not chose and "sugar" in options:
+            proc.stdin.write(options["sugar"] + "\n")
+            proc.stdin.flush()
+            chose = True
+    proc.stdin.close()
+    proc.wait(60)
+    return lines, chose

@@ -72,6 +72,11 @@ def test_human_robot_task_with_a_watched_person(tmp_path: Path) -> None:
     assert any(e.get("kind") == "intent" for e in events), "no robot recognised any intent"
     people = summary["people"]
     assert people["reaches"] >= 1 and set(people["dialogs"]) == {"asked", "continue", "concede", "timed_out"}
+    questions = [e for e in events if e.get("kind") == "question"]
+    for a in questions:
+        for b in questions:
+            same_conflict = a["node"] == b["node"] and a["agent"] != b["agent"] and abs(a["t"] - b["t"]) < 3.0
+            assert not same_conflict, f"two robots asked about one conflict: {a} {b}"
     robot_spans = [iv for iv in working_intervals(events) if iv.agent in ("pr2", "baxter")]
     assert robot_spans, "the robots did nothing"
     assert processes_with(team) == []

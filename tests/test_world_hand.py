@@ -175,7 +175,8 @@ async def test_arm_stop_halts_a_pick_and_place(procs: Procs) -> None:
         await until(lambda: bool(replies), 20)
         assert [r.outcome for r in replies] == ["stopped"], replies
         assert replies[0].request_id == "r1" and replies[0].object_pose is not None
-        assert replies[0].sim_duration < 4.0, "stopped well before a whole pick-and-place"
+        assert "back home" in replies[0].detail, replies[0].detail
+        assert replies[0].sim_duration < 8.0, "a stop (hold, retreat, home) does not run on"
         n = len(states)
         await until(lambda: len(states) > n + 3, 5)
         assert not states[-1].effectors["baxter"].busy

@@ -52,7 +52,6 @@ class Job:
     motion: Generator[None, None, MotionResult]
     started: float
     stopping: bool = False
-    taken_by: str | None = None  # a person grasped the object while the arm was stopping
 
 
 @dataclass
@@ -131,12 +130,8 @@ class WorldServer:
         if key.rsplit("/", 1)[-1] != cmd.human:
             log.warning("hand command on %s names %s; ignored", key, cmd.human)
             return
-        busy = {job.command.object for job in self.jobs.values() if not job.stopping}
+        busy = {job.command.object for job in self.jobs.values()}  # a stopping arm still holds or touches it
         for result in self.hands.command(cmd, self.sim_time, busy):
-            if result.action == "grasp" and result.ok:
-                for job in self.jobs.values():
-                    if job.command.object == cmd.object:
-                        job.taken_by = cmd.human
             self._hand_reply(result)
 
     def _hand_reply(self, result: HandResult) -> None:
@@ -190,10 +185,7 @@ class WorldServer:
         if pose is None and job.command.object in self.scene.objects:
             pos, orn = p.getBasePositionAndOrientation(self.scene.objects[job.command.object], physicsClientId=self.scene.client)
             pose = Pose(position=pos, orientation=orn)
-        outcome, detail = result.outcome, result.detail
-        if outcome == "placed" and job.taken_by is not None:
-            outcome, detail = "stopped", f"{detail}; {job.taken_by} took {job.command.object} meanwhile"
-        self._reply(job.command, outcome, detail, pose, self.sim_time - job.started)
+        self._reply(job.command, result.outcome, result.detail, pose, self.sim_time - job.started)
 
     def state(self) -> WorldState:
         cid = self.scene.client
