@@ -484,6 +484,10 @@ class Human:
             if res is None or d.interrupt.is_set():
                 raise Interrupted(d.why, d.conceded)
             d.phase = "grasping"  # from here a question is answered "I continue": the hand is on the object
+            if self.state is not None:
+                pose = self.state.objects[obj]
+                log.info("%s at %s: tilt %.0f deg, %.1f cm from where the reach aimed", self.name, obj,
+                         tilt_deg(pose.orientation), 100 * float(np.linalg.norm(np.subtract(pose.position, pos)[:2])))
             res = await self.command("grasp", obj=obj)
             waited = 0.0
             while res is not None and not res.ok and "handled by a robot" in res.detail and waited < LET_GO_WAIT_S:
@@ -492,6 +496,9 @@ class Human:
                 b = self.tree.behaviors[choice.node]
                 if b.done:
                     raise Interrupted(f"{obj} was placed by {b.done_by}")
+                pose = self.state.objects[obj] if self.state is not None else None
+                if pose is not None and at_goal(self.scenario, obj, pose.position, pose.orientation, z_tol=AT_GOAL_Z):
+                    raise Interrupted(f"the robot set {obj} down at its goal")
                 res = await self.command("grasp", obj=obj)
             if res is None or not res.ok:
                 raise Interrupted(f"could not grasp {obj}: {res.detail if res else 'no answer'}")
@@ -516,6 +523,8 @@ class Human:
                 log.info("%s released %s at %s (tilt %.0f deg), %.1f cm from its goal", self.name, obj,
                          tuple(round(c, 3) for c in pose.position), tilt_deg(pose.orientation),
                          100 * goal_miss(self.scenario, obj, pose.position))
+                if not at_goal(self.scenario, obj, pose.position, pose.orientation, z_tol=AT_GOAL_Z):
+                    raise Interrupted(f"{obj} did not end up upright at its goal")  # knocked on the way: not done
             self.tree.set_done(choice.node, self.name)
             if choice.step is not None:
                 self.step = choice.step + 1

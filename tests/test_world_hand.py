@@ -184,3 +184,18 @@ async def test_arm_stop_halts_a_pick_and_place(procs: Procs) -> None:
         assert math.hypot(cup[0] - spec.goal[0], cup[1] - spec.goal[1]) > 0.1, "the cup never reached its goal"
     finally:
         bus.close()
+
+
+@pytest.mark.timeout(60)
+def test_a_person_stands_a_fallen_object_up_and_places_it_upright(world: tuple[Scene, HandController]) -> None:
+    sim = Sim(*world)
+    cup = sim.scene.objects["cup"]
+    at = sim.pos("cup")
+    lying = p.getQuaternionFromEuler((math.pi / 2, 0.0, 0.3))
+    p.resetBasePositionAndOrientation(cup, (at[0], at[1], sim.scene.table_top + 0.031), lying, physicsClientId=sim.scene.client)
+    for _ in range(120):
+        sim.hands.advance(sim.t)
+        p.stepSimulation(physicsClientId=sim.scene.client)
+        sim.t += TIMESTEP
+    assert tilt_deg(p.getBasePositionAndOrientation(cup, physicsClientId=sim.scene.client)[1]) > 80, "lying"
+    assert _place(sim, "cup", np.random.default_rng(1)) < 0.01  # _place asserts it ends upright

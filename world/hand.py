@@ -23,6 +23,7 @@ import numpy as np
 import pybullet as p
 
 from bus.messages import HandCommand, HandResult, HandSample, Pose
+from scenarios.goals import rest_height, upright
 from scenarios.schema import HumanSpec
 from world.scene import Scene, yaw_quaternion
 
@@ -86,6 +87,7 @@ class Hand:
     target: np.ndarray
     holding: str | None = None
     weld: int | None = None
+    ghost: str | None = None  # released, but not yet apart: no collision with it until then
     move: HandMove | None = None
     done: list[HandResult] = field(default_factory=list)
 
@@ -196,6 +198,10 @@ class HandController:
             return self._result(hand, cmd, False, f"{cmd.object} out of reach: centres {gap * 100:.1f} cm apart, "
                                                   f"surfaces more than {GRASP_REACH * 100:.0f} cm")
         gap = min(pt[8] for pt in pts)
+        p.setCollisionFilterPair(hand.body, obj, -1, -1, 0, physicsClientId=self.cid)
+        if hand.ghost == cmd.object:
+            hand.ghost = None
+        righted = self._right(cmd.object)
         hp, ho = p.getBasePositionAndOrientation(hand.body, physicsClientId=self.cid)
         op, oo = p.getBasePositionAndOrientation(obj, physicsClientId=self.cid)
         ip, io = p.invertTransform(hp, ho)
@@ -205,9 +211,22 @@ class HandController:
             physicsClientId=self.cid,
         )
         p.changeConstraint(weld, maxForce=WELD_FORCE, physicsClientId=self.cid)
-        p.setCollisionFilterPair(hand.body, obj, -1, -1, 0, physicsClientId=self.cid)
         hand.weld, hand.holding = weld, cmd.object
-        return self._result(hand, cmd, True, f"holding {cmd.object} ({max(gap, 0.0) * 1000:.0f} mm from the hand)")
+        return self._result(hand, cmd, True, f"holding {cmd.object} ({max(gap, 0.0) * 1000:.0f} mm from the hand)"
+                                             + (", stood it up" if righted else ""))
+
+    def _right(self, name: str) -> bool:
+        """A person who picks up a fallen object stands it up: the simulation rights it where it lies (keeping its
+        heading) before the hand holds it; True if it had to."""
+        obj = self.scene.objects[name]
+        pos, orn = p.getBasePositionAndOrientation(obj, physicsClientId=self.cid)
+        if upright(self.scene.scenario, name, orn):
+            return False
+        yaw = p.getEulerFromQuaternion(orn)[2]
+        at = (pos[0], pos[1], rest_height(self.scene.scenario, name) + 0.002)
+        p.resetBasePositionAndOrientation(obj, at, p.getQuaternionFromEuler((0.0, 0.0, yaw)), physicsClientId=self.cid)
+        p.resetBaseVelocity(obj, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=self.cid)
+        return True
 
     def _release(self, hand: Hand, cmd: HandCommand) -> HandResult:
         if hand.holding is None:
@@ -221,8 +240,17 @@ class HandController:
         if hand.weld is not None:
             p.removeConstraint(hand.weld, physicsClientId=self.cid)
         if hand.holding is not None:
-            p.setCollisionFilterPair(hand.body, self.scene.objects[hand.holding], -1, -1, 1, physicsClientId=self.cid)
+            hand.ghost = hand.holding  # collides again once apart: an object stood up in the hand may overlap it
+            self._unghost(hand)
         hand.weld, hand.holding = None, None
+
+    def _unghost(self, hand: Hand) -> None:
+        if hand.ghost is None:
+            return
+        obj = self.scene.objects[hand.ghost]
+        if not p.getClosestPoints(hand.body, obj, 0.002, physicsClientId=self.cid):
+            p.setCollisionFilterPair(hand.body, obj, -1, -1, 1, physicsClientId=self.cid)
+            hand.ghost = None
 
     def _pin(self, hand: Hand) -> None:
         p.changeConstraint(
@@ -234,6 +262,7 @@ class HandController:
         """Set every hand's target for simulated time ``now`` (before a physics step); returns completed moves."""
         out: list[HandResult] = []
         for hand in self.hands.values():
+            self._unghost(hand)
             mv = hand.move
             if mv is None:
                 continue
