@@ -488,24 +488,29 @@ class Human:
                 pose = self.state.objects[obj]
                 log.info("%s at %s: tilt %.0f deg, %.1f cm from where the reach aimed", self.name, obj,
                          tilt_deg(pose.orientation), 100 * float(np.linalg.norm(np.subtract(pose.position, pos)[:2])))
-            res = await self.command("grasp", obj=obj)
             waited = 0.0
-            while res is not None and not res.ok and "handled by a robot" in res.detail and waited < LET_GO_WAIT_S:
-                await self.sim_sleep(LET_GO_POLL_S)  # a robot that just stopped is still letting go of it
-                waited += LET_GO_POLL_S
+            while True:
                 b = self.tree.behaviors[choice.node]
                 if b.done:
                     raise Interrupted(f"{obj} was placed by {b.done_by}")
                 pose = self.state.objects[obj] if self.state is not None else None
                 if pose is not None and at_goal(self.scenario, obj, pose.position, pose.orientation, z_tol=AT_GOAL_Z):
-                    raise Interrupted(f"the robot set {obj} down at its goal")
+                    raise Interrupted(f"{obj} already stands at its goal")  # a robot set it down meanwhile
                 res = await self.command("grasp", obj=obj)
+                if res is None or res.ok or "handled by a robot" not in res.detail or waited >= LET_GO_WAIT_S:
+                    break
+                await self.sim_sleep(LET_GO_POLL_S)  # a robot that just stopped is still letting go of it
+                waited += LET_GO_POLL_S
             if res is None or not res.ok:
                 raise Interrupted(f"could not grasp {obj}: {res.detail if res else 'no answer'}")
             d.phase = "carrying"
             self.tree.set_working(choice.node, self.name)
             self.truth("carrying", choice)
             await self.sim_sleep(SETTLE_S)
+            b = self.tree.behaviors[choice.node]
+            if b.done and b.done_by != self.name:  # a robot finished it as the hand closed: let go
+                await self.command("release")
+                raise Interrupted(f"{obj} was placed by {b.done_by}")
             hand = self.hand()
             offset = hand - np.asarray(self.state.objects[obj].position, float)
             spec = self.scenario.objects[obj]

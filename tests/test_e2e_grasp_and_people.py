@@ -53,18 +53,16 @@ def test_grasp_scores_keep_the_sideways_robot_off_what_it_cannot_hold(tmp_path: 
 
 @pytest.mark.timeout(300)
 def test_human_robot_task_with_a_watched_person(tmp_path: Path) -> None:
-    """Robots and a scripted person share the task; robots learn the person's intent from the hand alone.
-
-    The physical outcome is not asserted (a robot's grasp on an object the person has disturbed still fails
-    now and then); the protocol is: the run ends by itself, robots never overlap, nothing is done twice.
-    """
+    """Robots and a scripted person share the paper's human-robot task; robots learn the person's intent from the
+    hand alone. The run completes, robots never overlap, nothing is done twice, and a robot and the person share
+    a behavior no longer than a dialog takes."""
     r, out, team = _run(tmp_path, "human-robot", "--speed", "3", "--seed", "3")
-    assert r.returncode in (0, 1) and "hrteam: " in r.stdout, r.stdout[-3000:] + r.stderr[-2000:]
+    assert r.returncode == 0 and "hrteam: success" in r.stdout, r.stdout[-3000:] + r.stderr[-2000:]
     events = _events(out)
     summary = json.loads((out / "summary.json").read_text())
-    kinds = {v.split(":")[0] for v in summary["violations"]}
-    assert not kinds & {"overlap", "done-twice", "or-exclusive"}, summary["violations"]
-    assert summary["ended"] == "complete" or "task cannot complete" in summary["ended"], summary["ended"]
+    assert summary["success"] and summary["violations"] == [], summary
+    task = load_scenario(SHIPPED / "human-robot.yaml").task
+    assert check(task, events, people={"human"}, person_overlap_s=3.0) == []
     truths = [e for e in events if e.get("truth")]
     assert [t["truth"] for t in truths][:1] == ["reaching"], truths
     models = {e["agent"] for e in events if "/model:" in e["agent"]}
