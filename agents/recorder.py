@@ -161,7 +161,11 @@ def people_figures(events: list[dict], robots: list[str]) -> dict:
                       and r["t"] <= m["t"] < end]
             if turned:
                 model_delays.append(turned[0]["t"] - r["t"])
-    answers = [e for e in events if e.get("kind") == "answer"]
+    first: dict[str, dict] = {}
+    for e in events:
+        if e.get("kind") == "answer":
+            first.setdefault(e["id"], e)  # a late answer after the robot's timeout does not count again
+    answers = list(first.values())
     total = len(reaches) * len(robots)
     return {
         "reaches": len(reaches),

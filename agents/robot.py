@@ -310,6 +310,10 @@ class RobotTeammate:
         finally:
             self._answers.pop(qid, None)
         decision = fut.result().decision if fut.done() else "continue"
+        if not fut.done():  # no answer in time: the person continues, and the record says it was the timeout
+            self.bus.publish(self.keys.answer(self.me), DialogAnswer(
+                id=qid, human=human, robot=self.me, node=node, decision="continue", wall_time=time.time(), timed_out=True,
+            ))
         log.info("%s asked %s about %s: %s", self.me, human, node, decision)
         return decision
 
