@@ -16,7 +16,7 @@ import sys
 import threading
 import time
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal, TextIO
 
 import numpy as np
@@ -80,6 +80,8 @@ class Doing:
     interrupt: asyncio.Event | None = None
     why: str = ""
     conceded: bool = False
+    hesitating: bool = False  # the hand stopped mid-reach while the person answers a question
+    resumed: asyncio.Event = field(default_factory=asyncio.Event)
 
 
 class Console:
@@ -153,7 +155,6 @@ class Human:
         self.tree = TaskTree.from_spec(scenario.task)
         self.rng = np.random.default_rng([seed, zlib.crc32(spec.name.encode())])
         self.robots = {t.name for t in scenario.teammates}
-        self.alive_robots: set[str] = set()
         self.state: WorldState | None = None
         self.last_state_wall = 0.0
         self.changed = asyncio.Event()
@@ -228,8 +229,8 @@ class Human:
         return best
 
     def _on_alive(self, agent: str, alive: bool) -> None:
-        if agent in self.robots:
-            (self.alive_robots.add if alive else self.alive_robots.discard)(agent)
+        if agent in self.robots and not alive:
+            self.last_status.pop(agent, None)  # a restarted robot counts its status clock from 0 again
 
     def _on_status(self, msg: PeerStatus, _key: str) -> None:
         peer = msg.agent
@@ -251,6 +252,22 @@ class Human:
             now = np.asarray(self.state.objects[d.choice.object].position)
             if float(np.linalg.norm(now - d.start_pose)) > DISPLACED:
                 self._interrupt(f"{d.choice.object} moved away")
+
+    def _hesitate(self, d: Doing | None) -> None:
+        """Asked about the object being reached for, a person stops the hand where it is until they have answered."""
+        if d is None or d.phase != "reaching" or d.hesitating or self.state is None:
+            return
+        d.hesitating = True
+        self.send("move", self.hand()[None, :], 0.0)
+
+    async def _until(self, *events: asyncio.Event) -> None:
+        """Wait until any of ``events`` is set."""
+        waits = [asyncio.ensure_future(e.wait()) for e in events]
+        try:
+            await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for w in waits:
+                w.cancel()
 
     def _interrupt(self, why: str, conceded: bool = False) -> None:
         d = self.doing
@@ -363,12 +380,14 @@ class Human:
                 if self.console is not None and decision == "concede":
                     self.console.say(f"{q.robot} asked about {q.object}; you are not doing it, so it may go ahead.")
             elif self.console is not None:
+                self._hesitate(d)
                 decision = await self._ask(q)
                 d = self.doing
                 if decision == "concede" and d is not None and d.choice.node == q.node and d.phase in ("grasping", "carrying"):
                     decision = "continue"
                     self.console.say(f"you already hold the {q.object}; telling {q.robot} you continue")
             else:
+                self._hesitate(d)
                 await self.sim_sleep(self.policy.answer_delay_s)
                 d = self.doing
                 if d is None or d.choice.node != q.node:
@@ -383,6 +402,9 @@ class Human:
             ))
             log.info("%s answers %s on %s: %s", self.name, q.robot, q.node, decision)
             d = self.doing
+            if d is not None and d.hesitating:
+                d.hesitating = False
+                d.resumed.set()
             if decision == "concede" and d is not None and d.choice.node == q.node and d.phase in ("deciding", "reaching"):
                 self.taken[q.node] = self.sim_time
                 if self.tree.behaviors[q.node].working_by is None:
@@ -476,13 +498,20 @@ class Human:
             self.truth("reaching", choice)
             pos = d.start_pose
             target = pos + np.array([0.0, 0.0, self._half(obj) + HAND_HALF + GRASP_GAP])
-            here = self.hand()
-            lift = clearance_lift(here[2], target[2], self._tallest(obj), HAND_HALF, REACH_MIN_LIFT)
-            path, dur = reach_path(here, target, p.reach_speed, p.curvature, p.timing_noise, self.rng, lift=lift)
-            log.info("%s reaches for %s: %.2f s, %d waypoints", self.name, obj, dur, len(path))
-            res = await self.command("move", path, dur, interrupt=d.interrupt)
-            if res is None or d.interrupt.is_set():
-                raise Interrupted(d.why, d.conceded)
+            while True:
+                here = self.hand()
+                lift = clearance_lift(here[2], target[2], self._tallest(obj), HAND_HALF, REACH_MIN_LIFT)
+                path, dur = reach_path(here, target, p.reach_speed, p.curvature, p.timing_noise, self.rng, lift=lift)
+                log.info("%s reaches for %s: %.2f s, %d waypoints", self.name, obj, dur, len(path))
+                res = await self.command("move", path, dur, interrupt=d.interrupt)
+                if res is None or d.interrupt.is_set():
+                    raise Interrupted(d.why, d.conceded)
+                if not d.hesitating and not d.resumed.is_set():
+                    break
+                await self._until(d.resumed, d.interrupt)  # asked mid-reach: the hand waits for the answer
+                if d.interrupt.is_set():
+                    raise Interrupted(d.why, d.conceded)
+                d.resumed.clear()
             d.phase = "grasping"  # from here a question is answered "I continue": the hand is on the object
             if self.state is not None:
                 pose = self.state.objects[obj]
@@ -555,7 +584,7 @@ class Human:
 
     async def live(self) -> int:
         """The person's whole run: until the task is complete (0), or they give up (0 in interactive mode).
-        A person starts once every robot seen alive is seen ready (has said what it is doing), or after ROBOTS_WAIT."""
+        A person starts once every robot of the team is seen ready (has said what it is doing), or after ROBOTS_WAIT."""
         deadline = time.monotonic() + WORLD_WAIT
         while self.state is None or self.rest is None:
             if time.monotonic() > deadline:
@@ -568,7 +597,7 @@ class Human:
                 pass
         await asyncio.sleep(LIVELINESS_GRACE)
         deadline = time.monotonic() + ROBOTS_WAIT
-        while not self.alive_robots <= set(self.last_status) and time.monotonic() < deadline:
+        while not self.robots <= set(self.last_status) and time.monotonic() < deadline:
             await asyncio.sleep(0.05)
         self.truth("idle")
         try:

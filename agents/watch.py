@@ -22,9 +22,11 @@ from scenarios.schema import Scenario
 
 STILL = 0.002
 HAND_ON = 0.04
-# The pseudo-object standing for a person's seat (at hand height above the table edge they sit at).
+# The pseudo-object standing for a person's seat (at hand height above the table edge they sit at): as wide as
+# their side of the table, so a hand heading home past an object on the way is withdrawing, not reaching for it.
 WITHDRAW = "withdraw:"
 SEAT_HEIGHT = 0.12
+SEAT_DEPTH, SEAT_WIDTH = 0.15, 0.35
 
 
 @dataclass(frozen=True)
@@ -36,6 +38,13 @@ class Observation:
     node: str | None = None
     confidence: float = 0.0
     placed: tuple[str, ...] = ()
+
+
+def _seat_half(yaw_deg: float) -> np.ndarray:
+    """Half-sizes (x, y, z) of a seat region facing ``yaw_deg``: shallow along the facing direction, wide across it."""
+    yaw = math.radians(yaw_deg)
+    along_x = abs(math.cos(yaw)) >= abs(math.sin(yaw))
+    return np.array([SEAT_DEPTH, SEAT_WIDTH, 0.1] if along_x else [SEAT_WIDTH, SEAT_DEPTH, 0.1])
 
 
 class PersonWatch:
@@ -54,6 +63,7 @@ class PersonWatch:
         top = scenario.world.table_top + SEAT_HEIGHT
         self.seat = {h.name: np.array([h.base[0], h.base[1], top]) for h in scenario.humans}
         self.half_size = {name: np.asarray(spec.size, dtype=float) / 2 for name, spec in scenario.objects.items()}
+        self.seat_half = {h.name: _seat_half(h.base[2]) for h in scenario.humans}
 
     def at_goal(self, world: WorldState, obj: str) -> bool:
         """The object stands still at its goal, upright on the table, and no hand is on it (a person let go)."""
@@ -110,7 +120,8 @@ class PersonWatch:
         samples = [(s.t, s.position) for s in world.hand_track.get(human, ()) if s.t > last]
         if not samples and human not in world.hand_track and world.sim_time > last:
             samples = [(world.sim_time, world.hands[human].position)]
-        extents = np.array([self.half_size.get(n, np.zeros(3)) for n in names]).reshape(-1, 3)
+        extents = np.array([self.seat_half[human] if n == WITHDRAW else self.half_size.get(n, np.zeros(3))
+                            for n in names]).reshape(-1, 3)
         for t, position in samples:
             seen = noisy(np.asarray(position, dtype=float), self.noise, self.rng)
             self._est[human] = self.trackers[human].observe(t, seen, (names, positions), extents)

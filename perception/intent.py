@@ -11,8 +11,8 @@ implements it robustly for noisy samples arriving at the world-state rate:
   hand's current position is the fit evaluated at the newest sample.
 * **Approach rate** ``-d|o - p|/dt = v . u`` (``u``: unit vector hand to object) and **angle** between ``v``
   (evaluated ``lead`` of the way from mid-window to now, trading lag against noise) and ``u``, less the
-  object's angular half-width ``asin(object_radius / d)``: the hand closes on a grasp point on the object,
-  not its centre. Objects beyond ``max_angle_deg`` (or behind) are not candidates, and nothing is while the
+  object's angular half-width ``asin(r / d)`` (``r``: its horizontal half-size, at least ``object_radius``):
+  the hand closes on a grasp point on the object, not its centre. Objects beyond ``max_angle_deg`` (or behind) are not candidates, and nothing is while the
   hand's speed is below ``min_speed`` (raised to 4 standard deviations of the velocity noise implied by
   ``observation_noise``, so a resting hand's jitter is never motion).
 * **Score** ``(w_approach * n + w_angle * g) / (w_approach + w_angle)``, where ``g`` is ``cos(angle)``
@@ -219,9 +219,10 @@ class IntentTracker:
         return p_now, v + a * hl, a, h - hl, sd_v
 
     # ------------------------------------------------------------------ scoring
-    def scores(self, p: Vec, v: Vec, a: Vec, objects: Vec) -> tuple[Vec, Vec, Vec]:
+    def scores(self, p: Vec, v: Vec, a: Vec, objects: Vec, radii: Vec | None = None) -> tuple[Vec, Vec, Vec]:
         """Per-object (score in [0, 1], or -1 when not a candidate; cos of the size-discounted angle; distance)
-        for hand position ``p`` now, velocity ``v`` and acceleration ``a`` (of the last fit, whose mid-window state it uses)."""
+        for hand position ``p`` now, velocity ``v`` and acceleration ``a`` (of the last fit, whose mid-window state it
+        uses); ``radii`` are the objects' horizontal radii (default ``object_radius`` each)."""
         speed = float(np.linalg.norm(v))
         vhat = v / max(speed, 1e-12)
         d = objects - p
@@ -229,7 +230,8 @@ class IntentTracker:
         safe = np.maximum(dist, 1e-9)
         cos = np.clip((d @ vhat) / safe, -1.0, 1.0)
         # the hand aims at a grasp point on the object, not its centre: discount the object's angular half-width
-        half = np.arcsin(np.minimum(1.0, self.object_radius / safe))
+        radius = self.object_radius if radii is None else radii
+        half = np.arcsin(np.minimum(1.0, radius / safe))
         cos = np.cos(np.maximum(np.arccos(cos) - half, 0.0))
         # stopping consistency: the interval [lo, hi] of distances from the hand where a min-jerk reach can end,
         # judged at the window's mid time, where the fit's velocity and acceleration belong (no phase lag)
@@ -307,7 +309,8 @@ class IntentTracker:
             # arrival: the hand slowed down at an object after moving; that is the strongest evidence there is
             winner, conf = names[near], 0.9
         elif moving and len(names) and not in_contact:
-            score, cos, _ = self.scores(p, v, a, pos)
+            radii = np.maximum(self.object_radius, half[:, :2].max(axis=1))
+            score, cos, _ = self.scores(p, v, a, pos, radii)
             if len(score) > 1:
                 top2 = np.argpartition(-score, 1)[:2]
                 i, j = (top2[0], top2[1]) if score[top2[0]] >= score[top2[1]] else (top2[1], top2[0])

@@ -1,5 +1,7 @@
 # The paper's human-robot task: burger and cup first (any order), then teapot and sugar (any order).
 # Goals: burger and teapot on the human's side of the table (+x end), cup and sugar on the opposite side.
+# The cup starts off the person's line to the teapot (at (0.00, 0.18) the two lay 3 degrees apart from the
+# person's hand, and intent could only be told late in the reach).
 # The sugar starts at (0.08, -0.08): at (0.05, -0.18) it was 0.37 m from the pr2 base, too close for a sideways grasp.
 # A person sits at the +x end of the table; their script replays the paper's run (Section 3.2.1): they first go
 # for the cup and concede it when the robot asks, later they go for the teapot and continue when asked.
@@ -10,7 +12,7 @@ world:
   table_top: 0.625
   goal_tolerance: 0.05
 objects:
-  cup:    {shape: cylinder, size: [0.060, 0.060, 0.090], mass: 0.20, start: [ 0.00,  0.18], goal: [-0.32,  0.08], color: [0.9, 0.9, 0.95, 1]}
+  cup:    {shape: cylinder, size: [0.060, 0.060, 0.090], mass: 0.20, start: [ 0.10,  0.25], goal: [-0.32,  0.08], color: [0.9, 0.9, 0.95, 1]}
   sugar:  {shape: cylinder, size: [0.055, 0.055, 0.080], mass: 0.15, start: [ 0.10, -0.02], goal: [-0.32, -0.08], color: [0.95, 0.95, 0.8, 1]}
   teapot: {shape: cylinder, size: [0.060, 0.060, 0.130], mass: 0.35, start: [-0.12,  0.16], goal: [ 0.32, -0.08], color: [0.55, 0.3, 0.2, 1]}
   burger: {shape: cylinder, size: [0.060, 0.060, 0.045], mass: 0.12, start: [-0.12,  0.00], goal: [ 0.32,  0.08], color: [0.6, 0.4, 0.15, 1]}

@@ -67,3 +67,29 @@ def test_object_still_in_the_hand_or_moved_by_a_robot_is_not_placed() -> None:
     for k in range(3, 6):
         out = watch.observe(state(k + 1, k / 30, far, objects), robot_working={"PLACE-cup"})
         assert not any(o.placed for o in out)
+
+
+def test_hand_going_home_past_an_object_is_withdrawing_not_reaching() -> None:
+    """After placing the cup the hand returns to its rest over the sugar, which lies on the way: no intent."""
+    from agents.human import HAND_HALF, GRASP_GAP, REACH_MIN_LIFT
+    from agents.human_policy import clearance_lift, reach_path
+
+    policy = SCENARIO.humans[0].policy
+    cup = SCENARIO.objects["cup"]
+    home = np.array([0.6, 0.0, TOP + 0.12])
+    start = np.array([*cup.goal, TOP + cup.size[2] + HAND_HALF + GRASP_GAP])
+    tallest = max(TOP + o.size[2] for o in SCENARIO.objects.values())
+    false_intents = []
+    for trial in range(12):
+        rng = np.random.default_rng(trial)
+        watch = PersonWatch(SCENARIO, seed=trial)
+        watch.mark_done("PLACE-cup", "human")
+        objects = {n: rest(n) for n in SCENARIO.objects}
+        objects["cup"] = rest("cup", cup.goal)
+        lift = clearance_lift(start[2], home[2], tallest, HAND_HALF, REACH_MIN_LIFT)
+        path, duration = reach_path(start, home, policy.reach_speed, policy.curvature, policy.timing_noise, rng, lift=lift)
+        times = np.arange(0.0, duration + 0.5, 1 / 30)
+        for seq, t in enumerate(times, 1):
+            hand = path[min(int(t / duration * (len(path) - 1)), len(path) - 1)]
+            false_intents += [(trial, o.node) for o in watch.observe(state(seq, float(t), hand, objects), set()) if o.node]
+    assert false_intents == []
