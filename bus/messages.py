@@ -10,10 +10,14 @@ import struct
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Vec3 = tuple[Finite, Finite, Finite]
+# Lamport clocks fit a signed 64-bit integer; teammates ignore clocks past half of it (``agents.peer.CLOCK_HORIZON``)
+# so that a forged clock cannot push the receiver's own next clock off the wire.
+MAX_CLOCK = 2**63 - 1
+Clock = Annotated[int, Field(ge=0, le=MAX_CLOCK)]
 Quat = tuple[Finite, Finite, Finite, Finite]
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
 NodeState = Literal["inactive", "active", "working", "done"]
@@ -55,6 +59,15 @@ class WorldState(Message):
     hands: dict[Name, Pose] = Field(default_factory=dict)
     hand_track: dict[Name, Annotated[list[HandSample], Field(max_length=64)]] = Field(default_factory=dict)
 
+    @field_validator("hand_track")
+    @classmethod
+    def _in_time_order(cls, track: dict[str, list[HandSample]]) -> dict[str, list[HandSample]]:
+        """Watchers fold a track sample by sample; one that runs backwards in time is not a track the world sends."""
+        for human, samples in track.items():
+            if any(later.t < earlier.t for earlier, later in zip(samples, samples[1:])):
+                raise ValueError(f"hand_track[{human}] runs backwards in time")
+        return track
+
 
 class PickPlace(Message):
     """Ask the world to move ``robot``'s arm: grasp ``object`` at ``grasp`` (gripper pose), put it at ``goal``."""
@@ -91,7 +104,7 @@ class PeerStatus(Message):
     """A teammate's view of its behavior nodes: the changed ones, or all of them when ``full``."""
 
     agent: Name
-    clock: int = Field(ge=0)
+    clock: Clock
     full: bool
     nodes: list[NodeReport]
     done_by: dict[Name, Name] = Field(default_factory=dict)
@@ -102,7 +115,7 @@ class Claim(Message):
 
     agent: Name
     node: Name
-    clock: int = Field(ge=0)
+    clock: Clock
 
 
 class ClaimReply(Message):
@@ -111,8 +124,8 @@ class ClaimReply(Message):
     agent: Name
     to: Name
     node: Name
-    clock: int = Field(ge=0)
-    claim_clock: int = Field(ge=0)
+    clock: Clock
+    claim_clock: Clock
     granted: bool
     reason: Literal["free", "working", "done", "earlier-claim", "excluded"]
 
@@ -122,8 +135,8 @@ class Release(Message):
 
     agent: Name
     node: Name
-    clock: int = Field(ge=0)
-    claim_clock: int = Field(ge=0)
+    clock: Clock
+    claim_clock: Clock
 
 
 class ArmStop(Message):
@@ -245,6 +258,10 @@ BodyId = Annotated[str, Field(pattern=r"^[0-9]{1,9}$")]
 Matrix4 = Annotated[list[Finite], Field(min_length=16, max_length=16)]
 MAX_IMAGE_SIDE = 4096
 MAX_HEADER = 1 << 20
+# Depth is unprojected through the inverse of projection x view. Its condition number is about 60 for the shipped
+# cameras and under 1e10 for any field of view and aspect the scenario schema admits with clip planes from 1 um to
+# 1 km; a singular pair, whose inverse fails or means nothing in float64, is at 1/eps (about 1e16) or infinite.
+MAX_CAMERA_CONDITION = 1e14
 _LENGTH = struct.Struct("<I")
 
 
@@ -298,6 +315,10 @@ def decode_frame(payload: bytes) -> tuple[CameraHeader, np.ndarray, np.ndarray]:
         raise ValueError(f"camera frame header invalid: {exc}") from None
     if header.far <= header.near:
         raise ValueError(f"camera frame far plane {header.far} is not beyond near plane {header.near}")
+    camera = np.reshape(header.proj_matrix, (4, 4), order="F") @ np.reshape(header.view_matrix, (4, 4), order="F")
+    with np.errstate(all="ignore"):
+        if not np.isfinite(camera).all() or not np.linalg.cond(camera) <= MAX_CAMERA_CONDITION:
+            raise ValueError("camera frame view and projection matrices cannot be inverted to unproject depth")
     pixels = header.width * header.height
     body = len(buf) - _LENGTH.size - n
     if body != 8 * pixels:

@@ -184,7 +184,12 @@ class GraspModule:
             if frame is None:
                 continue
             loop = asyncio.get_running_loop()
-            scores = await loop.run_in_executor(self.worker, self.scorer.score_frame, frame, self.world)
+            try:
+                scores = await loop.run_in_executor(self.worker, self.scorer.score_frame, frame, self.world)
+            except Exception:  # noqa: BLE001 - one frame that cannot be scored must not end this robot's scores
+                self.dropped += 1
+                log.exception("frame %d could not be scored; dropped", frame.header.seq)
+                continue
             self.bus.publish(self.bus.keys.grasp_scores(self.scorer.robot), scores)
             self.published += 1
             log.info(
