@@ -5,11 +5,14 @@ from __future__ import annotations
 import json
 import socket
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import zenoh
 
 from bus.faults import FaultPlan
+
+if TYPE_CHECKING:
+    from bus.security import MemberTls
 
 Mode = Literal["peer", "client", "router"]
 
@@ -17,7 +20,8 @@ Mode = Literal["peer", "client", "router"]
 @dataclass(frozen=True)
 class BusConfig:
     """How one process joins the bus (with neither listen nor connect it listens on a free loopback port), and
-    the faults to inject into what it publishes."""
+    the faults to inject into what it publishes; with ``tls`` every tcp endpoint becomes tls, links need a team
+    certificate and the team's access-control rules apply."""
 
     mode: Mode = "peer"
     listen: tuple[str, ...] = ()
@@ -26,14 +30,20 @@ class BusConfig:
     lease_ms: int = 2000
     extra: dict = field(default_factory=dict)
     faults: FaultPlan = FaultPlan()
+    tls: MemberTls | None = None
 
     def to_zenoh(self) -> zenoh.Config:
         conf = zenoh.Config()
         conf.insert_json5("mode", json.dumps(self.mode))
         listen = list(self.listen) or ([] if self.mode == "client" else ["tcp/127.0.0.1:0"])
+        connect = list(self.connect)
+        if self.tls is not None:
+            listen, connect = self.tls.endpoints(listen), self.tls.endpoints(connect)
+            for key, value in self.tls.fragment().items():
+                conf.insert_json5(key, json.dumps(value))
         if self.mode != "client":
             conf.insert_json5("listen/endpoints", json.dumps(listen))
-        conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        conf.insert_json5("connect/endpoints", json.dumps(connect))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast))
         conf.insert_json5("scouting/gossip/enabled", json.dumps(self.multicast))
         conf.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))

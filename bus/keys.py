@@ -41,10 +41,16 @@ class Keys:
         _check(robot)
         return f"{self.prefix}/world/reply/{robot}"
 
+    def world_replies(self) -> str:
+        return f"{self.prefix}/world/reply/*"
+
     # world -> grasp module: each robot's head camera (binary frames, see bus.messages.encode_frame)
     def camera(self, robot: str) -> str:
         _check(robot)
         return f"{self.prefix}/camera/{robot}"
+
+    def cameras(self) -> str:
+        return f"{self.prefix}/camera/*"
 
     # grasp module -> robot: per-object filtered grasp scores
     def grasp_scores(self, robot: str) -> str:
@@ -65,6 +71,9 @@ class Keys:
     def world_hand_reply(self, human: str) -> str:
         _check(human)
         return f"{self.prefix}/world/hand_reply/{human}"
+
+    def world_hand_replies(self) -> str:
+        return f"{self.prefix}/world/hand_reply/*"
 
     def world_stop(self, robot: str) -> str:
         _check(robot)
@@ -127,6 +136,10 @@ class Keys:
         _check(to)
         return f"{self.prefix}/peer/reply/{to}/*"
 
+    def claim_replies_from(self, sender: str) -> str:
+        _check(sender)
+        return f"{self.prefix}/peer/reply/*/{sender}"
+
     def release(self, agent: str) -> str:
         _check(agent)
         return f"{self.prefix}/peer/release/{agent}"
@@ -149,6 +162,10 @@ class Keys:
 
     def alive_all(self) -> str:
         return f"{self.prefix}/alive/*"
+
+    def everything(self) -> str:
+        """Every key of this team (what a router relays)."""
+        return f"{self.prefix}/**"
 
     def agent_of_alive(self, key: str) -> str:
         """The agent name a liveliness key announces."""
