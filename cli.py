@@ -11,7 +11,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from scenarios.schema import Scenario, ScenarioError, TaskNode, load_scenario, resolve
+from scenarios.schema import FaultSpec, Scenario, ScenarioError, TaskNode, load_scenario, resolve
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Human and multi-robot teams on one shared task tree.")
 
@@ -31,6 +31,8 @@ Reorder = Annotated[float, typer.Option("--reorder", help="probability that a me
 FaultKeys = Annotated[list[str], typer.Option(
     "--fault-keys", help="key expressions the faults apply to (repeatable; default: all teammate traffic)")]
 Mode = Annotated[str, typer.Option("--mode", help="Zenoh mode: peer, client, router, or auto (client when only --connect is given, else peer)")]
+TlsDir = Annotated[Optional[Path], typer.Option(
+    "--tls", help="certificates directory made by `hrteam certs`: TLS links, only the team's members let in")]
 
 
 def _load(name: str | None) -> tuple[Scenario, Path]:
@@ -66,8 +68,15 @@ def _logging(verbose: bool = False) -> None:
 TEAM_TRAFFIC = tuple(f"hrteam/*/{k}/**" for k in ("peer", "world", "grasp", "camera", "dialog"))
 
 
-def _faults(latency: float, jitter: float, loss: float, dup: float, reorder: float, keys: list[str], seed: int):
+def _faults(latency: float, jitter: float, loss: float, dup: float, reorder: float, keys: list[str], seed: int,
+            scenario: FaultSpec | None = None):
+    """The fault plan from the command line; the scenario's ``faults`` when the command line sets none."""
     from bus.faults import FaultPlan
+
+    if scenario is not None and not any((latency, jitter, loss, dup, reorder, keys)):
+        latency, jitter, loss, dup, reorder = (scenario.latency_ms, scenario.jitter_ms, scenario.loss, scenario.dup,
+                                               scenario.reorder)
+        keys = list(scenario.keys)
 
     for name, p in (("--loss", loss), ("--dup", dup), ("--reorder", reorder)):
         if not 0.0 <= p <= 1.0:
@@ -85,7 +94,27 @@ def fault_args(latency: float, jitter: float, loss: float, dup: float, reorder: 
     return args + [f"--fault-keys={k}" for k in keys]
 
 
-def _bus(mode: str, listen: list[str], connect: list[str], faults=None):
+def _tls(certs: Path | None, member: str, team: str):
+    """This member's TLS identity from ``--tls DIR`` (None without it); exit 2 when the directory cannot serve it."""
+    if certs is None:
+        return None
+    from bus.security import MemberTls
+
+    try:
+        return MemberTls.load(certs, member, team)
+    except (OSError, KeyError, ValueError) as exc:
+        typer.echo(f"error: --tls {certs}: {exc.args[0] if exc.args else exc}", err=True)
+        raise typer.Exit(2) from None
+
+
+def _roster(sc: Scenario):
+    """Every process of this scenario's team, by the name it declares on the bus."""
+    from bus.security import roster_of
+
+    return roster_of(sc.name, [t.name for t in sc.teammates], [h.name for h in sc.humans])
+
+
+def _bus(mode: str, listen: list[str], connect: list[str], faults=None, tls=None):
     from bus.config import BusConfig
     from bus.faults import FaultPlan
 
@@ -94,7 +123,7 @@ def _bus(mode: str, listen: list[str], connect: list[str], faults=None):
     if mode not in ("peer", "client", "router"):
         typer.echo(f"error: --mode: expected auto, peer, client or router, got {mode!r}", err=True)
         raise typer.Exit(2)
-    return BusConfig(mode=mode, listen=tuple(listen), connect=tuple(connect), faults=faults or FaultPlan())  # type: ignore[arg-type]
+    return BusConfig(mode=mode, listen=tuple(listen), connect=tuple(connect), faults=faults or FaultPlan(), tls=tls)  # type: ignore[arg-type]
 
 
 def _serve(coro_factory) -> int:
@@ -127,6 +156,29 @@ def tree(file: ScenarioArg = None) -> None:
 
 
 @app.command()
+def certs(
+    scenario: ScenarioArg = None,
+    out: Annotated[Optional[Path], typer.Option(help="directory to write (default: certs/SCENARIO)")] = None,
+    host: Annotated[list[str], typer.Option(
+        "--host", help="another host name or IP address the certificates are valid for (repeatable)")] = [],
+) -> None:
+    """Make a test CA and one certificate per member of SCENARIO's team (common name = the member's name), for
+    `--tls DIR` on every process; a CA already in DIR is kept."""
+    from bus.security import load_ca, make_team_certs
+
+    sc, _ = _load(scenario)
+    out_dir = out or Path("certs") / sc.name
+    if any(not h.strip() for h in host):
+        typer.echo("error: --host: an empty host name", err=True)
+        raise typer.Exit(2)
+    roster = _roster(sc)
+    kept = out_dir.is_dir() and load_ca(out_dir) is not None
+    make_team_certs(out_dir, roster, tuple(host))
+    typer.echo(f"{out_dir}: {'kept the CA in ca.pem' if kept else 'new test CA in ca.pem (key ca.key)'}; "
+               f"certificate and key for {', '.join(roster.names())}")
+
+
+@app.command()
 def run(
     scenario: ScenarioArg = None,
     speed: Annotated[float, typer.Option(help="simulated time per wall-clock time; 1 is real time")] = 1.0,
@@ -145,6 +197,8 @@ def run(
     dup: Dup = 0.0,
     reorder: Reorder = 0.0,
     fault_keys: FaultKeys = [],
+    tls: TlsDir = None,
+    port: Annotated[Optional[int], typer.Option(help="the team router's loopback port (default: a free one)")] = None,
 ) -> None:
     """Launch the world server and every teammate of SCENARIO on this machine and run the task to the end."""
     from agents.team import RunOptions, run_team
@@ -165,9 +219,15 @@ def run(
     out_dir = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{sc.name}"
     _logging()
     _faults(latency, jitter, loss, dup, reorder, fault_keys, seed)
+    if tls is not None:
+        missing = sorted(set(_roster(sc).names()) - set(_tls(tls, "launcher", team).roster.names()))
+        if missing:
+            typer.echo(f"error: --tls {tls}: no certificates for {missing}; run `hrteam certs {scenario or sc.name} "
+                       f"--out {tls}`", err=True)
+            raise typer.Exit(2)
     opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=quiet or bool(interactive), metric=metric,
                       interactive=tuple(interactive),
-                      fault_args=tuple(fault_args(latency, jitter, loss, dup, reorder, fault_keys)))
+                      fault_args=tuple(fault_args(latency, jitter, loss, dup, reorder, fault_keys)), tls=tls, port=port)
     try:
         result = asyncio.run(run_team(sc, path, out_dir, opts))
     except KeyboardInterrupt:
@@ -221,13 +281,15 @@ def world(
     dup: Dup = 0.0,
     reorder: Reorder = 0.0,
     fault_keys: FaultKeys = [],
+    tls: TlsDir = None,
 ) -> None:
     """Run the pybullet world server alone."""
     from world import server
 
     sc, _ = _load(scenario)
     _logging(verbose)
-    cfg = _bus(mode, listen, connect, _faults(latency, jitter, loss, dup, reorder, fault_keys, seed))
+    cfg = _bus(mode, listen, connect, _faults(latency, jitter, loss, dup, reorder, fault_keys, seed, sc.faults),
+               _tls(tls, "world", team))
     raise typer.Exit(_serve(lambda: server.run(sc, cfg, team, speed=speed, gui=gui, seed=seed)))
 
 
@@ -248,6 +310,7 @@ def robot(
     dup: Dup = 0.0,
     reorder: Reorder = 0.0,
     fault_keys: FaultKeys = [],
+    tls: TlsDir = None,
 ) -> None:
     """Run one robot teammate alone."""
     from agents import robot as robot_process
@@ -259,7 +322,8 @@ def robot(
         typer.echo(f"error: no teammate {name!r} in {sc.name} (have {[t.name for t in sc.teammates]})", err=True)
         raise typer.Exit(2)
     _logging(verbose)
-    cfg = _bus(mode, listen, connect, _faults(latency, jitter, loss, dup, reorder, fault_keys, seed))
+    cfg = _bus(mode, listen, connect, _faults(latency, jitter, loss, dup, reorder, fault_keys, seed, sc.faults),
+               _tls(tls, name, team))
     raise typer.Exit(_serve(lambda: robot_process.run(sc, name, cfg, team, seed=seed)))
 
 
@@ -280,6 +344,7 @@ def human(
     dup: Dup = 0.0,
     reorder: Reorder = 0.0,
     fault_keys: FaultKeys = [],
+    tls: TlsDir = None,
 ) -> None:
     """Run one human teammate alone: simulated by its policy, or played from the terminal."""
     from agents import human as human_process
@@ -289,7 +354,8 @@ def human(
         typer.echo(f"error: no person {name!r} in {sc.name} (have {[h.name for h in sc.humans]})", err=True)
         raise typer.Exit(2)
     _logging(verbose)
-    cfg = _bus(mode, listen, connect, _faults(latency, jitter, loss, dup, reorder, fault_keys, seed))
+    cfg = _bus(mode, listen, connect, _faults(latency, jitter, loss, dup, reorder, fault_keys, seed, sc.faults),
+               _tls(tls, name, team))
     raise typer.Exit(_serve(lambda: human_process.run(sc, name, cfg, team, seed=seed, interactive=interactive)))
 
 
@@ -309,6 +375,7 @@ def grasp(
     dup: Dup = 0.0,
     reorder: Reorder = 0.0,
     fault_keys: FaultKeys = [],
+    tls: TlsDir = None,
 ) -> None:
     """Run one robot's grasp module alone: camera frames in, per-object filtered grasp scores out."""
     from grasping import module
@@ -318,21 +385,113 @@ def grasp(
         typer.echo(f"error: no teammate {name!r} in {sc.name}", err=True)
         raise typer.Exit(2)
     _logging(verbose)
-    cfg = _bus(mode, listen, connect, _faults(latency, jitter, loss, dup, reorder, fault_keys, seed))
+    cfg = _bus(mode, listen, connect, _faults(latency, jitter, loss, dup, reorder, fault_keys, seed, sc.faults),
+               _tls(tls, f"grasp-{name}", team))
     raise typer.Exit(_serve(lambda: module.run(sc, name, cfg, team, seed=seed)))
 
 
+def _kills(items: list[str], sc: Scenario) -> tuple[tuple[str, float], ...]:
+    names = [t.name for t in sc.teammates] + [h.name for h in sc.humans]
+    out = []
+    for item in items:
+        who, _, at = item.partition("@")
+        try:
+            t = float(at)
+        except ValueError:
+            t = -1.0
+        if who not in names or not t >= 0:
+            typer.echo(f"error: --kill {item!r}: expected TEAMMATE@SECONDS with TEAMMATE one of {names}", err=True)
+            raise typer.Exit(2)
+        out.append((who, t))
+    return tuple(out)
+
+
 @app.command()
-def router(listen: Listen = [], team: Team = "team") -> None:
+def soak(
+    scenario: ScenarioArg = None,
+    runs: Annotated[int, typer.Option(help="episodes, back to back")] = 10,
+    speed: Annotated[float, typer.Option(help="simulated time per wall-clock time")] = 10.0,
+    seed: Annotated[int, typer.Option(help="seed of the first episode; episode i runs with seed + i")] = 0,
+    out: Annotated[Optional[Path], typer.Option(help="output folder (default: a new folder under runs/)")] = None,
+    team: Team = "team",
+    timeout: Annotated[float, typer.Option(help="per episode, wall-clock seconds; longer counts as a hang")] = 300.0,
+    metric: MetricOpt = None,
+    latency: Latency = 0.0,
+    jitter: Jitter = 0.0,
+    loss: Loss = 0.0,
+    dup: Dup = 0.0,
+    reorder: Reorder = 0.0,
+    fault_keys: FaultKeys = [],
+    kill: Annotated[list[str], typer.Option(
+        "--kill", help="TEAMMATE@T: kill -9 that teammate T simulated seconds after it first works on a behavior, every episode (repeatable)")] = [],
+    revive_after: Annotated[Optional[float], typer.Option(
+        help="restart each killed teammate this many simulated seconds later (it rejoins mid-task)")] = None,
+) -> None:
+    """Run SCENARIO --runs times under injected faults, check every episode's invariants, print a report.
+    Exit status 1 on any violation, hang or crash (a clean "task cannot complete" is reported, not fatal)."""
+    from agents.soak import soak as run_soak
+    from agents.team import RunOptions
+
+    sc, path = _load(scenario)
+    _check_metric(metric)
+    if runs < 1 or speed <= 0 or (revive_after is not None and revive_after < 0):
+        typer.echo("error: --runs must be >= 1, --speed > 0 and --revive-after >= 0", err=True)
+        raise typer.Exit(2)
+    _faults(latency, jitter, loss, dup, reorder, fault_keys, seed)
+    kills = _kills(kill, sc)
+    out_dir = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{sc.name}-soak"
+    _logging()
+    faults = (f"latency {latency:g}±{jitter:g} ms, loss {loss:g}, dup {dup:g}, reorder {reorder:g}"
+              + (f", kill {', '.join(kill)}" if kill else "")
+              + (f", restart after {revive_after:g} s" if kill and revive_after is not None else ""))
+    opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=True, metric=metric, kill=kills,
+                      revive_after=revive_after,
+                      fault_args=tuple(fault_args(latency, jitter, loss, dup, reorder, fault_keys)))
+    try:
+        report = asyncio.run(run_soak(sc, path, out_dir, runs, opts, faults, say=typer.echo))
+    except KeyboardInterrupt:
+        typer.echo(f"hrteam: interrupted; every process stopped; episodes so far in {out_dir}", err=True)
+        raise typer.Exit(130) from None
+    text = report.text()
+    (out_dir / "soak.txt").write_text(text + "\n", encoding="utf-8")
+    typer.echo(text)
+    raise typer.Exit(0 if report.ok else 1)
+
+
+@app.command()
+def record(
+    scenario: ScenarioArg = None,
+    connect: Connect = [],
+    team: Team = "team",
+    out: Annotated[Optional[Path], typer.Option(help="output folder (default: a new folder under runs/)")] = None,
+    tls: TlsDir = None,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+) -> None:
+    """Record a team running on other hosts (events.jsonl, summary.json) until its robots have all left."""
+    from agents.record import record as run_record
+
+    sc, _ = _load(scenario)
+    if not connect:
+        typer.echo("error: --connect: the team's router endpoint is needed", err=True)
+        raise typer.Exit(2)
+    out_dir = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{sc.name}-record"
+    _logging(verbose)
+    cfg = _bus("client", [], connect, tls=_tls(tls, "launcher", team))
+    raise typer.Exit(_serve(lambda: run_record(sc, cfg, team, out_dir)))
+
+
+@app.command()
+def router(listen: Listen = [], team: Team = "team", tls: TlsDir = None) -> None:
     """Run a Zenoh router that teammates on several machines connect to."""
     from bus.session import Bus
 
-    cfg = _bus("router", listen or ["tcp/0.0.0.0:7447"], [])
+    cfg = _bus("router", listen or ["tcp/0.0.0.0:7447"], [], tls=_tls(tls, "router", team))
 
     async def serve() -> int:
         bus = Bus(cfg, team).open()
         try:
-            typer.echo(f"hrteam router listening on {', '.join(cfg.listen)}")
+            shown = cfg.tls.endpoints(list(cfg.listen)) if cfg.tls else list(cfg.listen)
+            typer.echo(f"hrteam router listening on {', '.join(shown)}")
             await asyncio.Event().wait()
         finally:
             bus.close()

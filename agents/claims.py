@@ -30,7 +30,7 @@ cannot change this: the answer to one (behavior, stamp) never changes, replies t
 longer open (another clock) are ignored, and outcomes only move from pending to won or lost, once.
 
 Liveliness: a teammate whose liveliness goes away is no longer waited for (``peer_left``) and its
-claims are forgotten. This trades a guarantee for progress: if it was in fact still running (a network
+claims, and the answers given to them, are forgotten. This trades a guarantee for progress: if it was in fact still running (a network
 partition, not a crash) the two sides can no longer exclude each other, and anything it did without
 telling anyone is unknown to the rest. So a claim completed by ``peer_left`` was won without that
 teammate's answer: start the behavior only if the tree (which has the lost teammate's last status)
@@ -177,7 +177,9 @@ class ClaimBook:
 
     # ------------------------------------------------------------------ teammates
     def peer_left(self, agent: str) -> None:
-        """``agent``'s liveliness went away: stop waiting for it and forget the claims it made."""
+        """``agent``'s liveliness went away: stop waiting for it and forget the claims it made and my answers to
+        them (a restarted teammate counts its clock from 0 again: its new claims must not meet old answers)."""
+        self._answers = {k: a for k, a in self._answers.items() if k[1].agent != agent}
         for claim in self._open.values():
             claim.waiting.discard(agent)
             if claim.outcome == "pending" and not claim.waiting:
@@ -195,10 +197,14 @@ class ClaimBook:
         if old is None or old < stamp:
             seen[stamp.agent] = stamp
 
-    def forget_peer_claim(self, node: str, agent: str) -> None:
-        """A peer released its claim on ``node``."""
+    def forget_peer_claim(self, node: str, agent: str, claim_clock: int | None = None) -> None:
+        """A peer released its claim on ``node`` stamped ``claim_clock`` (a late or replayed release of an older
+        claim leaves a newer one in place; None releases whatever is held)."""
         seen = self._peer_claims.get(node)
         if seen is not None:
+            held = seen.get(agent)
+            if held is not None and claim_clock is not None and held.clock > claim_clock:
+                return
             seen.pop(agent, None)
             if not seen:
                 del self._peer_claims[node]

@@ -14,10 +14,13 @@ from dataclasses import dataclass
 
 from agents.claims import ClaimBook, LamportClock, Stamp
 from agents.tree import TaskTree
-from bus.messages import Claim, ClaimReply, NodeEvent, NodeReport, PeerStatus, Release
+from bus.messages import MAX_CLOCK, Claim, ClaimReply, NodeEvent, NodeReport, PeerStatus, Release
 from bus.session import Bus
 
 log = logging.getLogger("hrteam.peer")
+# No honest teammate's clock gets anywhere near this (it ticks once per message); a message past it is forged, and
+# observing it would leave this teammate too little room to stamp its own messages within MAX_CLOCK.
+CLOCK_HORIZON = MAX_CLOCK // 2
 
 
 @dataclass(frozen=True)
@@ -60,8 +63,11 @@ class PeerProtocol:
         bus: Bus,
         timing: PeerTiming = PeerTiming(),
         sim_time: Callable[[], float] = lambda: 0.0,
+        people: frozenset[str] = frozenset(),
     ) -> None:
         self.me = me
+        self.people = people
+        self.people_alive: set[str] = set()
         self.tree = tree
         self.teammates = teammates - {me}
         self.bus = bus
@@ -88,15 +94,17 @@ class PeerProtocol:
         self.bus.subscribe(k.releases(), Release, self._on_release)
         self.bus.subscribe(k.statuses(), PeerStatus, self._on_status)
         self.bus.watch_alive(self._on_alive)
-        self.bus.declare_alive(self.me)
 
     async def join(self) -> None:
-        """Wait (a bounded time) for every teammate to be alive, then start the status heartbeat."""
+        """Announce this teammate (its liveliness token: alive means ready to work), wait a bounded time for every
+        teammate and person to be alive, so a team starts together, then start the status heartbeat."""
+        self.bus.declare_alive(self.me)
         deadline = time.monotonic() + self.timing.join_wait
-        while self.alive != self.teammates and time.monotonic() < deadline:
+        while (self.alive != self.teammates or self.people_alive != self.people) and time.monotonic() < deadline:
             await asyncio.sleep(0.05)
-        if self.alive != self.teammates:
-            log.warning("%s: starting without %s", self.me, sorted(self.teammates - self.alive))
+        missing = (self.teammates - self.alive) | (self.people - self.people_alive)
+        if missing:
+            log.warning("%s: starting without %s", self.me, sorted(missing))
         self._heartbeat = asyncio.create_task(self._status_heartbeat())
 
     async def leave(self, linger: float) -> None:
@@ -108,8 +116,11 @@ class PeerProtocol:
             self._heartbeat.cancel()
 
     # ------------------------------------------------------------------ inbound
-    def _known(self, agent: str, node: str | None = None) -> bool:
-        known = agent != self.me and agent in self.teammates and (node is None or node in self.tree.behaviors)
+    def _known(self, agent: str, node: str | None = None, clock: int = 0) -> bool:
+        known = (
+            agent != self.me and agent in self.teammates and (node is None or node in self.tree.behaviors)
+            and clock <= CLOCK_HORIZON
+        )
         if known:
             self.heard.add(agent)
         return known
@@ -120,6 +131,9 @@ class PeerProtocol:
         return self.alive | self.heard
 
     def _on_alive(self, agent: str, alive: bool) -> None:
+        if agent in self.people:
+            (self.people_alive.add if alive else self.people_alive.discard)(agent)
+            return
         if agent not in self.teammates:
             return
         if alive:
@@ -137,7 +151,7 @@ class PeerProtocol:
         self.wake.set()
 
     def _on_claim(self, msg: Claim, _key: str) -> None:
-        if not self._known(msg.agent, msg.node):
+        if not self._known(msg.agent, msg.node, msg.clock):
             return
         self.clock.observe(msg.clock)
         stamp = Stamp(msg.clock, msg.agent)
@@ -162,7 +176,7 @@ class PeerProtocol:
         self.wake.set()
 
     def _on_reply(self, msg: ClaimReply, _key: str) -> None:
-        if msg.to != self.me or not self._known(msg.agent, msg.node):
+        if msg.to != self.me or not self._known(msg.agent, msg.node, msg.clock):
             return
         self.clock.observe(msg.clock)
         if not msg.granted:
@@ -171,15 +185,15 @@ class PeerProtocol:
         self.wake.set()
 
     def _on_release(self, msg: Release, _key: str) -> None:
-        if not self._known(msg.agent, msg.node):
+        if not self._known(msg.agent, msg.node, msg.clock):
             return
         self.clock.observe(msg.clock)
-        self.claims.forget_peer_claim(msg.node, msg.agent)
+        self.claims.forget_peer_claim(msg.node, msg.agent, msg.claim_clock)
         self.wake.set()
 
     def _on_status(self, msg: PeerStatus, _key: str) -> None:
         peer = msg.agent
-        if not self._known(peer) or msg.clock < self._last_status.get(peer, -1):
+        if not self._known(peer, clock=msg.clock) or msg.clock < self._last_status.get(peer, -1):
             return
         self._last_status[peer] = msg.clock
         self.clock.observe(msg.clock)

@@ -10,6 +10,7 @@ from pathlib import Path
 from agents.invariants import allocation, check
 from agents.timeline import draw
 from bus.messages import DialogAnswer, GraspScores, HumanTruth, IntentEvent, NodeEvent, Question
+from bus.session import Bus
 from scenarios.schema import Scenario
 
 
@@ -25,6 +26,9 @@ class Recorder:
         out_dir.mkdir(parents=True, exist_ok=True)
         self._file = (out_dir / "events.jsonl").open("w", encoding="utf-8")
         self.current: dict[str, dict[str, str]] = {}
+        self.left: list[str] = []
+        self.sim_now = 0.0
+        self._last_event: dict[tuple[str, str], tuple[float, str]] = {}
         self.robots = [t.name for t in scenario.teammates]
         self.object_of = {b.label: b.object for b in scenario.behaviors()}
         self.scores: dict[str, GraspScores] = {}
@@ -33,10 +37,23 @@ class Recorder:
 
     TRUTH_STATE = {"reaching": "working", "carrying": "working", "placed": "done", "conceded": "inactive"}
 
+    def listen(self, bus: Bus) -> None:
+        """Subscribe to everything a run's record holds: node events, grasp scores, people's ground truth,
+        intents, dialogs, and teammates leaving (their liveliness going away)."""
+        k = bus.keys
+        bus.subscribe(k.events(), NodeEvent, self.on_event)
+        bus.subscribe(k.grasp_scores_all(), GraspScores, self.on_grasps)
+        bus.subscribe(k.truths(), HumanTruth, self.on_truth)
+        bus.subscribe(k.intents(), IntentEvent, self.on_intent)
+        bus.subscribe(k.questions(), Question, self.on_question)
+        bus.subscribe(k.answers(), DialogAnswer, self.on_answer)
+        bus.watch_alive(lambda agent, alive: None if alive else self.on_left(agent))
+
     def _t(self, wall_time: float) -> float:
         return round(wall_time - self.started, 4)
 
     def _write(self, row: dict) -> None:
+        self.sim_now = max(self.sim_now, row.get("sim_time", 0.0))
         self.events.append(row)
         self._file.write(json.dumps(row) + "\n")
         self._file.flush()
@@ -79,6 +96,13 @@ class Recorder:
         return round(entry.score, 1) if entry is not None else None
 
     def on_event(self, msg: NodeEvent, _key: str = "") -> None:
+        """Record one node event; a duplicate, or one older than the last from that agent on that node (a replay),
+        is not news and is dropped."""
+        key = (msg.agent, msg.node)
+        last = self._last_event.get(key)
+        if last is not None and (msg.wall_time < last[0] or (msg.wall_time, msg.state) == last):
+            return
+        self._last_event[key] = (msg.wall_time, msg.state)
         row = {
             "t": self._t(msg.wall_time),
             "agent": msg.agent,
@@ -97,6 +121,18 @@ class Recorder:
             self.allocations.append(
                 {"t": row["t"], "object": obj, "allocated_to": msg.agent, **{r: self._score(r, obj) for r in self.robots}}
             )
+
+    def on_left(self, agent: str, at: float | None = None) -> None:
+        """``agent`` died (its liveliness went away, or the launcher killed it at wall time ``at``): whatever it was
+        working on ends there and the team takes it over; ``left`` lists the teammates that left mid-behavior."""
+        now = self._t(time.time() if at is None else at)
+        for node, state in list(self.current.get(agent, {}).items()):
+            if state == "working":
+                if agent not in self.left:
+                    self.left.append(agent)
+                self._write({"t": now, "agent": agent, "node": node, "state": "inactive", "sim_time": self.sim_now,
+                             "detail": "left: liveliness lost"})
+                self.current[agent][node] = "inactive"
 
     def working(self) -> dict[str, str]:
         """teammate -> the behavior it works on now."""
@@ -135,6 +171,7 @@ class Recorder:
             "success": ended == "complete" and not violations,
             "ended": ended,
             "violations": [str(v) for v in violations],
+            "left": self.left,
         }
         if scenario.humans:
             summary["people"] = people_figures(self.events, [t.name for t in scenario.teammates])

@@ -35,6 +35,7 @@ from bus.messages import (
 )
 from bus.session import Bus
 from grasping.nominal import nominal_grasp, snap_to_gripper
+from scenarios.goals import at_goal
 from scenarios.schema import Scenario
 
 log = logging.getLogger("hrteam.robot")
@@ -58,6 +59,8 @@ class RobotTiming:
 # The detected centre of a one-view crop is off by a centimetre or two (it leans towards the camera); the
 # grasp is moved with the object only when the object itself has moved since the frame, by more than that.
 MOVED_SINCE_FRAME = 0.03
+# A published grasp farther than this (m) from its object's current position is no grasp of it.
+GRASP_NEAR = 0.3
 
 
 class TaskImpossible(Exception):
@@ -89,7 +92,8 @@ class RobotTeammate:
         self.grasps_seen = asyncio.Event()
         self.attempts: dict[str, int] = {}
         teammates = {t.name for t in scenario.teammates}
-        self.peers = PeerProtocol(name, self.tree, teammates, bus, peer_timing, sim_time=self._sim_time)
+        self.peers = PeerProtocol(name, self.tree, teammates, bus, peer_timing, sim_time=self._sim_time,
+                                  people=frozenset(h.name for h in scenario.humans))
         self._results: dict[str, asyncio.Future[PickPlaceResult]] = {}
         self._request_ids = itertools.count(1)
         self.robots = teammates
@@ -197,14 +201,18 @@ class RobotTeammate:
         pose = self.world.objects[obj]
         g = self.grasps.objects.get(obj) if self.grasps is not None else None
         if g is not None and g.score > 0 and g.grasp is not None:
-            grasp = g.grasp
-            shift = [now - then for now, then in zip(pose.position, g.position)] if g.position is not None else [0.0]
-            if math.hypot(*shift) > MOVED_SINCE_FRAME:
-                moved = tuple(p + d for p, d in zip(grasp.position, shift))
-                grasp = Pose(position=moved, orientation=grasp.orientation)  # type: ignore[arg-type]
-            return snap_to_gripper(
-                grasp, self.spec.gripper, self.spec.base, self.scenario.world.table_top, pose.orientation
-            )
+            position = g.grasp.position
+            if g.position is not None:
+                shift = [now - then for now, then in zip(pose.position, g.position)]
+                if math.hypot(*shift) > MOVED_SINCE_FRAME:
+                    position = tuple(q + d for q, d in zip(position, shift))
+            if all(map(math.isfinite, position)) and math.dist(position, pose.position) <= GRASP_NEAR:
+                grasp = Pose(position=position, orientation=g.grasp.orientation)  # type: ignore[arg-type]
+                return snap_to_gripper(
+                    grasp, self.spec.gripper, self.spec.base, self.scenario.world.table_top, pose.orientation
+                )
+            log.warning("%s: published grasp for %s is %s from it; using the nominal grasp", self.me, obj,
+                        "nowhere near" if all(map(math.isfinite, position)) else "not finite")
         spec = self.scenario.objects[obj]
         return nominal_grasp(pose.position, pose.orientation, spec, self.spec.gripper, self.spec.base)
 
@@ -222,6 +230,12 @@ class RobotTeammate:
         """Pick and place the behavior's object through the world server; the world's account of what happened."""
         b = self.tree.behaviors[node]
         obj = self.scenario.objects[b.object]
+        pose = self.world.objects.get(b.object) if self.world is not None else None
+        if pose is not None and at_goal(self.scenario, b.object, pose.position, pose.orientation):
+            # e.g. a teammate placed it and died before saying so: the world shows it done, nothing to move
+            log.info("%s: %s -> placed (already at its goal)", self.me, node)
+            return PickPlaceResult(request_id=f"{self.me}-seen", robot=self.me, object=b.object, outcome="placed",
+                                   detail="already at its goal", object_pose=pose)
         grasp = self.grasp_for(b.object)
         goal = (obj.goal[0], obj.goal[1], self.scenario.world.table_top + obj.size[2] / 2)
         while True:

@@ -21,7 +21,7 @@ from typing import TextIO
 from agents.recorder import Recorder
 from bus.config import BusConfig, loopback_endpoint
 from agents.robot import EXIT_IMPOSSIBLE
-from bus.messages import DialogAnswer, GraspScores, HumanTruth, IntentEvent, NodeEvent, Question, WorldState
+from bus.messages import WorldState
 from bus.session import Bus
 from scenarios.schema import Scenario
 
@@ -92,6 +92,10 @@ class RunOptions:
     grasping: bool = True
     interactive: tuple[str, ...] = ()
     fault_args: tuple[str, ...] = ()
+    kill: tuple[tuple[str, float], ...] = ()  # (teammate, T): kill -9 it T simulated s after it began working
+    revive_after: float | None = None  # restart a killed teammate this many simulated seconds later
+    tls: Path | None = None
+    port: int | None = None
 
 
 @dataclass
@@ -132,8 +136,13 @@ def goal_count(scenario: Scenario) -> int:
 async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts: RunOptions) -> RunResult:
     """Launch world, grasp modules and robots; record the run; stop everything; write summary and pictures."""
     started = time.time()
-    endpoint = loopback_endpoint()
-    bus = Bus(BusConfig(mode="router", listen=(endpoint,)), opts.team).open()
+    endpoint = loopback_endpoint(opts.port)
+    tls = None
+    if opts.tls is not None:
+        from bus.security import MemberTls, tls_endpoint
+
+        tls, endpoint = MemberTls.load(opts.tls, "launcher", opts.team), tls_endpoint(endpoint)
+    bus = Bus(BusConfig(mode="router", listen=(endpoint,), tls=tls), opts.team).open()
     rec = Recorder(out_dir, scenario, started)
     children = Children()
     world_up = asyncio.Event()
@@ -142,15 +151,18 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
     ended = "timeout"
     say = (lambda *_: None) if opts.quiet else (lambda line: print(line, flush=True))
     try:
-        bus.subscribe(bus.keys.events(), NodeEvent, rec.on_event)
-        bus.subscribe(bus.keys.grasp_scores_all(), GraspScores, rec.on_grasps)
-        bus.subscribe(bus.keys.truths(), HumanTruth, rec.on_truth)
-        bus.subscribe(bus.keys.intents(), IntentEvent, rec.on_intent)
-        bus.subscribe(bus.keys.questions(), Question, rec.on_question)
-        bus.subscribe(bus.keys.answers(), DialogAnswer, rec.on_answer)
-        bus.subscribe(bus.keys.world_state(), WorldState, lambda _m, _k: world_up.set())
+        rec.listen(bus)
+        sim = [0.0]
+
+        def on_world(msg: WorldState, _key: str) -> None:
+            sim[0] = max(sim[0], msg.sim_time)
+            world_up.set()
+
+        bus.subscribe(bus.keys.world_state(), WorldState, on_world)
         bus.declare_alive("launcher")
         common = ["--connect", endpoint, "--team", opts.team, "--verbose", *opts.fault_args]
+        if opts.tls is not None:
+            common += ["--tls", str(opts.tls.resolve())]
         scen = str(scenario_path)
         world = children.start(
             "world", ["world", scen, *common, "--speed", str(opts.speed), "--seed", str(opts.seed)], out_dir / "world.log"
@@ -161,15 +173,17 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
             for name in robot_names:
                 children.start(f"grasp-{name}", ["grasp", name, scen, *common, "--seed", str(opts.seed)],
                                out_dir / f"grasp-{name}.log")
-        members = [
-            children.start(name, ["robot", name, scen, *common, "--metric", metric, "--seed", str(opts.seed)],
-                           out_dir / f"{name}.log")
-            for name in robot_names
-        ]
+        member_args = {name: ["robot", name, scen, *common, "--metric", metric, "--seed", str(opts.seed)]
+                       for name in robot_names}
+        members = [children.start(name, member_args[name], out_dir / f"{name}.log") for name in robot_names]
         for h in scenario.humans:
             play = h.name in opts.interactive
             args = ["human", h.name, scen, *common, "--seed", str(opts.seed), *(["--interactive"] if play else [])]
+            member_args[h.name] = args
             members.append(children.start(h.name, args, out_dir / f"{h.name}.log", terminal=play))
+        killed: list[Child] = []
+        kills = list(opts.kill)
+        revivals: list[tuple[float, str]] = []
         say(f"hrteam: {scenario.name} ({metric}): {len(children.items)} processes started, events in {out_dir}")
         last = ""
         deadline = time.monotonic() + opts.timeout
@@ -178,7 +192,31 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
             if line.split("|", 1)[1] != last.split("|", 1)[-1]:
                 say(line)
                 last = line
-            dead = [c for c in children.items if c.proc.poll() is not None and (c.proc.returncode != 0 or c not in members)]
+            for item in list(kills):
+                who, after = item
+                begun = next((e["sim_time"] for e in rec.events if e["agent"] == who and e.get("state") == "working"),
+                             None)
+                into = sim[0] - begun if begun is not None else -1.0
+                victim = next((c for c in members if c.name == who and c.proc.poll() is None), None)
+                if victim is None or into < after:
+                    continue
+                kills.remove(item)
+                at = time.time()
+                victim.proc.send_signal(signal.SIGKILL)
+                victim.proc.wait()
+                rec.on_left(who, at)  # dated by the kill: peers may react to the lost token before the recorder does
+                members.remove(victim)
+                killed.append(victim)
+                say(f"hrteam: killed {who} (pid {victim.proc.pid}) {into:.1f} s (simulated) after it began working")
+                if opts.revive_after is not None:
+                    revivals.append((sim[0] + opts.revive_after, who))
+            for item in [r for r in revivals if sim[0] >= r[0]]:
+                revivals.remove(item)
+                n = sum(c.name == item[1] for c in killed)
+                members.append(children.start(item[1], member_args[item[1]], out_dir / f"{item[1]}-restart{n}.log"))
+                say(f"hrteam: restarted {item[1]} at {sim[0]:.1f} s simulated")
+            dead = [c for c in children.items if c.proc.poll() is not None and c not in killed
+                    and (c.proc.returncode != 0 or c not in members)]
             if dead:
                 ended = _why(dead[0], out_dir)
                 break

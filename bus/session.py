@@ -56,6 +56,10 @@ class Bus:
         session, self._session = self._session, None
         if session is None:
             return
+        if self.faults.plan.active:
+            c = self.faults.counts
+            log.info("faults injected: sent %d lost %d duplicated %d delayed %d reordered %d",
+                     c.sent, c.lost, c.duplicated, c.delayed, c.reordered)
         for entity in reversed(self._undeclare):
             try:
                 entity.undeclare()

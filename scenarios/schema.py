@@ -187,6 +187,19 @@ class MetricSpec(Strict):
     mode: Literal["distance", "distance-and-grasp"] = "distance"
 
 
+class FaultSpec(Strict):
+    """Faults every process of this scenario injects into what it publishes, unless its command line sets its own:
+    added latency (ms) with uniform jitter, loss, duplication and reordering probabilities, on ``keys`` (Zenoh key
+    expressions; empty: all team traffic). The process's ``--seed`` seeds them."""
+
+    latency_ms: Annotated[float, Field(ge=0, le=10_000, allow_inf_nan=False)] = 0.0
+    jitter_ms: Annotated[float, Field(ge=0, le=10_000, allow_inf_nan=False)] = 0.0
+    loss: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.0
+    dup: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.0
+    reorder: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.0
+    keys: list[Annotated[str, Field(min_length=1)]] = Field(default_factory=list)
+
+
 class WorldSpec(Strict):
     """The table (pybullet_data's table.urdf, scaled) and how close to its goal a placed object must end up."""
 
@@ -206,6 +219,7 @@ class Scenario(Strict):
     humans: list[HumanSpec] = Field(default_factory=list)
     intent: IntentSpec = IntentSpec()
     metric: MetricSpec = MetricSpec()
+    faults: FaultSpec = FaultSpec()
     task: TaskNode
 
     @model_validator(mode="after")
@@ -298,7 +312,7 @@ def parse_scenario(data: object, file: str = "<scenario>") -> Scenario:
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "literal_error" and err["loc"] and err["loc"][-1] == "type":
             msg = f"unknown node type {err.get('input')!r}; expected one of THEN, AND, OR, PLACE"
-        raise ScenarioError(file, _loc(err["loc"]), _one_line(msg)) from None
+        raise ScenarioError(file, _one_line(_loc(err["loc"])), _one_line(msg)) from None
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -317,6 +331,10 @@ def load_scenario(path: str | Path) -> Scenario:
         where = f"line {mark.line + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or "not valid YAML"
         raise ScenarioError(str(p), where, _one_line(f"invalid YAML: {problem}")) from None
+    except RecursionError:
+        raise ScenarioError(str(p), "", "invalid YAML: nested too deeply") from None
+    except ValueError as exc:  # a value YAML recognises but Python cannot build: a 5000-digit integer, 2001-13-01
+        raise ScenarioError(str(p), "", _one_line(f"invalid YAML: {exc}")) from None
     return parse_scenario(data, str(p))
 
 

@@ -291,6 +291,28 @@ def test_peer_left_stops_waiting_and_forgets_its_claims() -> None:
     assert book.outcome("PLACE-tea") == "won"
 
 
+def test_a_restarted_peer_reusing_an_old_stamp_gets_a_fresh_answer() -> None:
+    """r2 claimed the cup at clock 1 (granted), died and restarted with its clock from 0: the same stamp again
+    must be judged anew (r1 now works on the cup), not answered from the cache."""
+    book = ClaimBook("r1")
+    working: set[str] = set()
+    ask = dict(done=lambda n: False, working_on=lambda n: n in working, conflicts=lambda n: [n])
+    assert book.answer("PLACE-cup", Stamp(1, "r2"), **ask) == (True, "free")
+    book.peer_left("r2")
+    working.add("PLACE-cup")
+    assert book.answer("PLACE-cup", Stamp(1, "r2"), **ask) == (False, "working")
+
+
+def test_a_late_release_of_an_older_claim_keeps_the_newer_one() -> None:
+    book = ClaimBook("r1")
+    book.note_peer_claim("PLACE-cup", Stamp(3, "r2"))
+    book.note_peer_claim("PLACE-cup", Stamp(9, "r2"))
+    book.forget_peer_claim("PLACE-cup", "r2", claim_clock=3)
+    assert book.peer_claims("PLACE-cup") == {"r2": Stamp(9, "r2")}
+    book.forget_peer_claim("PLACE-cup", "r2", claim_clock=9)
+    assert book.peer_claims("PLACE-cup") == {}
+
+
 def test_peer_left_does_not_undo_a_loss() -> None:
     book = ClaimBook("r1")
     book.open_claim("PLACE-cup", 3, ["r2", "r3"])

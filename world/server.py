@@ -157,6 +157,18 @@ class WorldServer:
         job.stopping = True
         log.info("%s %s %s: stopping", job.command.request_id, msg.robot, job.command.object)
 
+    def on_alive(self, agent: str, alive: bool) -> None:
+        """A robot that died mid-motion leaves its arm to the world: stop it (a held object goes back where it was
+        picked), so the behavior returns to the team with the object somewhere a teammate can take it."""
+        job = self.jobs.get(agent)
+        if alive or job is None or job.stopping:
+            return
+        log.warning("%s left while executing %s on %s; stopping its arm", agent, job.command.request_id, job.command.object)
+        stopping = job.arm.stop()
+        job.motion.close()
+        job.motion = stopping
+        job.stopping = True
+
     def step(self, n: int) -> None:
         cid = self.scene.client
         for _ in range(n):
@@ -298,6 +310,7 @@ async def run(
         bus.subscribe(bus.keys.world_commands(), PickPlace, server.on_command)
         bus.subscribe(bus.keys.world_hands(), HandCommand, server.on_hand)
         bus.subscribe(bus.keys.world_stops(), ArmStop, server.on_stop)
+        bus.watch_alive(server.on_alive)
         log.info("world up: %d objects, robots %s, hands %s, speed %.1fx", len(scene.objects), scene.robot_names,
                  list(server.hands.hands), speed)
         for rig in server.cameras:
