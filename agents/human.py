@@ -155,6 +155,7 @@ class Human:
         self.tree = TaskTree.from_spec(scenario.task)
         self.rng = np.random.default_rng([seed, zlib.crc32(spec.name.encode())])
         self.robots = {t.name for t in scenario.teammates}
+        self.robots_wait = ROBOTS_WAIT
         self.state: WorldState | None = None
         self.last_state_wall = 0.0
         self.changed = asyncio.Event()
@@ -258,7 +259,7 @@ class Human:
         if d is None or d.phase != "reaching" or d.hesitating or self.state is None:
             return
         d.hesitating = True
-        self.send("move", self.hand()[None, :], 0.0)
+        self.send("hold")
 
     async def _until(self, *events: asyncio.Event) -> None:
         """Wait until any of ``events`` is set."""
@@ -596,7 +597,7 @@ class Human:
             except TimeoutError:
                 pass
         await asyncio.sleep(LIVELINESS_GRACE)
-        deadline = time.monotonic() + ROBOTS_WAIT
+        deadline = time.monotonic() + self.robots_wait
         while not self.robots <= set(self.last_status) and time.monotonic() < deadline:
             await asyncio.sleep(0.05)
         self.truth("idle")
@@ -623,9 +624,10 @@ class Human:
 
 async def run(
     scenario: Scenario, name: str, bus_config: BusConfig, team: str, seed: int = 0, interactive: bool = False,
-    stdin: TextIO | None = None, stdout: TextIO | None = None,
+    stdin: TextIO | None = None, stdout: TextIO | None = None, robots_wait: float = ROBOTS_WAIT,
 ) -> int:
-    """Play person ``name`` of ``scenario`` on ``team`` until the task is complete, SIGTERM/SIGINT or giving up.
+    """Play person ``name`` of ``scenario`` on ``team`` until the task is complete, SIGTERM/SIGINT or giving up
+    (starting once every robot is ready, or after ``robots_wait`` seconds).
     Exit code: 0 complete (or stopped, or an interactive person gave up), 1 the world never showed this hand or
     went silent."""
     spec = scenario.human(name)
@@ -639,6 +641,7 @@ async def run(
         if interactive:
             console = Console(stdin or sys.stdin, stdout or sys.stdout)
         human = Human(scenario, spec, bus, seed, console)
+        human.robots_wait = robots_wait
         human.connect()
         living = asyncio.ensure_future(human.live())
         waiting = asyncio.ensure_future(stop.wait())
@@ -670,6 +673,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--team", default="default")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--interactive", action="store_true", help="a real person chooses and answers at the terminal")
+    ap.add_argument("--robots-wait", type=float, default=ROBOTS_WAIT, help="start without robots after this many s")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stderr)
     scenario = load_scenario(args.scenario)
@@ -678,7 +682,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyError:
         ap.error(f"no human {args.name!r} in {args.scenario} (has {[h.name for h in scenario.humans]})")
     config = BusConfig(listen=tuple(args.listen), connect=tuple(args.connect))
-    return asyncio.run(run(scenario, args.name, config, args.team, seed=args.seed, interactive=args.interactive))
+    return asyncio.run(run(scenario, args.name, config, args.team, seed=args.seed, interactive=args.interactive,
+                           robots_wait=args.robots_wait))
 
 
 if __name__ == "__main__":

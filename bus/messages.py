@@ -147,12 +147,13 @@ class ArmStop(Message):
 
 
 class HandCommand(Message):
-    """Move a person's hand along ``path`` (equally spaced in time over ``duration`` simulated seconds), or grasp
-    ``object`` (it must be within reach of the hand) or release what the hand holds."""
+    """Move a person's hand along ``path`` (equally spaced in time over ``duration`` simulated seconds), hold it
+    where it is now (stopping a move), grasp ``object`` (it must be within reach of the hand) or release what the
+    hand holds."""
 
     request_id: Name
     human: Name
-    action: Literal["move", "grasp", "release"]
+    action: Literal["move", "hold", "grasp", "release"]
     path: Annotated[list[Vec3], Field(max_length=4000)] = Field(default_factory=list)
     duration: Annotated[float, Field(ge=0, le=600, allow_inf_nan=False)] = 0.0
     object: Name | None = None
@@ -163,7 +164,7 @@ class HandResult(Message):
 
     request_id: Name
     human: Name
-    action: Literal["move", "grasp", "release"]
+    action: Literal["move", "hold", "grasp", "release"]
     ok: bool
     detail: str = ""
     hand: Pose | None = None

@@ -110,7 +110,7 @@ def _start(procs: Procs, scenario: Path, team: str, interactive: bool = False) -
     _listening(endpoint, 20)
     args = ["-m", "agents.human", "--scenario", str(scenario), "--name", "human", "--connect", endpoint,
             "--listen", mine,
-            "--team", team, "--seed", "1"]
+            "--team", team, "--seed", "1", "--robots-wait", "0"]
     if interactive:
         proc = subprocess.Popen([sys.executable, *args, "--interactive"], cwd=Path(__file__).resolve().parents[1],
                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)

@@ -117,6 +117,29 @@ def test_grasp_needs_the_hand_near_and_moves_supersede(world: tuple[Scene, HandC
     assert [(r.request_id, r.ok, r.detail) for r in out] == [("a", False, "superseded by b")]
 
 
+@pytest.mark.timeout(30)
+def test_hold_stops_the_hand_where_it_is(world: tuple[Scene, HandController]) -> None:
+    """A person asked mid-reach holds: the move in flight ends there and the hand stays put, no jump back."""
+    sim = Sim(*world)
+    start = sim.hand()
+    reach = HandCommand(request_id="r", human="human", action="move", path=[tuple(start), (0.0, 0.0, 0.8)], duration=1.0)
+    assert sim.hands.command(reach, 0.0) == []
+    now = 0.0
+    while now < 0.5:
+        sim.hands.advance(now)
+        p.stepSimulation(physicsClientId=sim.scene.client)
+        now += 1 / 240
+    at = sim.hand()
+    assert np.linalg.norm(at - start) > 0.1, "the reach was under way"
+    out = sim.hands.command(HandCommand(request_id="h", human="human", action="hold"), now)
+    assert [(r.request_id, r.ok) for r in out] == [("r", False), ("h", True)]
+    for _ in range(240):
+        sim.hands.advance(now)
+        p.stepSimulation(physicsClientId=sim.scene.client)
+        now += 1 / 240
+    assert np.linalg.norm(sim.hand() - at) < 0.02
+
+
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize("first,then", list(itertools.product(
     itertools.permutations(["burger", "cup"]), itertools.permutations(["teapot", "sugar"]))))

@@ -173,6 +173,14 @@ class HandController:
                 hand.target = path[-1].copy()
                 self._pin(hand)
             return out
+        if cmd.action == "hold":
+            if hand.move is not None:
+                out.append(self._result(hand, hand.move.command, False, f"superseded by {cmd.request_id}"))
+                hand.move = None
+            hand.target = np.asarray(p.getBasePositionAndOrientation(hand.body, physicsClientId=self.cid)[0], float)
+            self._pin(hand)
+            out.append(self._result(hand, cmd, True, "holding"))
+            return out
         if cmd.action == "grasp":
             out.append(self._grasp(hand, cmd, busy_objects))
         else:
