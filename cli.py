@@ -228,6 +228,7 @@ def run(
     opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=quiet or bool(interactive), metric=metric,
                       interactive=tuple(interactive),
                       fault_args=tuple(fault_args(latency, jitter, loss, dup, reorder, fault_keys)), tls=tls, port=port)
+    _interruptible()
     try:
         result = asyncio.run(run_team(sc, path, out_dir, opts))
     except KeyboardInterrupt:
@@ -390,6 +391,18 @@ def grasp(
     raise typer.Exit(_serve(lambda: module.run(sc, name, cfg, team, seed=seed)))
 
 
+def _interruptible() -> None:
+    """Ctrl-C and SIGTERM both end a launch as KeyboardInterrupt (children stopped, partial record written), also
+    when started in the background, where SIGINT comes ignored."""
+    import signal
+
+    def interrupt(_sig: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, interrupt)
+    signal.signal(signal.SIGTERM, interrupt)
+
+
 def _kills(items: list[str], sc: Scenario) -> tuple[tuple[str, float], ...]:
     names = [t.name for t in sc.teammates] + [h.name for h in sc.humans]
     out = []
@@ -429,6 +442,7 @@ def soak(
 ) -> None:
     """Run SCENARIO --runs times under injected faults, check every episode's invariants, print a report.
     Exit status 1 on any violation, hang or crash (a clean "task cannot complete" is reported, not fatal)."""
+    from agents.soak import SoakReport
     from agents.soak import soak as run_soak
     from agents.team import RunOptions
 
@@ -447,10 +461,14 @@ def soak(
     opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=True, metric=metric, kill=kills,
                       revive_after=revive_after,
                       fault_args=tuple(fault_args(latency, jitter, loss, dup, reorder, fault_keys)))
+    report = SoakReport(sc.name, faults)
+    _interruptible()
     try:
-        report = asyncio.run(run_soak(sc, path, out_dir, runs, opts, faults, say=typer.echo))
+        asyncio.run(run_soak(sc, path, out_dir, runs, opts, report, say=typer.echo))
     except KeyboardInterrupt:
-        typer.echo(f"hrteam: interrupted; every process stopped; episodes so far in {out_dir}", err=True)
+        typer.echo(f"hrteam: interrupted; every process stopped; the {len(report.episodes)} episodes that ended:",
+                   err=True)
+        typer.echo(report.text())
         raise typer.Exit(130) from None
     text = report.text()
     (out_dir / "soak.txt").write_text(text + "\n", encoding="utf-8")

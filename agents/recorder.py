@@ -161,11 +161,14 @@ class Recorder:
         violations = check(scenario.task, self.events, people=[h.name for h in scenario.humans])
         finished = [e for e in self.events if e.get("state") == "done" and e.get("by") == e["agent"]]
         done_times = [e["t"] for e in finished]
+        started = [e["sim_time"] for e in self.events if e.get("state") == "working" and "/" not in e["agent"]
+                   and "sim_time" in e]
         summary = {
             "scenario": scenario.name,
             "allocation": allocation(self.events),
             "makespan_s": round(max(done_times), 3) if done_times else None,
             "makespan_sim_s": round(max(e["sim_time"] for e in finished), 3) if finished else None,
+            "task_sim_s": round(max(e["sim_time"] for e in finished) - min(started), 3) if finished and started else None,
             "wall_s": round(wall_s, 3),
             "conflicts": sum(1 for e in self.events if e.get("detail", "").startswith("claim-lost")),
             "success": ended == "complete" and not violations,

@@ -98,7 +98,7 @@ class SoakReport:
             f"  clean failures {sum(e.clean_failure for e in eps)} (the run reported why it could not complete)",
             f"  hangs/crashes  {len(self.hung)}" + "".join(f"\n    seed {e.seed}: {e.ended}" for e in self.hung),
             f"  makespan       median {statistics.median(spans) if spans else float('nan'):.1f} s, "
-            f"p95 {percentile(spans, 0.95):.1f} s (simulated, completed episodes)",
+            f"p95 {percentile(spans, 0.95):.1f} s (simulated, first claim to last placement, completed episodes)",
             f"  claims lost    {sum(e.claims_lost for e in eps)}",
             f"  injected lost  {lost} of {sent} messages ({100.0 * lost / sent if sent else 0:.1f} %)",
         ]
@@ -121,18 +121,18 @@ def episode_of(seed: int, summary: dict, out_dir: Path) -> Episode:
         violations = tuple(v for v in violations if not v.startswith("incomplete"))
     return Episode(
         seed=seed, success=bool(summary.get("success")), ended=str(summary.get("ended", "")),
-        makespan_sim_s=summary.get("makespan_sim_s"), violations=violations,
+        makespan_sim_s=summary.get("task_sim_s"), violations=violations,
         claims_lost=int(summary.get("conflicts", 0)), sent=sent, lost=lost,
         left=tuple(summary.get("left", ())), out_dir=out_dir,
     )
 
 
 async def soak(
-    scenario: Scenario, scenario_path: Path, out_dir: Path, runs: int, opts: RunOptions, faults: str,
+    scenario: Scenario, scenario_path: Path, out_dir: Path, runs: int, opts: RunOptions, report: SoakReport,
     say=print,
 ) -> SoakReport:
-    """Run ``runs`` episodes with seeds ``opts.seed``, ``opts.seed + 1``, ...; one line per episode as it ends."""
-    report = SoakReport(scenario.name, faults)
+    """Run ``runs`` episodes with seeds ``opts.seed``, ``opts.seed + 1``, ...; one line per episode as it ends.
+    Episodes are added to ``report`` as they end, so an interrupted soak still reports the ones that did."""
     for i in range(runs):
         seed = opts.seed + i
         ep_dir = out_dir / f"episode-{i:03d}-seed-{seed}"
