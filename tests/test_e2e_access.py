@@ -1,4 +1,4 @@
-"""End to end with membership: `hrteam run --tls` on multi-robot-1 while an outsider attacks the team's router.
+"""End to end with membership: `hrteam run --tls` on a two-robot task while an outsider attacks the team's router.
 
 The outsider joins as a certificate from another CA (named like a teammate), with no certificate, as a non-member
 certified by the team's CA, and as a member (pr2's grasp module) acting outside its role; all the while it claims
@@ -28,9 +28,11 @@ from agents.invariants import check
 from bus.config import BusConfig, free_port
 from bus.keys import Keys
 from bus.security import MemberTls, issue, load_ca, make_ca, write_issued
-from scenarios.schema import SHIPPED, load_scenario
+from scenarios.schema import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
+# Objects both robots handle reliably: the test is about membership, not about grasping a tall teapot.
+SMALL = Path(__file__).resolve().parent / "scenarios" / "two-robots-small.yaml"
 
 
 def wait_for_port(port: int, seconds: float) -> None:
@@ -87,21 +89,21 @@ def test_outsiders_are_refused_while_the_team_completes(tmp_path: Path, procs: P
     team = "access" + uuid.uuid4().hex[:8]
     marker = "outsider" + uuid.uuid4().hex[:6]
     certs, foreign, out = tmp_path / "certs", tmp_path / "foreign", tmp_path / "run"
-    made = subprocess.run([sys.executable, "-m", "cli", "certs", "multi-robot-1", "--out", str(certs)],
+    made = subprocess.run([sys.executable, "-m", "cli", "certs", str(SMALL), "--out", str(certs)],
                           cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert made.returncode == 0, made.stderr
     foreign.mkdir()
     other_ca = make_ca("not the team's CA")
     write_issued(foreign, issue(other_ca, "pr2"))  # a teammate's name, another CA
     write_issued(foreign, issue(load_ca(certs), "mallory"))  # the team's CA, not a member
-    scenario = load_scenario(SHIPPED / "multi-robot-1.yaml")
+    scenario = load_scenario(SMALL)
     robots = [t.name for t in scenario.teammates]
     behaviors = sorted(b.label for b in scenario.behaviors())
     port = free_port()
     endpoint = f"tls/127.0.0.1:{port}"
 
     started = time.monotonic()
-    run = procs.start([sys.executable, "-m", "cli", "run", "multi-robot-1", "--speed", "10", "--out", str(out),
+    run = procs.start([sys.executable, "-m", "cli", "run", str(SMALL), "--speed", "10", "--out", str(out),
                        "--team", team, "--timeout", "180", "--tls", str(certs), "--port", str(port)])
     wait_for_port(port, 60)
     outsider = procs.python(
@@ -133,7 +135,7 @@ def test_outsiders_are_refused_while_the_team_completes(tmp_path: Path, procs: P
     assert summary["success"] is True and summary["violations"] == []
     assert check(scenario.task, events) == []
     assert set(summary["allocation"].values()) == set(robots), summary["allocation"]
-    assert "done 6/6" in stdout
+    assert "done 3/3" in stdout
     # the outsider kept trying the whole run, under every identity
     assert attempts["rounds"] >= 10, attempts
     assert all(i["puts"] > 0 for i in by_name.values()), attempts

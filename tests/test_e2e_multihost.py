@@ -26,10 +26,11 @@ from tcp_relay import Relay
 
 from agents.invariants import check, completions, working_intervals
 from bus.config import free_port
-from scenarios.schema import SHIPPED, load_scenario
+from scenarios.schema import load_scenario
 
 TESTS = Path(__file__).resolve().parent
-SCENARIO = "multi-robot-1"
+# A two-robot task over objects both robots handle reliably (THEN, AND and OR): the test is about the network.
+SCENARIO = str(TESTS / "scenarios" / "two-robots-small.yaml")
 SPEED = 10
 PORT = 7447
 DELAY_MS = 25.0
@@ -171,14 +172,14 @@ def test_team_across_three_hosts_over_slow_lossy_tcp(tmp_path: Path) -> None:
     assert recorder_exit == 0, context
     summary = json.loads((out / "summary.json").read_text())
     events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
-    task = load_scenario(SHIPPED / f"{SCENARIO}.yaml").task
+    task = load_scenario(SCENARIO).task
 
     assert summary["success"] is True and summary["ended"] == "complete", (summary, context)
     assert check(task, events) == [], context
     behaviors = {n.label for _, n in task.walk() if n.type == "PLACE"}
     done = summary["allocation"]
-    assert len(done) == len(behaviors) - 1, done  # one fruit, not both
-    assert ("PLACE-orange" in done) != ("PLACE-apple" in done)
+    assert len(done) == len(behaviors) - 1, done  # one alternative of the OR, not both
+    assert ("PLACE-sugar" in done) != ("PLACE-apple" in done)
     assert set(done.values()) == {"pr2", "baxter"}, done
     intervals = working_intervals(e for e in events if "kind" not in e and "/" not in e["agent"])
     assert {n: len(f) for n, f in completions(intervals).items()} == {n: 1 for n in done}, "a behavior done twice"
