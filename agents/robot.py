@@ -206,13 +206,14 @@ class RobotTeammate:
                 shift = [now - then for now, then in zip(pose.position, g.position)]
                 if math.hypot(*shift) > MOVED_SINCE_FRAME:
                     position = tuple(q + d for q, d in zip(position, shift))
-            if all(map(math.isfinite, position)) and math.dist(position, pose.position) <= GRASP_NEAR:
+            finite = all(map(math.isfinite, position))
+            if finite and math.dist(position, pose.position) <= GRASP_NEAR:
                 grasp = Pose(position=position, orientation=g.grasp.orientation)  # type: ignore[arg-type]
                 return snap_to_gripper(
                     grasp, self.spec.gripper, self.spec.base, self.scenario.world.table_top, pose.orientation
                 )
-            log.warning("%s: published grasp for %s is %s from it; using the nominal grasp", self.me, obj,
-                        "nowhere near" if all(map(math.isfinite, position)) else "not finite")
+            log.warning("%s: published grasp for %s is %s; using the nominal grasp", self.me, obj,
+                        "nowhere near it" if finite else "not finite")
         spec = self.scenario.objects[obj]
         return nominal_grasp(pose.position, pose.orientation, spec, self.spec.gripper, self.spec.base)
 

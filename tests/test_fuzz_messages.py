@@ -64,6 +64,7 @@ from bus.messages import (
 )
 from bus.session import MAX_PAYLOAD, Bus
 from scenarios.schema import Scenario, load_scenario, resolve
+from doc_paths import at, paths, put
 
 if TYPE_CHECKING:
     from world.server import WorldServer
@@ -247,30 +248,6 @@ HOSTILE = (
 def model_objects(model: type[Message]) -> st.SearchStrategy[dict]:
     """JSON objects over the model's own field names (some of them) with random values."""
     return st.fixed_dictionaries({}, optional={f: JSON_VALUES for f in model.model_fields})
-
-
-def paths(doc: object, prefix: tuple = ()) -> list[tuple]:
-    out = [prefix]
-    if isinstance(doc, dict):
-        for k, v in doc.items():
-            out += paths(v, (*prefix, k))
-    elif isinstance(doc, list):
-        for i, v in enumerate(doc):
-            out += paths(v, (*prefix, i))
-    return out
-
-
-def at(doc: object, path: tuple) -> object:
-    for part in path:
-        doc = doc[part]  # type: ignore[index]
-    return doc
-
-
-def put(doc: object, path: tuple, value: object) -> object:
-    if not path:
-        return value
-    at(doc, path[:-1])[path[-1]] = value  # type: ignore[index]
-    return doc
 
 
 def scaled(value: int | float) -> list[object]:

@@ -26,6 +26,7 @@ from hypothesis import strategies as st
 
 import cli
 from scenarios.schema import SHIPPED, Scenario, ScenarioError, load_scenario
+from doc_paths import at, paths
 
 pytestmark = pytest.mark.timeout(60)
 ROOT = Path(__file__).resolve().parent.parent
@@ -146,23 +147,6 @@ SCALARS = (
     | st.sampled_from([Raw(t) for t in RAW_VALUES])
 )
 VALUES = st.recursive(SCALARS, lambda kids: st.lists(kids, max_size=5) | st.dictionaries(KEYS, kids, max_size=5), max_leaves=12)
-
-
-def paths(doc: object, prefix: tuple = ()) -> list[tuple]:
-    out = [prefix]
-    if isinstance(doc, dict):
-        for k, v in doc.items():
-            out += paths(v, (*prefix, k))
-    elif isinstance(doc, list):
-        for i, v in enumerate(doc):
-            out += paths(v, (*prefix, i))
-    return out
-
-
-def at(doc: object, path: tuple) -> object:
-    for part in path:
-        doc = doc[part]  # type: ignore[index]
-    return doc
 
 
 def out_of_range(number: int | float) -> list[object]:

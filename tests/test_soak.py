@@ -88,18 +88,24 @@ def test_short_soak_with_latency_loss_duplication_and_reordering(tmp_path: Path)
     assert processes_with(team) == []
 
 
-@pytest.mark.timeout(300)
-def test_a_killed_robots_work_is_finished_by_the_other(tmp_path: Path) -> None:
-    """kill -9 of a robot mid-task: its claim is released, the world stops its arm, the other robot finishes."""
-    team = "kill" + uuid.uuid4().hex[:8]
+def one_episode(tmp_path: Path, team: str, seed: int, *args: str) -> Path:
+    """Run a one-episode soak of the small task with ``args``; assert it passed; its episode folder."""
     out = tmp_path / "soak"
     r = subprocess.run(
-        [sys.executable, "-m", "cli", "soak", str(SMALL), "--runs", "1", "--speed", "10", "--seed", "2",
-         "--kill", f"pr2@{KILL_AT}", "--out", str(out), "--team", team, "--timeout", "150"],
+        [sys.executable, "-m", "cli", "soak", str(SMALL), "--runs", "1", "--speed", "10", "--seed", str(seed), *args,
+         "--out", str(out), "--team", team, "--timeout", "150"],
         cwd=ROOT, capture_output=True, text=True, timeout=280,
     )
     assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
     (ep,) = sorted(out.glob("episode-*"))
+    return ep
+
+
+@pytest.mark.timeout(300)
+def test_a_killed_robots_work_is_finished_by_the_other(tmp_path: Path) -> None:
+    """kill -9 of a robot mid-task: its claim is released, the world stops its arm, the other robot finishes."""
+    team = "kill" + uuid.uuid4().hex[:8]
+    ep = one_episode(tmp_path, team, 2, "--kill", f"pr2@{KILL_AT}")
     events = [json.loads(line) for line in (ep / "events.jsonl").read_text().splitlines()]
     summary = json.loads((ep / "summary.json").read_text())
     assert summary["success"] and summary["left"] == ["pr2"], summary
@@ -119,14 +125,7 @@ KILL_AT = 2.0
 def test_a_restarted_robot_rejoins_and_redoes_nothing(tmp_path: Path) -> None:
     """kill -9 then restart: the new process learns the team's progress from its peer and only does what is left."""
     team = "rejoin" + uuid.uuid4().hex[:8]
-    out = tmp_path / "soak"
-    r = subprocess.run(
-        [sys.executable, "-m", "cli", "soak", str(SMALL), "--runs", "1", "--speed", "10", "--seed", "3",
-         "--kill", f"pr2@{KILL_AT}", "--revive-after", "3", "--out", str(out), "--team", team, "--timeout", "150"],
-        cwd=ROOT, capture_output=True, text=True, timeout=280,
-    )
-    assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
-    (ep,) = sorted(out.glob("episode-*"))
+    ep = one_episode(tmp_path, team, 3, "--kill", f"pr2@{KILL_AT}", "--revive-after", "3")
     summary = json.loads((ep / "summary.json").read_text())
     assert summary["success"], summary  # success includes: every behavior done exactly once, no overlap
     restarted = (ep / "pr2-restart1.log").read_text()

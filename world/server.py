@@ -151,10 +151,7 @@ class WorldServer:
         if msg.request_id is not None and msg.request_id != job.command.request_id:
             log.info("stop %s for %s: executing %s instead; ignored", msg.robot, msg.request_id, job.command.request_id)
             return
-        stopping = job.arm.stop()
-        job.motion.close()
-        job.motion = stopping
-        job.stopping = True
+        self._stop(job)
         log.info("%s %s %s: stopping", job.command.request_id, msg.robot, job.command.object)
 
     def on_alive(self, agent: str, alive: bool) -> None:
@@ -164,6 +161,11 @@ class WorldServer:
         if alive or job is None or job.stopping:
             return
         log.warning("%s left while executing %s on %s; stopping its arm", agent, job.command.request_id, job.command.object)
+        self._stop(job)
+
+    @staticmethod
+    def _stop(job: Job) -> None:
+        """Swap a job's motion for its arm's stop (hold, put a held object back, retreat, home)."""
         stopping = job.arm.stop()
         job.motion.close()
         job.motion = stopping
