@@ -35,7 +35,8 @@ class Recorder:
         self.allocations: list[dict] = []
         self.asked: dict[str, float] = {}
 
-    TRUTH_STATE = {"reaching": "working", "carrying": "working", "placed": "done", "conceded": "inactive"}
+    TRUTH_STATE = {"reaching": "working", "carrying": "working", "placed": "done", "conceded": "inactive",
+                   "idle": "inactive"}  # idle with a node: the person stopped that behavior (the object moved away, ...)
 
     def listen(self, bus: Bus) -> None:
         """Subscribe to everything a run's record holds: node events, grasp scores, people's ground truth,

@@ -10,7 +10,8 @@ import pytest
 from agents.compare import attempts, describe
 from agents.recorder import Recorder
 from agents.timeline import draw, spans
-from bus.messages import GraspScores, NodeEvent, ObjectGrasp
+from agents.invariants import working_intervals
+from bus.messages import GraspScores, HumanTruth, NodeEvent, ObjectGrasp
 from scenarios.schema import SHIPPED, load_scenario
 
 pytestmark = pytest.mark.timeout(60)
@@ -56,3 +57,15 @@ def test_compare_describes_failed_then_recovered_attempts() -> None:
     events = [ev("pr2", "PLACE-sandwich", "working", 1), ev("pr2", "PLACE-sandwich", "inactive", 2),
               ev("baxter", "PLACE-sandwich", "working", 3), ev("baxter", "PLACE-sandwich", "done", 4)]
     assert describe(attempts(events)["PLACE-sandwich"]) == "pr2 FAILED -> baxter placed"
+
+
+@pytest.mark.parametrize("stop", ["conceded", "idle"])
+def test_a_person_stopping_a_behavior_ends_their_working_span(tmp_path: Path, stop: str) -> None:
+    """A person who leaves a behavior (conceded, or idle because its object moved away) no longer works on it;
+    the span must not run on until the person's liveliness goes."""
+    rec = Recorder(tmp_path, SCENARIO, started=0.0)
+    for state, t in (("reaching", 1.0), (stop, 1.5), ("idle", 2.0)):
+        rec.on_truth(HumanTruth(human="human", node="PLACE-cup" if t < 2 else None, object="cup" if t < 2 else None,
+                                state=state, wall_time=t, sim_time=t))
+    rec.close()
+    assert [(iv.start, iv.end, iv.finished) for iv in working_intervals(rec.events)] == [(1.0, 1.5, False)]
