@@ -23,6 +23,8 @@ class Interval:
     start: float
     end: float
     finished: bool
+    sim_start: float | None = None  # the world's clock, where the rows carry it
+    sim_end: float | None = None
 
 
 @dataclass(frozen=True)
@@ -36,20 +38,26 @@ class Violation:
 
 def working_intervals(events: Iterable[Mapping]) -> list[Interval]:
     """Every span during which one teammate was working on one behavior, and whether it ended in done."""
-    open_: dict[tuple[str, str], float] = {}
+    open_: dict[tuple[str, str], tuple[float, float | None]] = {}
     out: list[Interval] = []
-    last_t = 0.0
     for e in sorted((e for e in events if "state" in e), key=lambda e: e["t"]):
         key = (e["agent"], e["node"])
-        last_t = max(last_t, e["t"])
         if e["state"] == "working":
-            open_.setdefault(key, e["t"])
+            open_.setdefault(key, (e["t"], e.get("sim_time")))
         elif key in open_:
-            start = open_.pop(key)
-            out.append(Interval(e["agent"], e["node"], start, e["t"], e["state"] == "done"))
-    for (agent, node), start in open_.items():
-        out.append(Interval(agent, node, start, INF, False))
+            start, sim_start = open_.pop(key)
+            out.append(Interval(e["agent"], e["node"], start, e["t"], e["state"] == "done", sim_start, e.get("sim_time")))
+    for (agent, node), (start, sim_start) in open_.items():
+        out.append(Interval(agent, node, start, INF, False, sim_start, INF))
     return out
+
+
+def _shared_s(a: Interval, b: Interval) -> float:
+    """How long two spans overlap, in the world's clock when both carry it (a world that falls behind wall time
+    under load stretches every wall-clock span), else in wall time."""
+    if None not in (a.sim_start, a.sim_end, b.sim_start, b.sim_end):
+        return min(a.sim_end, b.sim_end) - max(a.sim_start, b.sim_start)  # type: ignore[type-var, operator]
+    return min(a.end, b.end) - max(a.start, b.start)
 
 
 def completions(intervals: Iterable[Interval]) -> dict[str, list[Interval]]:
@@ -76,8 +84,8 @@ def check(
     """All violations of the task's constraints in a run's events.
 
     A person and a robot on the same behavior overlap by design while the robot stops and asks; that counts
-    as an overlap only when it lasts longer than ``person_overlap_s`` (the time a dialog may take, in the
-    events' clock). Every other rule holds for people too.
+    as an overlap only when it lasts longer than ``person_overlap_s`` (the time a dialog may take, in simulated
+    seconds, the clock of the person's answer delay and the dialog timeout). Every other rule holds for people too.
     """
     people = set(people)
     events = teammate_rows(events)
@@ -98,10 +106,9 @@ def check(
         for a, b in zip(spans, spans[1:]):
             if b.start >= a.end or a.agent == b.agent:
                 continue
-            both = min(a.end, b.end) - b.start
             if not {a.agent, b.agent} & people:
                 out.append(Violation("overlap", f"{node} worked by {a.agent} and {b.agent} at once ({b.start:.2f}s)"))
-            elif both > person_overlap_s:
+            elif (both := _shared_s(a, b)) > person_overlap_s:
                 out.append(Violation("overlap", f"{node} worked by {a.agent} and {b.agent} at once for {both:.2f}s"
                                                 f" from {b.start:.2f}s, longer than a dialog ({person_overlap_s:.2f}s)"))
 

@@ -58,3 +58,19 @@ def test_or_exclusivity_detected() -> None:
 def test_incomplete_detected() -> None:
     events = [e for e in good_run() if e["node"] != "PLACE-burger"]
     assert kinds(events) == {"incomplete"}
+
+
+def test_a_person_and_a_robot_may_share_a_behavior_only_for_a_dialog_in_the_worlds_clock() -> None:
+    """Person-robot overlaps are measured in simulated time: a world that falls behind wall time under load
+    must not turn a short dialog into a violation, and a long overlap in the world's clock is one."""
+    def shared(sim_end: float) -> list[dict]:
+        robot = [{"t": 0.5, "sim_time": 2.0, "agent": "baxter", "node": "PLACE-cup", "state": "working"},
+                 {"t": 5.0, "sim_time": 20.0, "agent": "baxter", "node": "PLACE-cup", "state": "done", "by": "baxter"}]
+        person = [{"t": 1.0, "sim_time": 3.0, "agent": "human", "node": "PLACE-cup", "state": "working"},
+                  {"t": 4.5, "sim_time": sim_end, "agent": "human", "node": "PLACE-cup", "state": "inactive"}]
+        return [e for e in good_run() if e["node"] != "PLACE-cup"] + robot + person
+
+    assert check(TASK, shared(sim_end=4.0), people={"human"}, person_overlap_s=3.0) == []  # 3.5 s of wall, 1 s simulated
+    assert [v.kind for v in check(TASK, shared(sim_end=8.0), people={"human"}, person_overlap_s=3.0)] == ["overlap"]
+    no_clock = [{k: v for k, v in e.items() if k != "sim_time"} for e in shared(sim_end=4.0)]
+    assert [v.kind for v in check(TASK, no_clock, people={"human"}, person_overlap_s=3.0)] == ["overlap"]
