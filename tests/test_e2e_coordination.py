@@ -25,10 +25,10 @@ from scenarios.schema import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 BASE = Path(__file__).resolve().parent / "scenarios" / "one-robot-one-person.yaml"
-# How long (wall seconds at --speed 3) a robot and the person may both work on one behavior: the question, the
-# answer (at most 0.8 s simulated here) and the arm's stop (putting a held object back, retreating, going home:
-# up to about 5 s simulated) before the robot's state changes.
-DIALOG_WALL_S = 2.5
+# How long (simulated seconds) a robot and the person may both work on one behavior: the question, the answer
+# (at most 0.8 s here) and the arm's stop (putting a held object back, retreating, going home: up to about 5 s)
+# before the robot's state changes.
+DIALOG_SIM_S = 7.5
 # A third object for the random-policy runs: on the person's right, where no other object lies in its direction.
 BURGER = {"shape": "cylinder", "size": [0.06, 0.06, 0.045], "mass": 0.12, "start": [0.05, -0.2], "goal": [0.35, 0.08]}
 
@@ -55,7 +55,7 @@ def _run(tmp_path: Path, scenario: Path, seed: int = 1) -> tuple[list[dict], dic
     assert processes_with(team) == []
     events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
     summary = json.loads((out / "summary.json").read_text())
-    violations = check(load_scenario(scenario).task, events, people={"person"}, person_overlap_s=DIALOG_WALL_S)
+    violations = check(load_scenario(scenario).task, events, people={"person"}, person_overlap_s=DIALOG_SIM_S)
     assert violations == [], violations
     return events, summary
 
