@@ -28,7 +28,7 @@ from agents.tree import TaskTree
 from bus.config import BusConfig
 from bus.messages import DialogAnswer, HandCommand, HandResult, HumanTruth, PeerStatus, Question, WorldState
 from agents.peer import apply_status
-from bus.lifecycle import on_signals
+from bus.lifecycle import on_signals, unless_world_gone
 from bus.session import Bus
 from scenarios.goals import at_goal, goal_miss, tilt_deg
 from scenarios.schema import HumanSpec, Scenario, load_scenario
@@ -629,7 +629,7 @@ async def run(
     """Play person ``name`` of ``scenario`` on ``team`` until the task is complete, SIGTERM/SIGINT or giving up
     (starting once every robot is ready, or after ``robots_wait`` seconds).
     Exit code: 0 complete (or stopped, or an interactive person gave up), 1 the world never showed this hand or
-    went silent."""
+    went silent, EXIT_WORLD_GONE the world server's liveliness went away."""
     spec = scenario.human(name)
     stop = asyncio.Event()
     restore_signals = on_signals(stop.set)
@@ -643,7 +643,7 @@ async def run(
         human = Human(scenario, spec, bus, seed, console)
         human.robots_wait = robots_wait
         human.connect()
-        living = asyncio.ensure_future(human.live())
+        living = asyncio.ensure_future(unless_world_gone(bus, human.live(), name))
         waiting = asyncio.ensure_future(stop.wait())
         try:
             done, _ = await asyncio.wait({living, waiting}, return_when=asyncio.FIRST_COMPLETED)

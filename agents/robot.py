@@ -21,6 +21,7 @@ from agents.tree import TaskTree
 from agents.watch import PersonWatch
 from bus.config import BusConfig
 from bus.faults import FaultPlan
+from bus.lifecycle import unless_world_gone
 from bus.messages import (
     ArmStop,
     DialogAnswer,
@@ -396,6 +397,19 @@ CLEAR_WAIT_S = 4.0
 STARVED_GAP_S = 0.1
 
 
+async def _work(robot: RobotTeammate) -> int:
+    """The robot's part of the task to its exit code: 0 done, EXIT_IMPOSSIBLE when the team cannot finish it."""
+    try:
+        await robot.run()
+    except TaskImpossible as exc:
+        log.error("%s: giving up: %s", robot.me, exc)
+        print(f"{robot.me}: task cannot complete: {exc}", flush=True)
+        await robot.peers.leave(robot.timing.linger)
+        return EXIT_IMPOSSIBLE
+    log.info("%s: task complete (%d claims lost)", robot.me, robot.peers.claims_lost)
+    return 0
+
+
 async def run(
     scenario: Scenario, name: str, bus_config: BusConfig, team: str, faults: FaultPlan | None = None, seed: int = 0
 ) -> int:
@@ -405,15 +419,7 @@ async def run(
     try:
         robot = RobotTeammate(scenario, name, bus, seed=seed)
         robot.connect()
-        try:
-            await robot.run()
-        except TaskImpossible as exc:
-            log.error("%s: giving up: %s", name, exc)
-            print(f"{name}: task cannot complete: {exc}", flush=True)
-            await robot.peers.leave(robot.timing.linger)
-            return EXIT_IMPOSSIBLE
-        log.info("%s: task complete (%d claims lost)", name, robot.peers.claims_lost)
-        return 0
+        return await unless_world_gone(bus, _work(robot), name)
     finally:
         if robot is not None and robot.state_gaps:
             gaps = sorted(robot.state_gaps)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import signal
 from collections.abc import Awaitable, Callable
+from typing import Protocol
 
 SIGNALS = (signal.SIGTERM, signal.SIGINT)
 
@@ -42,3 +43,47 @@ def serve(coro_factory: Callable[[], Awaitable[int]]) -> int:
             uninstall()
 
     return asyncio.run(main())
+
+
+WORLD = "world"  # the world server's liveliness name
+WORLD_GRACE_S = 5.0
+EXIT_WORLD_GONE = 4
+
+
+class _Watches(Protocol):
+    def watch_alive(self, callback: Callable[[str, bool], None]) -> None: ...
+
+
+async def unless_world_gone(bus: _Watches, work: Awaitable[int], who: str, grace: float = WORLD_GRACE_S) -> int:
+    """Run ``work`` to its exit code, unless the world server's liveliness token, once seen, stays gone for
+    ``grace`` seconds: then cancel ``work``, say so on stdout and return ``EXIT_WORLD_GONE``. Nothing a teammate
+    does means anything without the world; the grace lets a lease that expired under load come back."""
+    gone = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    pending: list[asyncio.TimerHandle] = []
+
+    def on_alive(agent: str, alive: bool) -> None:
+        if agent != WORLD:
+            return
+        for timer in pending:
+            timer.cancel()
+        pending.clear()
+        if not alive:
+            pending.append(loop.call_later(grace, gone.set))
+
+    bus.watch_alive(on_alive)
+    working = asyncio.ensure_future(work)
+    lost = asyncio.ensure_future(gone.wait())
+    try:
+        await asyncio.wait({working, lost}, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        lost.cancel()
+        for timer in pending:
+            timer.cancel()
+        if not working.done():
+            working.cancel()
+            await asyncio.gather(working, return_exceptions=True)
+    if working.done() and not working.cancelled():
+        return working.result()
+    print(f"{who}: the world server is gone (no liveliness for {grace:.0f} s); stopping", flush=True)
+    return EXIT_WORLD_GONE

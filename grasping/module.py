@@ -21,7 +21,7 @@ import numpy as np
 
 from bus.config import BusConfig
 from bus.messages import CameraHeader, GraspScores, ObjectGrasp, WorldState, decode_frame
-from bus.lifecycle import serve
+from bus.lifecycle import serve, unless_world_gone
 from bus.session import Bus
 from grasping.candidates import complete_by_half_turn
 from grasping.filters import Delivery, Reachability
@@ -199,7 +199,8 @@ class GraspModule:
 
 
 async def run(scenario: Scenario, robot: str, bus_config: BusConfig, team: str, seed: int = 0) -> int:
-    """Serve ``robot``'s grasp scores to ``team`` until cancelled; the bus session is always closed. Returns 0."""
+    """Serve ``robot``'s grasp scores to ``team`` until cancelled (0) or the world server goes (EXIT_WORLD_GONE);
+    the bus session is always closed."""
     bus = Bus(bus_config, team)
     worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"grasp-{robot}")
     ik: IKSolver | None = None
@@ -210,15 +211,19 @@ async def run(scenario: Scenario, robot: str, bus_config: BusConfig, team: str, 
         module = GraspModule(bus, GraspScorer(scenario, robot, Reachability(ik, robot), seed=seed), worker)
         module.connect()
         log.info("grasp module for %s up (%s gripper)", robot, scenario.robot(robot).gripper.orientation)
-        await module.serve()
+        return await unless_world_gone(bus, _serving(module), f"grasp-{robot}")
     except asyncio.CancelledError:
-        pass
+        return 0
     finally:
         bus.close()
         worker.shutdown(wait=True, cancel_futures=True)
         if ik is not None:
             ik.close()
         log.info("grasp module for %s stopped", robot)
+
+
+async def _serving(module: GraspModule) -> int:
+    await module.serve()
     return 0
 
 

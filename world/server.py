@@ -24,7 +24,7 @@ from bus.config import BusConfig
 from bus.messages import (
     ArmStop, EffectorState, HandCommand, HandResult, PickPlace, PickPlaceResult, Pose, WorldState, encode_frame,
 )
-from bus.lifecycle import on_signals
+from bus.lifecycle import WORLD, on_signals
 from bus.session import Bus
 from scenarios.schema import CameraSpec, Scenario, load_scenario
 from world.camera import render_head_camera
@@ -300,7 +300,7 @@ async def run(
     ik: IKSolver | None = None
     try:
         bus.open()
-        bus.declare_alive("world")
+        bus.declare_alive(WORLD)
         client = _connect(gui)
         scene = build_scene(scenario, client)
         ik = IKSolver(scene)
