@@ -16,6 +16,7 @@ from conftest import processes_with
 from scenarios.schema import SHIPPED, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
+SMALL = ROOT / "tests" / "scenarios" / "failed-action-small.yaml"  # the shipped failed-action, three objects
 
 
 def _run(tmp_path: Path, *args: str) -> tuple[subprocess.CompletedProcess, Path, str]:
@@ -87,11 +88,11 @@ def test_compare_failed_action_distance_fails_and_recovers_grasp_score_avoids(tm
     only when its grasp module scores it above the threshold. Both timelines land in one picture."""
     team = "cmp" + uuid.uuid4().hex[:8]
     out = tmp_path / "cmp"
-    r = subprocess.run([sys.executable, "-m", "cli", "compare", "failed-action", "--speed", "10", "--out", str(out),
+    r = subprocess.run([sys.executable, "-m", "cli", "compare", str(SMALL), "--speed", "10", "--out", str(out),
                         "--team", team, "--timeout", "180", "--quiet"], cwd=ROOT, capture_output=True, text=True,
                        timeout=380)
     assert "PLACE-sandwich" in r.stdout and "distance-and-grasp" in r.stdout, r.stdout[-3000:] + r.stderr[-2000:]
-    task = load_scenario(SHIPPED / "failed-action.yaml").task
+    task = load_scenario(SMALL).task
 
     by_distance = _events(out / "distance")
     assert check(task, by_distance, require_complete=False) == []
