@@ -16,7 +16,7 @@ from bus.messages import Pose
 from grasping.nominal import frame_quat, quat_to_matrix, snap_to_gripper
 from scenarios.schema import GripperSpec
 from world.ik import SEEDS, IKSolver
-from world.motion import APPROACH, CARRY_CLEARANCE, SIDE_APPROACH
+from world.plan import APPROACH, SIDE_APPROACH, MotionAbort, Site, plan_pick_place
 
 UP = np.array([0.0, 0.0, 1.0])
 POS_TOL = 0.005
@@ -25,6 +25,9 @@ IK_ITERS = 12
 SHOULDER_HEIGHT = 0.333
 WRIST_BACK = 0.2
 WRIST_REACH = 0.82
+PLAN_CACHE = 4096
+PLAN_KEY_M = 0.01
+PLAN_KEY_ROT = 0.05
 
 
 def orientation_ok(rotations: np.ndarray, gripper: GripperSpec, up: np.ndarray = UP) -> np.ndarray:
@@ -62,6 +65,7 @@ class Reachability:
         self.seeds = [tuple(s) for s in seeds]
         self.iters = iters
         self.checks = 0
+        self.plans: dict[tuple[int, ...], bool] = {}  # Delivery's planner answers, kept across frames
         base_pos, base_orn = ik.bases[robot]
         self.shoulder = np.asarray(base_pos, dtype=float) + SHOULDER_HEIGHT * (quat_to_matrix(base_orn) @ UP)
 
@@ -104,7 +108,7 @@ def chain(raw: np.ndarray, reachable: np.ndarray, oriented: np.ndarray) -> np.nd
 
 class Delivery:
     """Reachability of the whole behavior for one object: the grasp as the arm will execute it (snapped to the
-    gripper's posture) and the matching place pose over the object's goal, both reachable.
+    gripper's posture), planned through to the put-down at the object's goal by the arm's own planner.
 
     It stands in for ``Reachability`` in ``score_object``, so an arm that can take an object but not put it
     where it belongs scores 0 on it, as the paper's filter would for a grasp it cannot reach.
@@ -135,21 +139,27 @@ class Delivery:
         )
         return np.asarray(pose.position), quat_to_matrix(pose.orientation)
 
-    def place(self, position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Where the hand ends when the object rests at its goal (turned about the base as the arm carries it)."""
-        bx, by = self.base[0], self.base[1]
-        a0 = math.atan2(self.centre[1] - by, self.centre[0] - bx)
-        a1 = math.atan2(self.goal[1] - by, self.goal[0] - bx)
-        c, s = math.cos(a1 - a0), math.sin(a1 - a0)
-        turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        return self.goal + turn @ (position - self.centre), turn @ rotation
-
     def reachable(self, position: Sequence[float], rotation: np.ndarray) -> bool:
-        """Grasp, lift, the carry height over the goal and the place pose: every pose the carry passes."""
-        self.checks += 1
+        """Whether the arm's own planner (``world.plan``, the one the executing arm runs, same seeds) plans this
+        grasp's whole pick-and-place: approach, lift, carry and put-down at the goal, clear of the table.
+        Answers are kept per executed pose, object and goal (to ``PLAN_KEY_M`` and ``PLAN_KEY_ROT`` in each
+        rotation entry), across frames: an object at rest keeps asking about nearly the same grasps."""
         pos, rot = self.executed(position, np.asarray(rotation, dtype=float))
-        up = np.array([0.0, 0.0, CARRY_CLEARANCE])
-        place, place_rot = self.place(pos, rot)
-        return all(
-            self.reach.reachable(p, r) for p, r in ((pos, rot), (pos + up, rot), (place + up, place_rot), (place, place_rot))
-        )
+        key = tuple(np.round(np.concatenate([pos, self.centre, self.goal]) / PLAN_KEY_M).astype(int).tolist()) + tuple(
+            np.round(rot.ravel() / PLAN_KEY_ROT).astype(int).tolist())
+        cache = self.reach.plans
+        if key in cache:
+            return cache[key]
+        self.checks += 1
+        grasp = Pose(position=tuple(float(v) for v in pos), orientation=frame_quat(rot[:, 0], rot[:, 1], rot[:, 2]))  # type: ignore[arg-type]
+        site = Site(tuple(float(v) for v in self.reach.ik.bases[self.reach.robot][0]),  # type: ignore[arg-type]
+                    (float(self.goal[0]), float(self.goal[1])), float(self.goal[2]))
+        try:
+            plan_pick_place(self.reach.ik, self.reach.robot, grasp, pos - self.centre, site, self.reach.seeds)
+            ok = True
+        except MotionAbort:
+            ok = False
+        if len(cache) > PLAN_CACHE:
+            cache.clear()
+        cache[key] = ok
+        return ok

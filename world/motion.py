@@ -15,9 +15,10 @@ import numpy as np
 import pybullet as p
 
 from bus.messages import Pose
-from grasping.nominal import flipped, quat_to_matrix, width_along
+from grasping.nominal import quat_to_matrix, width_along
 from scenarios.goals import at_goal, tilt_deg, upright
 from world.ik import SEEDS, IKSolver
+from world.plan import MotionAbort, Site, offset, plan_pick_place, plan_place, pose
 from world.scene import HOME, Robot, Scene
 
 ARM_FORCES = [87.0] * 4 + [12.0] * 3
@@ -26,17 +27,12 @@ FINGER_FORCE = 20.0
 
 CM_STEPS = 4
 JOINT_STEP = 0.03
-APPROACH = 0.10
-SIDE_APPROACH = 0.07
-HOVER = 0.08
 RETREAT = 0.12
 # Stopping: hold the arm this many steps; a held object lifted more than PUT_BACK_MIN (m) goes back where it was
 # picked, PUT_BACK_GAP above it.
 STOP_HOLD_STEPS = 20
 PUT_BACK_GAP = 0.003
 PUT_BACK_MIN = 0.008
-CARRY_CLEARANCE = 0.17
-PLACE_GAP = 0.004
 LIFT_CHECK = 0.04
 WELD_FORCE = 200.0
 
@@ -52,25 +48,6 @@ class MotionResult:
     detail: str
     steps: int
     object_pose: Pose | None = None
-
-
-class MotionAbort(Exception):
-    """A phase could not continue; carries the failure detail."""
-
-
-def _yaw_rotate(q: Sequence[float], angle: float) -> Q:
-    rz = (0.0, 0.0, math.sin(angle / 2), math.cos(angle / 2))
-    return tuple(p.multiplyTransforms((0, 0, 0), rz, (0, 0, 0), q)[1])  # type: ignore[return-value]
-
-
-def _pose(pos: Sequence[float], orn: Sequence[float]) -> Pose:
-    return Pose(position=tuple(float(v) for v in pos), orientation=tuple(float(v) for v in orn))  # type: ignore[arg-type]
-
-
-def _offset(pose: Pose, dz: float = 0.0, along: float = 0.0) -> Pose:
-    z = quat_to_matrix(pose.orientation)[:, 2]
-    pos = np.asarray(pose.position) + along * z + np.array([0.0, 0.0, dz])
-    return _pose(pos, pose.orientation)
 
 
 class ArmMotion:
@@ -166,78 +143,22 @@ class ArmMotion:
         return self.scene.table_top + h / 2.0
 
     # phases ----------------------------------------------------------------
-    def _plan_grasp(self) -> tuple[Pose, list[np.ndarray], list[np.ndarray], np.ndarray]:
-        sideways = abs(quat_to_matrix(self.grasp.orientation)[2, 2]) < 0.7
-        seeds = [self.q, *SEEDS]
-        for orn in (self.grasp.orientation, flipped(self.grasp.orientation)):
-            grasp = _pose(self.grasp.position, orn)
-            pre = _offset(grasp, along=-(SIDE_APPROACH if sideways else APPROACH))
-            hover = _offset(pre, dz=HOVER) if sideways else pre
-            q_grasp = self.ik.solve(self.name, grasp.position, grasp.orientation, seeds)
-            if q_grasp is None:
-                continue
-            q_pre = self.ik.solve(self.name, pre.position, pre.orientation, [q_grasp, *seeds])
-            q_hover = self.ik.solve(self.name, hover.position, hover.orientation, [q_pre, *seeds]) if q_pre is not None else None
-            if q_hover is None:
-                continue
-            down = self.ik.path(self.name, hover, pre, q_hover) if sideways else []
-            if down is None:
-                continue
-            approach = self.ik.path(self.name, pre, grasp, down[-1] if down else q_hover, spacing=0.005)
-            if approach is None:
-                continue
-            if self.ik.collides(self.name, approach[-1]) or self.ik.collides(self.name, down[-1] if down else q_hover):
-                raise MotionAbort("arm would hit the table at the grasp")
-            return grasp, down, approach, q_hover
-        raise MotionAbort("IK unreachable: grasp")
-
-    def _place_poses(self, grasp: Pose, offset: np.ndarray) -> tuple[Pose, Pose, Pose]:
-        base = np.asarray(self.robot.base_position)
-        start_xy = np.asarray(grasp.position[:2]) - offset[:2]
-        a0 = math.atan2(start_xy[1] - base[1], start_xy[0] - base[0])
-        a1 = math.atan2(self.goal[1] - base[1], self.goal[0] - base[0])
-        turn = a1 - a0
-        c, s = math.cos(turn), math.sin(turn)
-        rot_off = np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1], offset[2]])
-        orn = _yaw_rotate(grasp.orientation, turn)
-        place_pos = np.array([self.goal[0], self.goal[1], self._rest_z() + PLACE_GAP]) + rot_off
-        carry_dz = self.scene.table_top + CARRY_CLEARANCE - (self._rest_z() - self._half_height())
-        lift = _offset(grasp, dz=carry_dz)
-        above = _pose(place_pos + np.array([0.0, 0.0, carry_dz]), orn)
-        place = _pose(place_pos, orn)
-        return lift, above, place
-
-    def _half_height(self) -> float:
-        return (self.spec.size[0] if self.spec.shape == "sphere" else self.spec.size[2]) / 2.0
-
-    def _plan_place(self, grasp: Pose, offset: np.ndarray, seed: np.ndarray) -> tuple[list[np.ndarray], ...]:
-        lift, above, place = self._place_poses(grasp, offset)
-        up = self.ik.path(self.name, grasp, lift, seed, spacing=0.01)
-        if up is None:
-            raise MotionAbort("IK unreachable: lift")
-        carry = self.ik.path(self.name, lift, above, up[-1], spacing=0.01)
-        if carry is None:
-            raise MotionAbort("IK unreachable: carry to the goal")
-        lower = self.ik.path(self.name, above, place, carry[-1], spacing=0.01)
-        if lower is None:
-            raise MotionAbort("IK unreachable: goal")
-        if self.ik.collides(self.name, lower[-1]):
-            raise MotionAbort("arm would hit the table at the goal")
-        return up, carry, lower
+    def _site(self) -> Site:
+        return Site(tuple(self.robot.base_position), self.goal, self._rest_z())  # type: ignore[arg-type]
 
     def _retreat(self) -> Generator[None, None, None]:
         self._fingers(self.robot.finger_open)
         yield from self._wait(60)
         pos, orn = self._hand_pose()
-        here = _pose(pos, orn)
-        rise = self.ik.path(self.name, here, _offset(here, dz=RETREAT), self._joints())
+        here = pose(pos, orn)
+        rise = self.ik.path(self.name, here, offset(here, dz=RETREAT), self._joints())
         if rise is not None:
             yield from self._follow(rise, settle=20)
         yield from self._joint_move(np.asarray(HOME))
 
     def _result(self, outcome: str, detail: str) -> MotionResult:
         pos, orn = self._object_pose()
-        return MotionResult(outcome, detail, self.steps, _pose(pos, orn))
+        return MotionResult(outcome, detail, self.steps, pose(pos, orn))
 
     def run(self) -> Generator[None, None, MotionResult]:
         """The whole pick-and-place, one ``yield`` per simulation step; returns the observed outcome."""
@@ -263,11 +184,11 @@ class ArmMotion:
             if lifted > PUT_BACK_MIN:
                 # back where it was picked: straight down from mid-carry could land it on another object
                 pos, orn = self._hand_pose()
-                here = _pose(pos, orn)
+                here = pose(pos, orn)
                 g = self.picked_at
-                above = _pose((g.position[0], g.position[1], pos[2]), g.orientation)
+                above = pose((g.position[0], g.position[1], pos[2]), g.orientation)
                 back = self.ik.path(self.name, here, above, self._joints(), spacing=0.01)
-                down = self.ik.path(self.name, above, _offset(g, dz=PUT_BACK_GAP), back[-1], spacing=0.01) if back else None
+                down = self.ik.path(self.name, above, offset(g, dz=PUT_BACK_GAP), back[-1], spacing=0.01) if back else None
                 if back is not None and down is not None:
                     yield from self._follow(back)
                     yield from self._follow(down, steps_each=CM_STEPS + 2, settle=40)
@@ -279,21 +200,21 @@ class ArmMotion:
         pos, orn = self._object_pose()
         if at_goal(self.scene.scenario, self.obj_name, pos, orn):
             # stopped while setting it down: the object stands at its goal, so the behavior is done after all
-            return MotionResult("placed", detail + " at the goal, fingers open, back home", self.steps, _pose(pos, orn))
-        return MotionResult("stopped", detail + ", fingers open, back home", self.steps, _pose(pos, orn))
+            return MotionResult("placed", detail + " at the goal, fingers open, back home", self.steps, pose(pos, orn))
+        return MotionResult("stopped", detail + ", fingers open, back home", self.steps, pose(pos, orn))
 
     def _run(self) -> Generator[None, None, MotionResult]:
         opening = 2.0 * self.robot.finger_open
         obj_pos0, obj_orn0 = self._object_pose()
         try:
-            grasp, down, approach, q_hover = self._plan_grasp()
-            closing = quat_to_matrix(grasp.orientation)[:, 1]
-            width = width_along(self.spec, obj_orn0, closing)
-            too_wide = width > opening - 0.002
-            nominal_offset = np.asarray(grasp.position) - obj_pos0
-            self._plan_place(grasp, nominal_offset, approach[-1])
+            g, planned = plan_pick_place(self.ik, self.name, self.grasp, np.asarray(self.grasp.position) - obj_pos0,
+                                         self._site(), [self.q, *SEEDS])
         except MotionAbort as exc:
             return self._result("failed", str(exc))
+        grasp, down, approach, q_hover = g.grasp, g.down, g.approach, g.q_hover
+        closing = quat_to_matrix(grasp.orientation)[:, 1]
+        width = width_along(self.spec, obj_orn0, closing)
+        too_wide = width > opening - 0.002
 
         self._fingers(self.robot.finger_open)
         yield from self._joint_move(q_hover)
@@ -305,17 +226,16 @@ class ArmMotion:
         ta, tb = self._touching()
         if ta and tb and not too_wide:
             self._attach()
-            self.picked_at = _pose(*self._hand_pose())
+            self.picked_at = pose(*self._hand_pose())
 
         hand_pos, _ = self._hand_pose()
         obj_pos, _ = self._object_pose()
-        offset = hand_pos - obj_pos
+        held = hand_pos - obj_pos
         try:
-            up, carry, lower = self._plan_place(grasp, offset, self._joints())
-        except MotionAbort as exc:
-            self._detach()
-            yield from self._retreat()
-            return self._finish(too_wide, width, opening, str(exc))
+            placing = plan_place(self.ik, self.name, grasp, held, self._site(), self._joints())
+        except MotionAbort:
+            placing = planned  # the carry planned before the grasp, for the hold as commanded: millimetres off
+        up, carry, lower = placing.up, placing.carry, placing.lower
 
         yield from self._follow(up)
         obj_pos, _ = self._object_pose()
@@ -327,7 +247,7 @@ class ArmMotion:
         yield from self._follow(carry)
         hand_pos, _ = self._hand_pose()
         obj_pos, _ = self._object_pose()
-        if abs(float(np.linalg.norm(hand_pos - obj_pos)) - float(np.linalg.norm(offset))) > 0.03:
+        if abs(float(np.linalg.norm(hand_pos - obj_pos)) - float(np.linalg.norm(held))) > 0.03:
             self._detach()
             yield from self._retreat()
             return self._finish(too_wide, width, opening, "dropped")

@@ -124,7 +124,8 @@ class WorldServer:
                 return self._reply(cmd, "busy", f"{cmd.object} is being handled by {other}")
         arm = ArmMotion(self.scene, self.ik, cmd.robot, cmd.object, cmd.grasp, cmd.goal)
         self.jobs[cmd.robot] = Job(cmd, arm, arm.run(), self.sim_time)
-        log.info("%s %s %s: started", cmd.request_id, cmd.robot, cmd.object)
+        log.info("%s %s %s: started, grasp at %s, goal %s", cmd.request_id, cmd.robot, cmd.object,
+                 tuple(round(v, 3) for v in cmd.grasp.position), tuple(round(v, 3) for v in cmd.goal))
 
     def on_hand(self, cmd: HandCommand, key: str) -> None:
         if key.rsplit("/", 1)[-1] != cmd.human:

@@ -1,0 +1,80 @@
+"""The pick-and-place planner shared by the executing arm and the grasp module's reachability filter."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from grasping.filters import Delivery, Reachability
+from grasping.nominal import nominal_grasp, quat_to_matrix, snap_to_gripper
+from scenarios.schema import load_scenario, resolve
+from world.ik import SEEDS, IKSolver
+from world.plan import MotionAbort, Site, plan_pick_place
+from world.scene import HOME, Scene, build_scene
+
+pytestmark = pytest.mark.timeout(120)
+SCENARIO = load_scenario(resolve("paper-1"))
+
+
+@pytest.fixture(scope="module")
+def solvers() -> Iterator[tuple[Scene, IKSolver, IKSolver]]:
+    """The world's solver (built from its scene) and a grasp module's (built from the scenario)."""
+    client = p.connect(p.DIRECT)
+    scene = build_scene(SCENARIO, client)
+    world_ik, module_ik = IKSolver(scene), IKSolver(SCENARIO)
+    try:
+        yield scene, world_ik, module_ik
+    finally:
+        world_ik.close()
+        module_ik.close()
+        p.disconnect(client)
+
+
+def _case(scene: Scene, robot: str, obj: str, goal: tuple[float, float] | None = None):
+    pos, orn = p.getBasePositionAndOrientation(scene.objects[obj], physicsClientId=scene.client)
+    team, spec = SCENARIO.robot(robot), SCENARIO.objects[obj]
+    grasp = snap_to_gripper(nominal_grasp(pos, orn, spec, team.gripper, team.base, scene.table_top),
+                            team.gripper, team.base, SCENARIO.world.table_top, orn)
+    half = (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
+    goal = goal or tuple(spec.goal)
+    return pos, orn, grasp, (goal[0], goal[1], SCENARIO.world.table_top + half)
+
+
+def _delivers(module_ik: IKSolver, robot: str, pos, orn, grasp, goal) -> bool:
+    team = SCENARIO.robot(robot)
+    d = Delivery(Reachability(module_ik, robot), team.gripper, team.base, SCENARIO.world.table_top, pos, goal, orn)
+    return d.reachable(grasp.position, quat_to_matrix(grasp.orientation))
+
+
+def test_a_goal_out_of_the_arms_reach_zeroes_a_grasp_the_arm_reaches(solvers) -> None:
+    """pr2 reaches the cup, but not a goal beside baxter's base: the filter must refuse the behavior."""
+    scene, _, module_ik = solvers
+    pos, orn, grasp, goal = _case(scene, "pr2", "cup")
+    assert Reachability(module_ik, "pr2").reachable(grasp.position, quat_to_matrix(grasp.orientation))
+    assert _delivers(module_ik, "pr2", pos, orn, grasp, goal)
+    far = _case(scene, "pr2", "cup", goal=(0.0, 0.40))[3]
+    assert not _delivers(module_ik, "pr2", pos, orn, grasp, far)
+
+
+@pytest.mark.parametrize("robot", ["pr2", "baxter"])
+def test_the_filter_and_the_executing_arm_give_the_same_answer(solvers, robot: str) -> None:
+    """For every object, the grasp module's answer (its own solver, the standard seeds) is the world's answer
+    (the scene's solver, the arm's current joints tried first): a grasp let through is one the arm plans."""
+    scene, world_ik, module_ik = solvers
+    answers = []
+    for obj in SCENARIO.objects:
+        pos, orn, grasp, goal = _case(scene, robot, obj)
+        base = scene.robots[robot].base_position
+        rest = goal[2] - SCENARIO.world.table_top + scene.table_top  # the arm rests objects on the measured table
+        try:
+            plan_pick_place(world_ik, robot, grasp, np.asarray(grasp.position) - np.asarray(pos),
+                            Site(tuple(base), goal[:2], rest), [HOME, *SEEDS])
+            planned = True
+        except MotionAbort:
+            planned = False
+        answers.append((obj, _delivers(module_ik, robot, pos, orn, grasp, goal), planned))
+    assert all(filtered == planned for _, filtered, planned in answers), answers
+    assert any(planned for *_, planned in answers), answers

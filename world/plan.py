@@ -1,0 +1,156 @@
+"""Where an arm goes for one pick-and-place: joint waypoints for the approach, the lift, the carry and the
+put-down, planned over an ``IKSolver`` alone (no physics stepping).
+
+One planner for the arm that executes (``world.motion``) and for the grasp module's reachability filter
+(``grasping.filters.Delivery``): a grasp the filter lets through is one the arm can carry out, because both
+ask the same question with the same seeds. Poses follow ``grasping.nominal`` (panda link 11, z = approach,
+y = closing axis).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from bus.messages import Pose
+from grasping.nominal import flipped, frame_quat, quat_to_matrix
+from world.ik import SEEDS, IKSolver
+
+APPROACH = 0.10
+SIDE_APPROACH = 0.07
+HOVER = 0.08
+CARRY_CLEARANCE = 0.17
+PLACE_GAP = 0.004
+
+
+class MotionAbort(Exception):
+    """A phase could not be planned or continued; carries the failure detail."""
+
+
+@dataclass(frozen=True)
+class Site:
+    """What the planner needs of the world: the robot's base (x, y, z), the goal (x, y) and the height at which
+    the object's centre rests on the table."""
+
+    base: tuple[float, float, float]
+    goal: tuple[float, float]
+    rest_z: float
+
+
+@dataclass
+class GraspPlan:
+    grasp: Pose  # as it will be executed (the jaws maybe flipped half a turn)
+    down: list[np.ndarray]  # sideways only: from the hover straight down to the pre-grasp
+    approach: list[np.ndarray]  # the final straight move onto the object
+    q_hover: np.ndarray
+
+
+@dataclass
+class PlacePlan:
+    up: list[np.ndarray]
+    carry: list[np.ndarray]
+    lower: list[np.ndarray]
+
+
+def pose(pos: Sequence[float], orn: Sequence[float]) -> Pose:
+    return Pose(position=tuple(float(v) for v in pos), orientation=tuple(float(v) for v in orn))  # type: ignore[arg-type]
+
+
+def offset(p: Pose, dz: float = 0.0, along: float = 0.0) -> Pose:
+    """``p`` moved ``along`` its approach axis and ``dz`` up."""
+    z = quat_to_matrix(p.orientation)[:, 2]
+    return pose(np.asarray(p.position) + along * z + np.array([0.0, 0.0, dz]), p.orientation)
+
+
+def sideways(grasp: Pose) -> bool:
+    return abs(quat_to_matrix(grasp.orientation)[2, 2]) < 0.7
+
+
+def _yaw(q: Sequence[float], angle: float) -> tuple[float, float, float, float]:
+    m = quat_to_matrix(q)
+    c, s = math.cos(angle), math.sin(angle)
+    r = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ m
+    return frame_quat(r[:, 0], r[:, 1], r[:, 2])
+
+
+def place_poses(grasp: Pose, held_offset: np.ndarray, site: Site) -> tuple[Pose, Pose, Pose]:
+    """Lift (straight up from the grasp), above the goal, and the put-down: the hand turned about the base as far
+    as the object travels, so the grip relative to the robot stays as it was picked."""
+    start_xy = np.asarray(grasp.position[:2]) - held_offset[:2]
+    a0 = math.atan2(start_xy[1] - site.base[1], start_xy[0] - site.base[0])
+    a1 = math.atan2(site.goal[1] - site.base[1], site.goal[0] - site.base[0])
+    turn = a1 - a0
+    c, s = math.cos(turn), math.sin(turn)
+    turned = np.array([c * held_offset[0] - s * held_offset[1], s * held_offset[0] + c * held_offset[1], held_offset[2]])
+    orn = _yaw(grasp.orientation, turn)
+    at = np.array([site.goal[0], site.goal[1], site.rest_z + PLACE_GAP]) + turned
+    return offset(grasp, dz=CARRY_CLEARANCE), pose(at + np.array([0.0, 0.0, CARRY_CLEARANCE]), orn), pose(at, orn)
+
+
+def plan_grasp(ik: IKSolver, robot: str, grasp: Pose, seed: Sequence[float]) -> GraspPlan:
+    """The approach to ``grasp`` from IK seed ``seed``, either jaw flip; raises ``MotionAbort``."""
+    side = sideways(grasp)
+    why = "IK unreachable: grasp"
+    for orn in (grasp.orientation, flipped(grasp.orientation)):
+        g = pose(grasp.position, orn)
+        pre = offset(g, along=-(SIDE_APPROACH if side else APPROACH))
+        hover = offset(pre, dz=HOVER) if side else pre
+        q_grasp = ik.solve(robot, g.position, g.orientation, [seed])
+        if q_grasp is None:
+            continue
+        q_pre = ik.solve(robot, pre.position, pre.orientation, [q_grasp, seed])
+        q_hover = ik.solve(robot, hover.position, hover.orientation, [q_pre, seed]) if q_pre is not None else None
+        if q_hover is None:
+            continue
+        down = ik.path(robot, hover, pre, q_hover) if side else []
+        if down is None:
+            continue
+        approach = ik.path(robot, pre, g, down[-1] if down else q_hover, spacing=0.005)
+        if approach is None:
+            continue
+        if ik.collides(robot, approach[-1]) or ik.collides(robot, down[-1] if down else q_hover):
+            why = "arm would hit the table at the grasp"
+            continue
+        return GraspPlan(g, down, approach, q_hover)
+    raise MotionAbort(why)
+
+
+def plan_place(ik: IKSolver, robot: str, grasp: Pose, held_offset: np.ndarray, site: Site, seed: np.ndarray) -> PlacePlan:
+    """Lift, carry and put-down from the grasp configuration ``seed``; raises ``MotionAbort``."""
+    lift, above, place = place_poses(grasp, held_offset, site)
+    up = ik.path(robot, grasp, lift, seed, spacing=0.01)
+    if up is None:
+        raise MotionAbort("IK unreachable: lift")
+    carry = ik.path(robot, lift, above, up[-1], spacing=0.01)
+    if carry is None:
+        raise MotionAbort("IK unreachable: carry to the goal")
+    lower = ik.path(robot, above, place, carry[-1], spacing=0.01)
+    if lower is None:
+        raise MotionAbort("IK unreachable: goal")
+    if ik.collides(robot, lower[-1]):
+        raise MotionAbort("arm would hit the table at the goal")
+    return PlacePlan(up, carry, lower)
+
+
+def plan_pick_place(
+    ik: IKSolver, robot: str, grasp: Pose, held_offset: np.ndarray, site: Site,
+    seeds: Sequence[Sequence[float]] = SEEDS,
+) -> tuple[GraspPlan, PlacePlan]:
+    """The whole pick-and-place, trying each IK seed in turn until one plans every phase (a seed whose grasp
+    configuration cannot carry to the goal is another arm posture, not a reason to give up); raises
+    ``MotionAbort`` with the furthest phase's reason."""
+    why: MotionAbort | None = None
+    for seed in seeds:
+        try:
+            g = plan_grasp(ik, robot, grasp, seed)
+        except MotionAbort as exc:
+            why = why or exc
+            continue
+        try:
+            return g, plan_place(ik, robot, g.grasp, held_offset, site, g.approach[-1])
+        except MotionAbort as exc:
+            why = exc
+    raise why or MotionAbort("IK unreachable: grasp")
