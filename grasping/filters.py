@@ -8,7 +8,7 @@ world-frame poses one at a time (IK is the expensive step, so callers check only
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -65,9 +65,16 @@ class Reachability:
         self.seeds = [tuple(s) for s in seeds]
         self.iters = iters
         self.checks = 0
-        self.plans: dict[tuple[int, ...], bool] = {}  # Delivery's planner answers, kept across frames
+        self.plans: dict[tuple, bool] = {}  # Delivery's planner answers, kept across frames
+        self.layout: tuple[int, ...] = ()  # where the objects stood when last placed as obstacles (to PLAN_KEY_M)
         base_pos, base_orn = ik.bases[robot]
         self.shoulder = np.asarray(base_pos, dtype=float) + SHOULDER_HEIGHT * (quat_to_matrix(base_orn) @ UP)
+
+    def place_obstacles(self, poses: Mapping[str, tuple[Sequence[float], Sequence[float]]]) -> None:
+        """Make the objects at ``poses`` obstacles for every later check (planner answers are kept per layout)."""
+        self.ik.place_obstacles(poses)
+        where = np.asarray([pos for pos, _ in poses.values()], dtype=float).ravel()
+        self.layout = tuple(np.round(where / PLAN_KEY_M).astype(int).tolist())
 
     def within_reach(self, positions: np.ndarray, rotations: np.ndarray) -> np.ndarray:
         """A necessary condition, vectorised: the point ``WRIST_BACK`` behind each grasp along its approach lies
@@ -117,8 +124,10 @@ class Delivery:
     def __init__(
         self, reach: Reachability, gripper: GripperSpec, base: Sequence[float], table_top: float,
         centre: Sequence[float], goal: Sequence[float], object_orientation: Sequence[float] | None = None,
+        name: str | None = None,
     ) -> None:
         self.reach = reach
+        self.name = name  # the object, which the arm may touch
         self.gripper = gripper
         self.base = base
         self.table_top = table_top
@@ -146,7 +155,7 @@ class Delivery:
         rotation entry), across frames: an object at rest keeps asking about nearly the same grasps."""
         pos, rot = self.executed(position, np.asarray(rotation, dtype=float))
         key = tuple(np.round(np.concatenate([pos, self.centre, self.goal]) / PLAN_KEY_M).astype(int).tolist()) + tuple(
-            np.round(rot.ravel() / PLAN_KEY_ROT).astype(int).tolist())
+            np.round(rot.ravel() / PLAN_KEY_ROT).astype(int).tolist()) + (self.name, self.reach.layout)
         cache = self.reach.plans
         if key in cache:
             return cache[key]
@@ -155,7 +164,7 @@ class Delivery:
         site = Site(tuple(float(v) for v in self.reach.ik.bases[self.reach.robot][0]),  # type: ignore[arg-type]
                     (float(self.goal[0]), float(self.goal[1])), float(self.goal[2]))
         try:
-            plan_pick_place(self.reach.ik, self.reach.robot, grasp, pos - self.centre, site, self.reach.seeds)
+            plan_pick_place(self.reach.ik, self.reach.robot, grasp, pos - self.centre, site, self.reach.seeds, self.name)
             ok = True
         except MotionAbort:
             ok = False

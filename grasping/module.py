@@ -103,7 +103,7 @@ class GraspScorer:
         pose = world.objects.get(name) if world is not None else None
         return Delivery(
             self.reach, self.gripper, self.scenario.robot(self.robot).base, top, centre,
-            (spec.goal[0], spec.goal[1], rest), pose.orientation if pose is not None else None,
+            (spec.goal[0], spec.goal[1], rest), pose.orientation if pose is not None else None, name,
         )
 
     def _held(self, world: WorldState | None) -> set[str]:
@@ -123,6 +123,9 @@ class GraspScorer:
         detections = detect_objects(points, index, frame.seg, h.labels)
         crops = self.crops.update(points, index, frame.seg, detections, h.base.position, h.base.orientation)
         held = self._held(world)
+        if self.reach is not None and world is not None:
+            self.reach.place_obstacles({n: (o.position, o.orientation) for n, o in world.objects.items()
+                                        if n in self.scenario.objects})
         objects: dict[str, ObjectGrasp] = {}
         for name in self.scenario.objects:
             crop = crops.get(name)

@@ -42,6 +42,14 @@ def _motion(scene: Scene, ik: IKSolver, robot: str, obj: str) -> Generator[None,
     return pick_and_place(scene, ik, robot, obj, grasp, (*spec.goal, scene.table_top))
 
 
+def _alone(scene: Scene, *keep: str) -> None:
+    """Park every object but ``keep`` on the floor far from the table: the arm plans around objects it would
+    hit, and these tests are about what it can do with one object."""
+    for i, (name, body) in enumerate(scene.objects.items()):
+        if name not in keep:
+            p.resetBasePositionAndOrientation(body, (3.0 + 0.3 * i, 3.0, 0.1), (0, 0, 0, 1), physicsClientId=scene.client)
+
+
 def _at_goal(scene: Scene, obj: str, result: MotionResult) -> None:
     pos, _ = p.getBasePositionAndOrientation(scene.objects[obj], physicsClientId=scene.client)
     gx, gy = SCENARIO.objects[obj].goal
@@ -62,6 +70,7 @@ def test_topdown_places_every_object(world: tuple[Scene, IKSolver], obj: str) ->
 @pytest.mark.parametrize("obj", PR2_OK)
 def test_sideways_places_narrow_objects(world: tuple[Scene, IKSolver], obj: str) -> None:
     scene, ik = world
+    _alone(scene, obj)
     (result,) = run_to_end(scene, [_motion(scene, ik, "pr2", obj)])
     assert result.outcome == "placed", result.detail
     _at_goal(scene, obj, result)
@@ -71,6 +80,7 @@ def test_sideways_places_narrow_objects(world: tuple[Scene, IKSolver], obj: str)
 @pytest.mark.parametrize("obj", PR2_TOO_WIDE)
 def test_sideways_cannot_place_wide_objects(world: tuple[Scene, IKSolver], obj: str) -> None:
     scene, ik = world
+    _alone(scene, obj)
     (result,) = run_to_end(scene, [_motion(scene, ik, "pr2", obj)])
     assert result.outcome == "failed"
     assert "too wide" in result.detail
@@ -79,12 +89,25 @@ def test_sideways_cannot_place_wide_objects(world: tuple[Scene, IKSolver], obj: 
 @pytest.mark.timeout(60)
 def test_two_arms_move_at_once(world: tuple[Scene, IKSolver]) -> None:
     scene, ik = world
+    _alone(scene, "burger", "orange")
     both = [_motion(scene, ik, "pr2", "burger"), _motion(scene, ik, "baxter", "orange")]
     results = run_to_end(scene, both)
     assert [r.outcome for r in results] == ["placed", "placed"], [r.detail for r in results]
     _at_goal(scene, "burger", results[0])
     _at_goal(scene, "orange", results[1])
     assert max(r.steps for r in results) < sum(r.steps for r in results)
+
+
+@pytest.mark.timeout(30)
+def test_an_arm_does_not_reach_through_another_object(world: tuple[Scene, IKSolver]) -> None:
+    """In multi-robot-1 pr2's forearm would sweep through the cup on its way to the teapot: refused before moving;
+    with the cup gone the same grasp is planned."""
+    scene, ik = world
+    (blocked,) = run_to_end(scene, [_motion(scene, ik, "pr2", "teapot")])
+    assert blocked.outcome == "failed" and "another object" in blocked.detail and blocked.steps == 0, blocked
+    _alone(scene, "teapot")
+    (result,) = run_to_end(scene, [_motion(scene, ik, "pr2", "teapot")])
+    assert result.outcome == "placed", result.detail
 
 
 @pytest.mark.timeout(30)
@@ -119,6 +142,7 @@ def test_a_stopped_arm_puts_a_held_object_back_upright_and_can_start_again(
     table, never dropped from the lift, and a fresh pick-and-place from there succeeds; stopped while setting it
     down, it stands at its goal and the stop reports it placed."""
     scene, ik = world
+    _alone(scene, obj)
     start = p.saveState(physicsClientId=scene.client)
     put_back = 0
     for steps in (200, 450, 600, 750):

@@ -7,7 +7,7 @@ from a ``Scene`` or straight from a ``Scenario`` for a subset of the arms.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pybullet as p
@@ -15,12 +15,13 @@ import pybullet_data
 
 from bus.messages import Pose
 from scenarios.schema import Scenario
-from world.scene import HOME, TABLE_URDF, TABLE_URDF_TOP, Scene, load_panda, robot_base
+from world.scene import HOME, TABLE_URDF, TABLE_URDF_TOP, Scene, collision_shape, load_panda, robot_base
 
 LOWER = np.array([-2.9671, -1.8326, -2.9671, -3.1416, -2.9671, -0.0873, -2.9671])
 UPPER = np.array([2.9671, 1.8326, 2.9671, 0.0, 2.9671, 3.8223, 2.9671])
 POS_TOL = 0.001
 ORN_TOL = 0.02
+OBSTACLE_MARGIN = 0.005
 REST_MARGIN = np.array([0.3, 0.2, 0.3, 0.2, 0.5, 0.2, 0.3])
 
 SEEDS: tuple[tuple[float, ...], ...] = (
@@ -81,6 +82,20 @@ class IKSolver:
         self.bases = bases
         self.bodies: dict[str, int] = {n: load_panda(self.client, pos, orn) for n, (pos, orn) in bases.items()}
         self._ranges = list(UPPER - LOWER) + [0.04, 0.04]
+        self._specs = scenario.objects
+        self.obstacles: dict[str, int] = {}  # the scenario's objects as fixed collision bodies, where last placed
+
+    def place_obstacles(self, poses: Mapping[str, tuple[Sequence[float], Sequence[float]]]) -> None:
+        """Put the scenario's objects where ``poses`` (name -> position, orientation) has them, so ``collides``
+        sees an arm reaching through another object, not only through the table."""
+        for name, (pos, orn) in poses.items():
+            if name not in self._specs:
+                continue
+            if name not in self.obstacles:
+                shape = collision_shape(self.client, self._specs[name])
+                self.obstacles[name] = p.createMultiBody(0.0, shape, -1, list(pos), list(orn), physicsClientId=self.client)
+            else:
+                p.resetBasePositionAndOrientation(self.obstacles[name], list(pos), list(orn), physicsClientId=self.client)
 
     def _measured_top(self) -> float:
         top = p.getAABB(self.table, -1, physicsClientId=self.client)[1][2]
@@ -130,13 +145,17 @@ class IKSolver:
                     aim = aim + err
         return None
 
-    def collides(self, robot: str, q: Sequence[float]) -> bool:
-        """Whether any moving link beyond the shoulder penetrates the table at joint configuration ``q``."""
+    def collides(self, robot: str, q: Sequence[float], holding: str | None = None) -> bool:
+        """Whether at joint configuration ``q`` any moving link beyond the shoulder penetrates the table, or the
+        arm comes within ``OBSTACLE_MARGIN`` of a placed object other than ``holding`` (the one it grasps)."""
         body = self.bodies[robot]
         self._set(body, q)
         p.performCollisionDetection(physicsClientId=self.client)
         for c in p.getContactPoints(body, self.table, physicsClientId=self.client):
             if c[3] >= 2 and c[8] < -0.001:
+                return True
+        for name, obstacle in self.obstacles.items():
+            if name != holding and p.getClosestPoints(body, obstacle, OBSTACLE_MARGIN, physicsClientId=self.client):
                 return True
         return False
 

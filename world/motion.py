@@ -206,9 +206,11 @@ class ArmMotion:
     def _run(self) -> Generator[None, None, MotionResult]:
         opening = 2.0 * self.robot.finger_open
         obj_pos0, obj_orn0 = self._object_pose()
+        self.ik.place_obstacles({n: p.getBasePositionAndOrientation(b, physicsClientId=self.cid)
+                                 for n, b in self.scene.objects.items()})
         try:
             g, planned = plan_pick_place(self.ik, self.name, self.grasp, np.asarray(self.grasp.position) - obj_pos0,
-                                         self._site(), [self.q, *SEEDS])
+                                         self._site(), [self.q, *SEEDS], self.obj_name)
         except MotionAbort as exc:
             return self._result("failed", str(exc))
         grasp, down, approach, q_hover = g.grasp, g.down, g.approach, g.q_hover
@@ -220,7 +222,7 @@ class ArmMotion:
         yield from self._joint_move(q_hover)
         if down:
             yield from self._follow(down, settle=20)
-        yield from self._follow(approach, steps_each=CM_STEPS)
+        yield from self._follow(approach, steps_each=CM_STEPS, settle=480)
         self._fingers(0.0)
         yield from self._wait(120)
         ta, tb = self._touching()
@@ -232,7 +234,7 @@ class ArmMotion:
         obj_pos, _ = self._object_pose()
         held = hand_pos - obj_pos
         try:
-            placing = plan_place(self.ik, self.name, grasp, held, self._site(), self._joints())
+            placing = plan_place(self.ik, self.name, grasp, held, self._site(), self._joints(), self.obj_name)
         except MotionAbort:
             placing = planned  # the carry planned before the grasp, for the hold as commanded: millimetres off
         up, carry, lower = placing.up, placing.carry, placing.lower

@@ -90,8 +90,8 @@ def place_poses(grasp: Pose, held_offset: np.ndarray, site: Site) -> tuple[Pose,
     return offset(grasp, dz=CARRY_CLEARANCE), pose(at + np.array([0.0, 0.0, CARRY_CLEARANCE]), orn), pose(at, orn)
 
 
-def plan_grasp(ik: IKSolver, robot: str, grasp: Pose, seed: Sequence[float]) -> GraspPlan:
-    """The approach to ``grasp`` from IK seed ``seed``, either jaw flip; raises ``MotionAbort``."""
+def plan_grasp(ik: IKSolver, robot: str, grasp: Pose, seed: Sequence[float], obj: str | None = None) -> GraspPlan:
+    """The approach to ``grasp`` of object ``obj`` from IK seed ``seed``, either jaw flip; raises ``MotionAbort``."""
     side = sideways(grasp)
     why = "IK unreachable: grasp"
     for orn in (grasp.orientation, flipped(grasp.orientation)):
@@ -111,15 +111,17 @@ def plan_grasp(ik: IKSolver, robot: str, grasp: Pose, seed: Sequence[float]) -> 
         approach = ik.path(robot, pre, g, down[-1] if down else q_hover, spacing=0.005)
         if approach is None:
             continue
-        if ik.collides(robot, approach[-1]) or ik.collides(robot, down[-1] if down else q_hover):
-            why = "arm would hit the table at the grasp"
+        if ik.collides(robot, approach[-1], obj) or ik.collides(robot, down[-1] if down else q_hover, obj):
+            why = "arm would hit the table or another object at the grasp"
             continue
         return GraspPlan(g, down, approach, q_hover)
     raise MotionAbort(why)
 
 
-def plan_place(ik: IKSolver, robot: str, grasp: Pose, held_offset: np.ndarray, site: Site, seed: np.ndarray) -> PlacePlan:
-    """Lift, carry and put-down from the grasp configuration ``seed``; raises ``MotionAbort``."""
+def plan_place(
+    ik: IKSolver, robot: str, grasp: Pose, held_offset: np.ndarray, site: Site, seed: np.ndarray, obj: str | None = None,
+) -> PlacePlan:
+    """Lift, carry and put-down of ``obj`` from the grasp configuration ``seed``; raises ``MotionAbort``."""
     lift, above, place = place_poses(grasp, held_offset, site)
     up = ik.path(robot, grasp, lift, seed, spacing=0.01)
     if up is None:
@@ -130,27 +132,28 @@ def plan_place(ik: IKSolver, robot: str, grasp: Pose, held_offset: np.ndarray, s
     lower = ik.path(robot, above, place, carry[-1], spacing=0.01)
     if lower is None:
         raise MotionAbort("IK unreachable: goal")
-    if ik.collides(robot, lower[-1]):
-        raise MotionAbort("arm would hit the table at the goal")
+    if ik.collides(robot, lower[-1], obj):
+        raise MotionAbort("arm would hit the table or another object at the goal")
     return PlacePlan(up, carry, lower)
 
 
 def plan_pick_place(
     ik: IKSolver, robot: str, grasp: Pose, held_offset: np.ndarray, site: Site,
-    seeds: Sequence[Sequence[float]] = SEEDS,
+    seeds: Sequence[Sequence[float]] = SEEDS, obj: str | None = None,
 ) -> tuple[GraspPlan, PlacePlan]:
     """The whole pick-and-place, trying each IK seed in turn until one plans every phase (a seed whose grasp
     configuration cannot carry to the goal is another arm posture, not a reason to give up); raises
-    ``MotionAbort`` with the furthest phase's reason."""
+    ``MotionAbort`` with the furthest phase's reason. Objects the solver has placed (``IKSolver.place_obstacles``)
+    other than ``obj`` count as obstacles."""
     why: MotionAbort | None = None
     for seed in seeds:
         try:
-            g = plan_grasp(ik, robot, grasp, seed)
+            g = plan_grasp(ik, robot, grasp, seed, obj)
         except MotionAbort as exc:
             why = why or exc
             continue
         try:
-            return g, plan_place(ik, robot, g.grasp, held_offset, site, g.approach[-1])
+            return g, plan_place(ik, robot, g.grasp, held_offset, site, g.approach[-1], obj)
         except MotionAbort as exc:
             why = exc
     raise why or MotionAbort("IK unreachable: grasp")

@@ -93,20 +93,26 @@ def load_panda(client: int, position: tuple[float, float, float], orientation: t
     )
 
 
+def collision_shape(client: int, spec: ObjectSpec) -> int:
+    """The object's collision shape (box, cylinder or sphere of its size) in ``client``."""
+    sx, sy, sz = spec.size
+    if spec.shape == "box":
+        return p.createCollisionShape(p.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2], physicsClientId=client)
+    if spec.shape == "cylinder":
+        return p.createCollisionShape(p.GEOM_CYLINDER, radius=sx / 2, height=sz, physicsClientId=client)
+    return p.createCollisionShape(p.GEOM_SPHERE, radius=sx / 2, physicsClientId=client)
+
+
 def _object_shape(client: int, spec: ObjectSpec) -> tuple[int, int]:
     sx, sy, sz = spec.size
     color = list(spec.color)
     if spec.shape == "box":
-        half = [sx / 2, sy / 2, sz / 2]
-        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=client)
-        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=color, physicsClientId=client)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2], rgbaColor=color, physicsClientId=client)
     elif spec.shape == "cylinder":
-        col = p.createCollisionShape(p.GEOM_CYLINDER, radius=sx / 2, height=sz, physicsClientId=client)
         vis = p.createVisualShape(p.GEOM_CYLINDER, radius=sx / 2, length=sz, rgbaColor=color, physicsClientId=client)
     else:
-        col = p.createCollisionShape(p.GEOM_SPHERE, radius=sx / 2, physicsClientId=client)
         vis = p.createVisualShape(p.GEOM_SPHERE, radius=sx / 2, rgbaColor=color, physicsClientId=client)
-    return col, vis
+    return collision_shape(client, spec), vis
 
 
 def reset_arm(client: int, robot: Robot, joints: tuple[float, ...] = HOME) -> None:

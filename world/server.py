@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import itertools
 import logging
 import os
 import time
@@ -29,6 +30,7 @@ from bus.session import Bus
 from scenarios.schema import CameraSpec, Scenario, load_scenario
 from world.camera import render_head_camera
 from world.hand import HandController, build_hands
+from world.clearance import holding
 from world.motion import ArmMotion, IKSolver, MotionResult
 from world.scene import TIMESTEP, Scene, build_scene
 
@@ -36,6 +38,7 @@ log = logging.getLogger("hrteam.world")
 
 BATCH_WALL = 0.01
 MAX_LAG = 0.25
+CLEARANCE_EVERY = 8  # simulation steps between checks of whether arms must give way
 # The hand tracker samples every hand at this simulated rate; each state repeats its last samples (world.hand.TRACK_KEEP).
 HAND_TRACK_HZ = 30.0
 # State goes out at ``state_hz`` of simulated time (so hand tracking sees the same samples at any --speed),
@@ -51,6 +54,7 @@ class Job:
     arm: ArmMotion
     motion: Generator[None, None, MotionResult]
     started: float
+    seq: int = 0
     stopping: bool = False
 
 
@@ -79,6 +83,8 @@ class WorldServer:
         self.ik = ik
         self.bus = bus
         self.jobs: dict[str, Job] = {}
+        self.held: set[str] = set()  # robots whose arm gives way this step (world.clearance)
+        self._job_seq = itertools.count()
         self.answered: dict[str, PickPlaceResult] = {}
         self.steps = 0
         self.seq = 0
@@ -123,7 +129,7 @@ class WorldServer:
             if job.command.object == cmd.object:
                 return self._reply(cmd, "busy", f"{cmd.object} is being handled by {other}")
         arm = ArmMotion(self.scene, self.ik, cmd.robot, cmd.object, cmd.grasp, cmd.goal)
-        self.jobs[cmd.robot] = Job(cmd, arm, arm.run(), self.sim_time)
+        self.jobs[cmd.robot] = Job(cmd, arm, arm.run(), self.sim_time, next(self._job_seq))
         log.info("%s %s %s: started, grasp at %s, goal %s", cmd.request_id, cmd.robot, cmd.object,
                  tuple(round(v, 3) for v in cmd.grasp.position), tuple(round(v, 3) for v in cmd.goal))
 
@@ -179,8 +185,12 @@ class WorldServer:
                 for result in self.hands.advance(self.sim_time):
                     self._hand_reply(result)
             if self.jobs:
+                if self.steps % CLEARANCE_EVERY == 0:
+                    self.held = self._giving_way()
                 for robot in list(self.jobs):
                     job = self.jobs[robot]
+                    if robot in self.held:
+                        continue
                     try:
                         next(job.motion)
                     except StopIteration as stop:
@@ -194,6 +204,15 @@ class WorldServer:
             self.steps += 1
             if self.hands.hands and self.steps % self.track_every == 0:
                 self.hands.record(self.sim_time)
+
+    def _giving_way(self) -> set[str]:
+        if len(self.jobs) < 2:
+            return set()
+        order = sorted(self.jobs, key=lambda r: (self.jobs[r].started, self.jobs[r].seq))
+        held = holding(self.scene.client, [(r, self.scene.robots[r].body) for r in order])
+        for robot in held - self.held:
+            log.info("%s holds: its arm is near %s's, whose job started first", robot, order[0])
+        return held
 
     def _finish(self, job: Job, result: MotionResult) -> None:
         pose = result.object_pose
