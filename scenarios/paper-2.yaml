@@ -1,27 +1,26 @@
-# The paper's multi-robot experiment, scenario 2 as far as this pipeline allows: the continuous-valued grasp score.
+# The paper's multi-robot experiment, scenario 2, as this pipeline allows it: the continuous-valued grasp score.
 # Table 1.5 m (x) by 1.0 m (y), centred at the origin, top at z = 0.625.
 # pr2 (sideways gripper) stands on the -y side facing +y, baxter (top-down) on the +y side facing -y.
 # Same objects, goals and task as paper-1; only the start positions differ.
-# The paper's own scenario 2 (the burger going from baxter to pr2) cannot be built here: pr2's sideways score on the
-# 4.5 cm burger is 0-7 wherever it stands (under min_grasp_score 20), and every arm decides from its home pose
-# (it goes home after each placement), so the nearest objects do not change as the task progresses. The same
-# element is shown with the teapot instead: when pr2 chooses between the sugar and the teapot the teapot is a
-# little nearer, but pr2 scores the sugar well above the teapot (about 88 vs 66) while baxter scores the teapot ~85.
+# The paper's own scenario 2 (the burger moving from baxter to pr2) cannot be built here: pr2's sideways score on
+# the 4.5 cm burger is 0-20 wherever it stands, under min_grasp_score, and every arm goes home after a placement,
+# so it always chooses from its home pose. The same element is shown on baxter's side: when baxter has placed the
+# apple it chooses between the burger (a little nearer, but it scores it only ~70) and the sugar (~94).
 name: paper-2
 description: >
-  The paper's scenario 2 (continuous-valued grasp score), with the teapot: by distance alone pr2 takes the nearer
-  teapot; with the grasp score pr2 takes the sugar, which it grasps better, and baxter, which scores the teapot
-  higher, takes the teapot.
+  The paper's scenario 2 (continuous-valued grasp score), shown with the sugar: by distance alone baxter takes the
+  burger next, which is slightly nearer, and pr2 ends up with the sugar; with the grasp score baxter takes the
+  sugar, which it grasps much better than the burger, and then the burger.
 world:
   table_top: 0.625
   goal_tolerance: 0.05
 objects:
-  cup:      {shape: cylinder, size: [0.060, 0.060, 0.090], mass: 0.20, start: [ 0.30, -0.15], goal: [ 0.30,  0.14], color: [0.9, 0.9, 0.95, 1]}
-  sugar:    {shape: cylinder, size: [0.055, 0.055, 0.080], mass: 0.15, start: [-0.40, -0.25], goal: [ 0.16,  0.18], color: [0.95, 0.95, 0.8, 1]}
-  teapot:   {shape: cylinder, size: [0.060, 0.060, 0.130], mass: 0.35, start: [-0.20,  0.15], goal: [ 0.30, -0.02], color: [0.55, 0.3, 0.2, 1]}
-  apple:    {shape: sphere,   size: [0.070, 0.070, 0.070], mass: 0.15, start: [ 0.00,  0.05], goal: [ 0.42,  0.06], color: [0.8, 0.1, 0.1, 1]}
+  cup:      {shape: cylinder, size: [0.060, 0.060, 0.090], mass: 0.20, start: [-0.40, -0.15], goal: [ 0.30,  0.14], color: [0.9, 0.9, 0.95, 1]}
+  sugar:    {shape: cylinder, size: [0.055, 0.055, 0.080], mass: 0.15, start: [-0.30,  0.05], goal: [ 0.16,  0.18], color: [0.95, 0.95, 0.8, 1]}
+  teapot:   {shape: cylinder, size: [0.060, 0.060, 0.130], mass: 0.35, start: [ 0.30, -0.15], goal: [ 0.30, -0.02], color: [0.55, 0.3, 0.2, 1]}
+  apple:    {shape: sphere,   size: [0.070, 0.070, 0.070], mass: 0.15, start: [ 0.10,  0.05], goal: [ 0.42,  0.06], color: [0.8, 0.1, 0.1, 1]}
   orange:   {shape: sphere,   size: [0.075, 0.075, 0.075], mass: 0.18, start: [ 0.40, -0.25], goal: [ 0.42, -0.06], color: [1.0, 0.55, 0.0, 1]}
-  burger:   {shape: cylinder, size: [0.060, 0.060, 0.045], mass: 0.12, start: [-0.30, -0.15], goal: [-0.42,  0.09], color: [0.6, 0.4, 0.15, 1]}
+  burger:   {shape: cylinder, size: [0.060, 0.060, 0.045], mass: 0.12, start: [-0.10, -0.05], goal: [-0.42,  0.09], color: [0.6, 0.4, 0.15, 1]}
   sandwich: {shape: box,      size: [0.100, 0.075, 0.040], mass: 0.15, start: [ 0.20,  0.30], goal: [-0.42, -0.05], color: [0.95, 0.85, 0.6, 1]}
 teammates:
   - {name: pr2,    model: panda, base: [0.0, -0.62,  90.0], gripper: {orientation: sideways, max_opening: 0.065}}

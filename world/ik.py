@@ -21,7 +21,9 @@ LOWER = np.array([-2.9671, -1.8326, -2.9671, -3.1416, -2.9671, -0.0873, -2.9671]
 UPPER = np.array([2.9671, 1.8326, 2.9671, 0.0, 2.9671, 3.8223, 2.9671])
 POS_TOL = 0.001
 ORN_TOL = 0.02
-OBSTACLE_MARGIN = 0.005
+# An arm link this deep (m) in another object counts as hitting it; a graze of the object's rim (planned
+# configurations are within millimetres of what the arm does) does not.
+OBSTACLE_DEPTH = 0.01
 REST_MARGIN = np.array([0.3, 0.2, 0.3, 0.2, 0.5, 0.2, 0.3])
 
 SEEDS: tuple[tuple[float, ...], ...] = (
@@ -147,7 +149,7 @@ class IKSolver:
 
     def collides(self, robot: str, q: Sequence[float], holding: str | None = None) -> bool:
         """Whether at joint configuration ``q`` any moving link beyond the shoulder penetrates the table, or the
-        arm comes within ``OBSTACLE_MARGIN`` of a placed object other than ``holding`` (the one it grasps)."""
+        arm is more than ``OBSTACLE_DEPTH`` inside a placed object other than ``holding`` (the one it grasps)."""
         body = self.bodies[robot]
         self._set(body, q)
         p.performCollisionDetection(physicsClientId=self.client)
@@ -155,7 +157,8 @@ class IKSolver:
             if c[3] >= 2 and c[8] < -0.001:
                 return True
         for name, obstacle in self.obstacles.items():
-            if name != holding and p.getClosestPoints(body, obstacle, OBSTACLE_MARGIN, physicsClientId=self.client):
+            if name != holding and any(c[8] < -OBSTACLE_DEPTH for c in p.getClosestPoints(
+                    body, obstacle, 0.0, physicsClientId=self.client)):
                 return True
         return False
 
