@@ -5,7 +5,7 @@
 # The paper's own scenario 2 (the burger moving from baxter to pr2) cannot be built here: pr2's sideways score on
 # the 4.5 cm burger is 0-20 wherever it stands, under min_grasp_score, and every arm goes home after a placement,
 # so it always chooses from its home pose. The same element is shown on baxter's side: when baxter has placed the
-# apple it chooses between the burger (a little nearer, but it scores it only ~75) and the sugar (~93).
+# apple it chooses between the burger (a little nearer, but it scores it only ~79) and the sugar (~93).
 name: paper-2
 description: >
   The paper's scenario 2 (continuous-valued grasp score), shown with the sugar: by distance alone baxter takes the
@@ -20,7 +20,7 @@ objects:
   teapot:   {shape: cylinder, size: [0.060, 0.060, 0.130], mass: 0.35, start: [-0.20, -0.05], goal: [ 0.30, -0.02], color: [0.55, 0.3, 0.2, 1]}
   apple:    {shape: sphere,   size: [0.070, 0.070, 0.070], mass: 0.15, start: [ 0.10,  0.05], goal: [ 0.42,  0.06], color: [0.8, 0.1, 0.1, 1]}
   orange:   {shape: sphere,   size: [0.075, 0.075, 0.075], mass: 0.18, start: [-0.40, -0.25], goal: [ 0.42, -0.06], color: [1.0, 0.55, 0.0, 1]}
-  burger:   {shape: cylinder, size: [0.060, 0.060, 0.045], mass: 0.12, start: [-0.10,  0.05], goal: [-0.42,  0.09], color: [0.6, 0.4, 0.15, 1]}
+  burger:   {shape: cylinder, size: [0.060, 0.060, 0.045], mass: 0.12, start: [ 0.00,  0.25], goal: [-0.42,  0.09], color: [0.6, 0.4, 0.15, 1]}
   sandwich: {shape: box,      size: [0.100, 0.075, 0.040], mass: 0.15, start: [ 0.20,  0.30], goal: [-0.42, -0.05], color: [0.95, 0.85, 0.6, 1]}
 teammates:
   - {name: pr2,    model: panda, base: [0.0, -0.62,  90.0], gripper: {orientation: sideways, max_opening: 0.065}}

@@ -99,9 +99,19 @@ class GripperSpec(Strict):
     max_opening: Positive = 0.08
 
 
+class DepthNoiseSpec(Strict):
+    """The depth sensor's imperfections (``perception.cloud.SensorNoise``): Gaussian depth noise with sigma =
+    ``sigma0 + sigma2 * depth**2`` (m), and each pixel lost with probability ``dropout``; off by default."""
+
+    sigma0: Annotated[float, Field(ge=0, le=0.05, allow_inf_nan=False)] = 0.0
+    sigma2: Annotated[float, Field(ge=0, le=0.05, allow_inf_nan=False)] = 0.0
+    dropout: Annotated[float, Field(ge=0, le=0.5, allow_inf_nan=False)] = 0.0
+
+
 class CameraSpec(Strict):
     """A robot's head camera: image size, vertical field of view, wall-clock render rate (0 = off), its mount and
-    the point it looks at, both in the base frame (x forward, y left, z up from the base at table height)."""
+    the point it looks at, both in the base frame (x forward, y left, z up from the base at table height), and
+    its depth noise (seeded by the world's ``--seed``)."""
 
     width: Annotated[int, Field(ge=16, le=2048)] = 320
     height: Annotated[int, Field(ge=16, le=2048)] = 240
@@ -111,6 +121,7 @@ class CameraSpec(Strict):
     look_at: Vec3 = (0.6, 0.0, 0.0)
     near: Positive = 0.05
     far: Positive = 3.0
+    noise: DepthNoiseSpec = DepthNoiseSpec()
 
     @model_validator(mode="after")
     def _clip(self) -> CameraSpec:

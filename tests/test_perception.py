@@ -256,3 +256,20 @@ async def test_world_server_publishes_camera_frames() -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(timeout=10)
+
+
+def test_a_cameras_depth_noise_comes_from_the_scenario_and_the_seed(scene: Scene) -> None:
+    """The world applies each camera's configured noise, seeded by its --seed; no noise configured, none added."""
+    from scenarios.schema import CameraSpec, DepthNoiseSpec
+    from world.server import camera_rigs
+
+    noisy = CameraSpec(noise=DepthNoiseSpec(sigma0=0.002, sigma2=0.002, dropout=0.02))
+    assert [r.noise for r in camera_rigs({"pr2": CameraSpec(), "baxter": CameraSpec()})] == [None, None]
+    _, depth, _ = render_head_camera(scene, "pr2", 1, 0.0)
+    runs = [camera_rigs({"pr2": noisy}, seed)[0].noise.apply(depth, 3.0) for seed in (4, 4, 5)]
+    seen = (depth > 0) & (depth < 2.9)
+    assert np.array_equal(runs[0], runs[1]) and not np.array_equal(runs[0], runs[2])
+    lost = seen & (runs[0] == 0)
+    assert 0.01 < lost.sum() / seen.sum() < 0.03
+    kept = seen & ~lost
+    assert 0.001 < float(np.std(runs[0][kept] - depth[kept])) < 0.01

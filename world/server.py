@@ -27,7 +27,8 @@ from bus.messages import (
 )
 from bus.lifecycle import WORLD, on_signals
 from bus.session import Bus
-from scenarios.schema import CameraSpec, Scenario, load_scenario
+from perception.cloud import SensorNoise
+from scenarios.schema import CameraSpec, DepthNoiseSpec, Scenario, load_scenario
 from world.camera import render_head_camera
 from world.hand import HandController, build_hands
 from world.clearance import holding
@@ -66,10 +67,20 @@ class CameraRig:
     spec: CameraSpec
     due: float
     seq: int = 0
+    noise: SensorNoise | None = None  # None: the spec's noise is all zero
 
     @property
     def period(self) -> float:
         return 1.0 / self.spec.hz
+
+
+def camera_rigs(specs: Mapping[str, CameraSpec], seed: int = 0) -> list[CameraRig]:
+    """A rig per camera that renders (hz > 0), each with its depth noise seeded from ``seed``, in robot order."""
+    return [
+        CameraRig(name, spec, 0.0, noise=SensorNoise(spec.noise.sigma0, spec.noise.sigma2, spec.noise.dropout, seed + i)
+                  if spec.noise != DepthNoiseSpec() else None)
+        for i, (name, spec) in enumerate(specs.items()) if spec.hz > 0
+    ]
 
 
 class WorldServer:
@@ -77,7 +88,7 @@ class WorldServer:
 
     def __init__(
         self, scene: Scene, ik: IKSolver, bus: Bus, cameras: Mapping[str, CameraSpec] | None = None,
-        track_hz: float = HAND_TRACK_HZ,
+        track_hz: float = HAND_TRACK_HZ, seed: int = 0,
     ) -> None:
         self.scene = scene
         self.ik = ik
@@ -89,7 +100,7 @@ class WorldServer:
         self.steps = 0
         self.seq = 0
         specs = cameras if cameras is not None else {name: r.spec.camera for name, r in scene.robots.items()}
-        self.cameras = [CameraRig(name, spec, 0.0) for name, spec in specs.items() if spec.hz > 0]
+        self.cameras = camera_rigs(specs, seed)
         self.render_cost = 0.0
         self.hands: HandController = build_hands(scene)
         self.track_every = max(1, round(1.0 / (track_hz * TIMESTEP)))
@@ -252,6 +263,8 @@ class WorldServer:
         t = time.monotonic()
         try:
             header, depth, seg = render_head_camera(self.scene, rig.robot, rig.seq, self.sim_time, rig.spec)
+            if rig.noise is not None:
+                depth = rig.noise.apply(depth, header.far)
             self.bus.publish_bytes(self.bus.keys.camera(rig.robot), encode_frame(header, depth, seg))
             rig.seq += 1
         except (p.error, ValueError):  # a failed render must not stop the world
@@ -328,7 +341,7 @@ async def run(
             t.name: t.camera if camera_hz is None else t.camera.model_copy(update={"hz": camera_hz})
             for t in scenario.teammates
         }
-        server = WorldServer(scene, ik, bus, cameras, track_hz=state_hz)
+        server = WorldServer(scene, ik, bus, cameras, track_hz=state_hz, seed=seed)
         bus.subscribe(bus.keys.world_commands(), PickPlace, server.on_command)
         bus.subscribe(bus.keys.world_hands(), HandCommand, server.on_hand)
         bus.subscribe(bus.keys.world_stops(), ArmStop, server.on_stop)
