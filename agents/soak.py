@@ -36,6 +36,7 @@ class Episode:
     lost: int
     left: tuple[str, ...]
     out_dir: Path
+    crashed: tuple[str, ...] = ()  # robots that died unplanned while the rest of the team carried on
 
     @property
     def clean_failure(self) -> bool:
@@ -78,8 +79,9 @@ class SoakReport:
 
     @property
     def hung(self) -> list[Episode]:
-        """Episodes that ended neither in success nor in a clean, reported failure (a timeout or a dead process)."""
-        return [e for e in self.episodes if not e.success and not e.clean_failure and not e.violations]
+        """Episodes that ended neither in success nor in a clean, reported failure (a timeout or a dead process),
+        and those in which a robot crashed even though the others finished."""
+        return [e for e in self.episodes if e.crashed or (not e.success and not e.clean_failure and not e.violations)]
 
     @property
     def ok(self) -> bool:
@@ -96,7 +98,7 @@ class SoakReport:
             f"soak {self.scenario}: {n} episodes, faults {self.faults}",
             f"  completed      {done}/{n} ({100.0 * done / n if n else 0:.0f} %)",
             f"  clean failures {sum(e.clean_failure for e in eps)} (the run reported why it could not complete)",
-            f"  hangs/crashes  {len(self.hung)}" + "".join(f"\n    seed {e.seed}: {e.ended}" for e in self.hung),
+            f"  hangs/crashes  {len(self.hung)}" + "".join(f"\n    seed {e.seed}: {'; '.join(e.crashed) or e.ended}" for e in self.hung),
             f"  makespan       median {statistics.median(spans) if spans else float('nan'):.1f} s, "
             f"p95 {percentile(spans, 0.95):.1f} s (simulated, first claim to last placement, completed episodes)",
             f"  claims lost    {sum(e.claims_lost for e in eps)}",
@@ -123,7 +125,7 @@ def episode_of(seed: int, summary: dict, out_dir: Path) -> Episode:
         seed=seed, success=bool(summary.get("success")), ended=str(summary.get("ended", "")),
         makespan_sim_s=summary.get("task_sim_s"), violations=violations,
         claims_lost=int(summary.get("conflicts", 0)), sent=sent, lost=lost,
-        left=tuple(summary.get("left", ())), out_dir=out_dir,
+        left=tuple(summary.get("left", ())), out_dir=out_dir, crashed=tuple(summary.get("crashed", ())),
     )
 
 

@@ -149,6 +149,7 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
     total = goal_count(scenario)
     metric = opts.metric or scenario.metric.mode
     ended = "timeout"
+    crashed: list[str] = []  # robots that died mid-run while others carried on: never silent, never "clean"
     say = (lambda *_: None) if opts.quiet else (lambda line: print(line, flush=True))
     try:
         rec.listen(bus)
@@ -217,6 +218,16 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
                 say(f"hrteam: restarted {item[1]} at {sim[0]:.1f} s simulated")
             dead = [c for c in children.items if c.proc.poll() is not None and c not in killed
                     and (c.proc.returncode != 0 or c not in members)]
+            for c in dead:
+                others = [r for r in members if r is not c and r.name in robot_names and r.proc.poll() is None]
+                if c in members and c.name in robot_names and c.proc.returncode != EXIT_IMPOSSIBLE and others:
+                    why = _why(c, out_dir)  # a robot crashed: its peers release its claims and finish its work
+                    say(f"hrteam: {why}; the team carries on without it")
+                    rec.on_left(c.name, time.time())
+                    crashed.append(why)
+                    members.remove(c)
+                    killed.append(c)
+                    dead.remove(c)
             if dead:
                 ended = _why(dead[0], out_dir)
                 break
@@ -239,12 +250,14 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
         rec.close()
         summary = rec.summary(
             scenario, ended=ended, wall_s=time.time() - started,
-            extra={"metric": metric, "speed": opts.speed, "seed": opts.seed},
+            extra={"metric": metric, "speed": opts.speed, "seed": opts.seed, "crashed": crashed},
         )
         rec.write_scores()
         rec.write_timeline(metric)
     ok = summary["success"]
     print(f"hrteam: {'success' if ok else 'FAILED'}: {ended}; allocation {summary['allocation']}", flush=True)
+    for why in crashed:
+        print(f"hrteam: crashed mid-run: {why}", flush=True)
     for v in summary["violations"]:
         print(f"hrteam: violation: {v}", flush=True)
     return RunResult(0 if ok else 1, summary, out_dir)

@@ -17,9 +17,9 @@ from conftest import processes_with
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _start(tmp_path: Path, team: str) -> subprocess.Popen:
+def _start(tmp_path: Path, team: str, scenario: str = "multi-robot-1", speed: str = "1") -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "cli", "run", "multi-robot-1", "--speed", "1", "--out", str(tmp_path / "run"),
+        [sys.executable, "-m", "cli", "run", scenario, "--speed", speed, "--out", str(tmp_path / "run"),
          "--team", team, "--timeout", "120"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
@@ -36,22 +36,25 @@ def _wait_for_work(tmp_path: Path, launcher: subprocess.Popen, deadline: float =
 
 
 @pytest.mark.timeout(150)
-def test_dead_teammate_stops_the_run_with_a_clear_message(tmp_path: Path) -> None:
+def test_a_crashed_robot_is_reported_and_the_team_finishes_without_it(tmp_path: Path) -> None:
+    """kill -9 of a robot that `hrteam run` did not plan: the run says so at once and at the end, the other robot
+    finishes the task (its claims released, its work returned), and nothing is left running."""
     team = "kill" + uuid.uuid4().hex[:8]
-    launcher = _start(tmp_path, team)
+    launcher = _start(tmp_path, team, str(ROOT / "tests" / "scenarios" / "two-robots-small.yaml"), "10")
     try:
         _wait_for_work(tmp_path, launcher)
         victim = [pid for pid, args in processes_with(team) if " robot pr2 " in f" {args} "]
         assert victim, processes_with(team)
         os.kill(victim[0], signal.SIGKILL)
-        out, err = launcher.communicate(timeout=60)
+        out, err = launcher.communicate(timeout=120)
     finally:
         if launcher.poll() is None:
             launcher.kill()
-    assert launcher.returncode == 1, out + err
-    assert "pr2 died" in out, out
+    assert "pr2 died (exit -9" in out and "the team carries on without it" in out, out + err
+    assert "hrteam: crashed mid-run: pr2 died" in out, out
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert summary["success"] is False and "pr2 died" in summary["ended"]
+    assert summary["success"] is True and launcher.returncode == 0, out + err
+    assert summary["crashed"] and "pr2 died" in summary["crashed"][0] and summary["left"] == ["pr2"], summary
     time.sleep(0.5)
     assert processes_with(team) == []
 
