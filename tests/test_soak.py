@@ -45,6 +45,9 @@ def test_report_counts_completions_violations_with_their_seeds_and_hangs() -> No
     assert not report.ok
     report.episodes = [_episode(0), _episode(2, success=False, ended="pr2: task cannot complete: x")]
     assert report.ok  # a clean, reported failure is not a violation
+    crash = _episode(5)
+    report.episodes = [_episode(0), Episode(**{**crash.__dict__, "crashed": ("pr2 died (exit -11, see pr2.log)",)})]
+    assert not report.ok and "seed 5: pr2 died (exit -11" in report.text()  # the team finishing hides no crash
 
 
 def test_percentile_and_fault_log_lines(tmp_path: Path) -> None:
