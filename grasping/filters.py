@@ -1,5 +1,6 @@
-"""The paper's two zeroing filters on grasp scores: first reachability (the arm's IK reaches the grasp and its
-pre-grasp without touching the table), then orientation (the approach lies in the gripper's allowed range).
+"""The paper's two zeroing filters on grasp scores: first reachability (the arm reaches the grasp without touching
+the table; ``Delivery``: the arm's planner carries it through to the goal), then orientation (the approach lies in
+the gripper's allowed range).
 
 ``orientation_ok`` is a pure vectorised predicate; ``Reachability`` wraps an ``IKSolver`` client and checks
 world-frame poses one at a time (IK is the expensive step, so callers check only their best candidates).
@@ -150,7 +151,8 @@ class Delivery:
 
     def reachable(self, position: Sequence[float], rotation: np.ndarray) -> bool:
         """Whether the arm's own planner (``world.plan``, the one the executing arm runs, same seeds) plans this
-        grasp's whole pick-and-place: approach, lift, carry and put-down at the goal, clear of the table.
+        grasp's whole pick-and-place: approach, lift, carry and put-down at the goal, clear of the table and of
+        the other objects where they stand (``place_obstacles``).
         Answers are kept per executed pose, object and goal (to ``PLAN_KEY_M`` and ``PLAN_KEY_ROT`` in each
         rotation entry), across frames: an object at rest keeps asking about nearly the same grasps."""
         pos, rot = self.executed(position, np.asarray(rotation, dtype=float))
