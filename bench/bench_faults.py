@@ -24,6 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from agents.peer import PeerProtocol  # noqa: E402
+from agents.team import end_processes  # noqa: E402
 from agents.tree import TaskTree  # noqa: E402
 from bus.config import BusConfig, loopback_endpoint  # noqa: E402
 from bus.faults import FaultPlan  # noqa: E402
@@ -88,18 +89,6 @@ async def teammate(a: argparse.Namespace) -> None:
         bus.close()
 
 
-def stop(procs: list[subprocess.Popen]) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.terminate()
-    for p in procs:
-        try:
-            p.wait(5)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-
-
 def cell(endpoint: str, team: str, latency: float, loss: float, claims: int) -> dict:
     procs: list[subprocess.Popen] = []
     try:
@@ -120,7 +109,7 @@ def cell(endpoint: str, team: str, latency: float, loss: float, claims: int) -> 
             result["dropped"] += answerer["dropped"]
         return result
     finally:
-        stop(procs)
+        end_processes(procs)
 
 
 async def part_a(claims: int, latencies: tuple[float, ...], losses: tuple[float, ...]) -> None:

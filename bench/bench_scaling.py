@@ -30,6 +30,7 @@ import numpy as np  # noqa: E402
 
 from agents.peer import PeerProtocol, PeerTiming  # noqa: E402
 from agents.robot import RobotTiming  # noqa: E402
+from agents.team import end_processes  # noqa: E402
 from agents.tree import TaskTree  # noqa: E402
 from bus.config import BusConfig, loopback_endpoint  # noqa: E402
 from bus.session import Bus  # noqa: E402
@@ -162,14 +163,7 @@ def stop(procs: list[subprocess.Popen]) -> None:
     for p in procs:
         if p.stdin is not None and not p.stdin.closed:
             p.stdin.close()
-        if p.poll() is None:
-            p.terminate()
-    for p in procs:
-        try:
-            p.wait(10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
+    end_processes(procs, grace=10)
 
 
 async def measure(

@@ -17,7 +17,7 @@ from bus.messages import Pose
 from grasping.nominal import frame_quat, quat_to_matrix, snap_to_gripper
 from scenarios.schema import GripperSpec
 from world.ik import SEEDS, IKSolver
-from world.plan import APPROACH, SIDE_APPROACH, MotionAbort, Site, plan_pick_place
+from world.plan import MotionAbort, Site, plan_pick_place, pregrasp_distance
 
 UP = np.array([0.0, 0.0, 1.0])
 POS_TOL = 0.005
@@ -44,11 +44,6 @@ def orientation_ok(rotations: np.ndarray, gripper: GripperSpec, up: np.ndarray =
     if gripper.orientation == "top-down":
         return approach_up <= -math.cos(tilt) + 1e-9
     return np.ones(len(rot), dtype=bool)
-
-
-def pregrasp_distance(rotation: np.ndarray) -> float:
-    """How far back along the approach the arm starts its final straight move (as ``world.motion`` does)."""
-    return SIDE_APPROACH if abs(float(rotation[2, 2])) < 0.7 else APPROACH
 
 
 class Reachability:

@@ -65,8 +65,14 @@ def offset(p: Pose, dz: float = 0.0, along: float = 0.0) -> Pose:
     return pose(np.asarray(p.position) + along * z + np.array([0.0, 0.0, dz]), p.orientation)
 
 
-def sideways(grasp: Pose) -> bool:
-    return abs(quat_to_matrix(grasp.orientation)[2, 2]) < 0.7
+def sideways(rotation: np.ndarray) -> bool:
+    """Whether a grasp frame (3x3, z = approach) approaches sideways rather than from above."""
+    return abs(float(rotation[2, 2])) < 0.7
+
+
+def pregrasp_distance(rotation: np.ndarray) -> float:
+    """How far back along the approach the arm starts its final straight move onto the object."""
+    return SIDE_APPROACH if sideways(rotation) else APPROACH
 
 
 def _yaw(q: Sequence[float], angle: float) -> tuple[float, float, float, float]:
@@ -92,11 +98,11 @@ def place_poses(grasp: Pose, held_offset: np.ndarray, site: Site) -> tuple[Pose,
 
 def plan_grasp(ik: IKSolver, robot: str, grasp: Pose, seed: Sequence[float], obj: str | None = None) -> GraspPlan:
     """The approach to ``grasp`` of object ``obj`` from IK seed ``seed``, either jaw flip; raises ``MotionAbort``."""
-    side = sideways(grasp)
+    side = sideways(quat_to_matrix(grasp.orientation))
     why = "IK unreachable: grasp"
     for orn in (grasp.orientation, flipped(grasp.orientation)):
         g = pose(grasp.position, orn)
-        pre = offset(g, along=-(SIDE_APPROACH if side else APPROACH))
+        pre = offset(g, along=-pregrasp_distance(quat_to_matrix(g.orientation)))
         hover = offset(pre, dz=HOVER) if side else pre
         q_grasp = ik.solve(robot, g.position, g.orientation, [seed])
         if q_grasp is None:
