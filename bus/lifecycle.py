@@ -50,36 +50,51 @@ WORLD_GRACE_S = 5.0
 EXIT_WORLD_GONE = 4
 
 
+POLL_S = 1.0  # how often the world's token is also looked up, in case its going away was never delivered
+
+
 class _Watches(Protocol):
     def watch_alive(self, callback: Callable[[str, bool], None]) -> None: ...
 
+    def alive_now(self, timeout: float = 1.0) -> set[str] | None: ...
 
-async def unless_world_gone(bus: _Watches, work: Awaitable[int], who: str, grace: float = WORLD_GRACE_S) -> int:
+
+async def unless_world_gone(
+    bus: _Watches, work: Awaitable[int], who: str, grace: float = WORLD_GRACE_S, poll: float = POLL_S,
+) -> int:
     """Run ``work`` to its exit code, unless the world server's liveliness token, once seen, stays gone for
     ``grace`` seconds: then cancel ``work``, say so on stdout and return ``EXIT_WORLD_GONE``. Nothing a teammate
-    does means anything without the world; the grace lets a lease that expired under load come back."""
-    gone = asyncio.Event()
+    does means anything without the world; the grace lets a lease that expired under load come back. The token
+    is watched and also looked up every ``poll`` seconds, so a lost notice of its going cannot leave us waiting."""
     loop = asyncio.get_running_loop()
-    pending: list[asyncio.TimerHandle] = []
+    seen = False
+    absent_since: float | None = None
 
-    def on_alive(agent: str, alive: bool) -> None:
-        if agent != WORLD:
-            return
-        for timer in pending:
-            timer.cancel()
-        pending.clear()
-        if not alive:
-            pending.append(loop.call_later(grace, gone.set))
+    def saw(alive: bool) -> None:
+        nonlocal seen, absent_since
+        if alive:
+            seen, absent_since = True, None
+        elif seen and absent_since is None:
+            absent_since = loop.time()
 
-    bus.watch_alive(on_alive)
+    bus.watch_alive(lambda agent, alive: saw(alive) if agent == WORLD else None)
+
+    async def gone() -> None:
+        while True:
+            agents = await asyncio.to_thread(bus.alive_now, min(poll, 1.0))
+            if agents is not None:
+                saw(WORLD in agents)
+            if absent_since is not None and loop.time() - absent_since >= grace:
+                return
+            await asyncio.sleep(poll)
+
     working = asyncio.ensure_future(work)
-    lost = asyncio.ensure_future(gone.wait())
+    lost = asyncio.ensure_future(gone())
     try:
         await asyncio.wait({working, lost}, return_when=asyncio.FIRST_COMPLETED)
     finally:
         lost.cancel()
-        for timer in pending:
-            timer.cancel()
+        await asyncio.gather(lost, return_exceptions=True)
         if not working.done():
             working.cancel()
             await asyncio.gather(working, return_exceptions=True)

@@ -173,6 +173,16 @@ class Bus:
             self.session.liveliness().declare_subscriber(self.keys.alive_all(), on_sample, history=True)
         )
 
+    def alive_now(self, timeout: float = 1.0) -> set[str] | None:
+        """The teammates whose liveliness tokens exist right now, by query (blocking up to ``timeout``); None if
+        the query got no answer at all, which says nothing about who is alive."""
+        try:
+            replies = list(self.session.liveliness().get(self.keys.alive_all(), timeout=timeout))
+        except Exception:  # noqa: BLE001 - a failed lookup (a closing session, a timeout) tells nothing
+            return None
+        agents = {self.keys.agent_of_alive(str(r.ok.key_expr)) for r in replies if r.ok is not None}
+        return agents or None
+
     def peers_connected(self) -> int:
         """How many Zenoh peers or routers this session reaches right now."""
         info = self.session.info

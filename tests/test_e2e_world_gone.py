@@ -62,7 +62,8 @@ async def test_teammates_end_cleanly_when_the_world_server_dies(procs: Procs, tm
         await asyncio.sleep(0.2)
     took = time.monotonic() - killed
     outs = {n: (tmp_path / f"{n}.out").read_text() for n in members}
-    assert codes == {n: EXIT_WORLD_GONE for n in members}, (codes, {n: o[-1500:] for n, o in outs.items()})
+    wrong = {n: outs[n][-3000:] for n in members if codes.get(n) != EXIT_WORLD_GONE}
+    assert not wrong, (codes, wrong)
     assert took < WORLD_GRACE_S + 10, took
     for name, out in outs.items():
         assert f"{name}: the world server is gone" in out, out[-1500:]
