@@ -29,6 +29,7 @@ WRIST_REACH = 0.82
 PLAN_CACHE = 4096
 PLAN_KEY_M = 0.01
 PLAN_KEY_ROT = 0.05
+REFUSALS_KEPT = 256
 
 
 def orientation_ok(rotations: np.ndarray, gripper: GripperSpec, up: np.ndarray = UP) -> np.ndarray:
@@ -62,14 +63,16 @@ class Reachability:
         self.iters = iters
         self.checks = 0
         self.plans: dict[tuple, bool] = {}  # Delivery's planner answers, kept across frames
+        self.planned = 0  # how many of them had to be planned (not kept)
+        self.refusals: dict[tuple, list[tuple[np.ndarray, np.ndarray]]] = {}  # Delivery.refused, per situation
         self.layout: tuple[int, ...] = ()  # where the objects stood when last placed as obstacles (to PLAN_KEY_M)
         base_pos, base_orn = ik.bases[robot]
         self.shoulder = np.asarray(base_pos, dtype=float) + SHOULDER_HEIGHT * (quat_to_matrix(base_orn) @ UP)
 
     def place_obstacles(self, poses: Mapping[str, tuple[Sequence[float], Sequence[float]]]) -> None:
-        """Make the objects at ``poses`` obstacles for every later check (planner answers are kept per layout)."""
-        self.ik.place_obstacles(poses)
-        where = np.asarray([pos for pos, _ in poses.values()], dtype=float).ravel()
+        """Make the objects at ``poses`` obstacles for every later check (planner answers are kept per layout,
+        which objects in a hand do not change: they are no obstacles)."""
+        where = np.asarray(list(self.ik.place_obstacles(poses).values()), dtype=float).ravel()
         self.layout = tuple(np.round(where / PLAN_KEY_M).astype(int).tolist())
 
     def within_reach(self, positions: np.ndarray, rotations: np.ndarray) -> np.ndarray:
@@ -85,6 +88,11 @@ class Reachability:
             self.robot, position, orn, seeds, iters=self.iters, pos_tol=self.pos_tol, orn_tol=self.orn_tol
         )
 
+    def refused(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Grasps (position, approach) refused so far that ``score_object`` need not ask about again: this
+        frame's only (the answer depends on nothing kept)."""
+        return []
+
     def reachable(self, position: Sequence[float], rotation: np.ndarray) -> bool:
         """Whether the grasp at world ``position`` with world ``rotation`` (3x3, grasp-frame columns) is reachable."""
         self.checks += 1
@@ -94,10 +102,10 @@ class Reachability:
         back = pos - pregrasp_distance(rot) * rot[:, 2]
         for r in (rot, flip):
             q = self._solve(pos, r, self.seeds)
-            if q is None or self.ik.collides(self.robot, q):
+            if q is None or self.ik.collides(self.robot, q, objects=False):
                 continue
             q_pre = self._solve(back, r, [q, *self.seeds])
-            if q_pre is None or self.ik.collides(self.robot, q_pre):
+            if q_pre is None or self.ik.collides(self.robot, q_pre, objects=False):
                 continue
             return True
         return False
@@ -144,6 +152,19 @@ class Delivery:
         )
         return np.asarray(pose.position), quat_to_matrix(pose.orientation)
 
+    def refused(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Grasps (position, approach) refused for this object while it, its goal and the obstacles stood where
+        they stand now, kept across frames: ``score_object`` does not plan one like them again (it spends its
+        planning on new candidates; only a refusal is carried over, never a grasp let through)."""
+        key = (self.name, *np.round(np.concatenate([self.centre, self.goal]) / PLAN_KEY_M).astype(int).tolist(),
+               self.reach.layout)
+        refusals = self.reach.refusals
+        if key not in refusals and len(refusals) > PLAN_CACHE:
+            refusals.clear()
+        kept = refusals.setdefault(key, [])
+        del kept[:-REFUSALS_KEPT]
+        return kept
+
     def reachable(self, position: Sequence[float], rotation: np.ndarray) -> bool:
         """Whether the arm's own planner (``world.plan``, the one the executing arm runs, same seeds) plans this
         grasp's whole pick-and-place: approach, lift, carry and put-down at the goal, clear of the table and of
@@ -157,6 +178,7 @@ class Delivery:
         if key in cache:
             return cache[key]
         self.checks += 1
+        self.reach.planned += 1
         grasp = Pose(position=tuple(float(v) for v in pos), orientation=frame_quat(rot[:, 0], rot[:, 1], rot[:, 2]))  # type: ignore[arg-type]
         site = Site(tuple(float(v) for v in self.reach.ik.bases[self.reach.robot][0]),  # type: ignore[arg-type]
                     (float(self.goal[0]), float(self.goal[1])), float(self.goal[2]))

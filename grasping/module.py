@@ -160,6 +160,7 @@ class GraspModule:
         self.pending = asyncio.Event()
         self.dropped = 0
         self.published = 0
+        self.planned = 0
 
     def connect(self) -> None:
         robot = self.scorer.robot
@@ -195,10 +196,13 @@ class GraspModule:
                 continue
             self.bus.publish(self.bus.keys.grasp_scores(self.scorer.robot), scores)
             self.published += 1
+            planned = self.scorer.reach.planned if self.scorer.reach is not None else 0
             log.info(
-                "frame %d: %s (%.0f ms)", frame.header.seq,
+                "frame %d: %s (%.0f ms, %d plans)", frame.header.seq,
                 ", ".join(f"{n} {g.score:.0f}" for n, g in scores.objects.items()), scores.latency_ms,
+                planned - self.planned,
             )
+            self.planned = planned
 
 
 async def run(scenario: Scenario, robot: str, bus_config: BusConfig, team: str, seed: int = 0) -> int:

@@ -74,6 +74,17 @@ def _frame(base: Pose | None) -> tuple[np.ndarray, np.ndarray]:
     return quat_to_matrix(base.orientation), np.asarray(base.position, dtype=float)
 
 
+def _like_any(positions: np.ndarray, approaches: np.ndarray, refused: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """Which grasps (Kx3 positions, Kx3 approach axes) lie within ``SAME_POSITION`` and ``SAME_APPROACH_COS`` of
+    a refused one: the planner would refuse them too, so they are not asked about."""
+    if not refused:
+        return np.zeros(len(positions), dtype=bool)
+    at = np.array([r[0] for r in refused])
+    approach = np.array([r[1] for r in refused])
+    near = np.linalg.norm(positions[:, None, :] - at[None], axis=2) < SAME_POSITION
+    return (near & (approaches @ approach.T > SAME_APPROACH_COS)).any(axis=1)
+
+
 def score_object(
     crop_points: np.ndarray,
     obstacle_points: np.ndarray | None,
@@ -118,7 +129,8 @@ def score_object(
 
     best: int | None = None
     any_reachable = reach is None
-    failed: list[int] = []
+    refused = reach.refused() if reach is not None else []
+    known = _like_any(pos_w, rot_w[:, :, 2], refused)
     checks = 0
     for i in order:
         if not oriented[i]:
@@ -130,17 +142,14 @@ def score_object(
             continue
         if checks >= params.max_ik_checks:
             break
-        if any(
-            np.linalg.norm(pos_w[i] - pos_w[j]) < SAME_POSITION and rot_w[i, :, 2] @ rot_w[j, :, 2] > SAME_APPROACH_COS
-            for j in failed
-        ):
+        if known[i] or _like_any(pos_w[i:i + 1], rot_w[i:i + 1, :, 2], refused[len(refused) - checks:])[0]:
             continue
         checks += 1
         if reach.reachable(pos_w[i], rot_w[i]):
             any_reachable = True
             best = int(i)
             break
-        failed.append(int(i))
+        refused.append((pos_w[i], rot_w[i, :, 2]))
     if best is None and not any_reachable and not oriented.any() and reach is not None and plausible[raw]:
         checks += 1
         any_reachable = reach.reachable(pos_w[raw], rot_w[raw])

@@ -78,3 +78,26 @@ def test_the_filter_and_the_executing_arm_give_the_same_answer(solvers, robot: s
         answers.append((obj, _delivers(module_ik, robot, pos, orn, grasp, goal), planned))
     assert all(filtered == planned for _, filtered, planned in answers), answers
     assert any(planned for *_, planned in answers), answers
+
+
+def test_an_object_in_a_hand_is_no_obstacle_and_changes_no_kept_answer(solvers) -> None:
+    """While the other arm carries an object, every frame sees it somewhere else; it must neither block the
+    planner where it hangs nor invalidate the answers kept for the layout of the objects on the table."""
+    scene, _, module_ik = solvers
+    reach = Reachability(module_ik, "baxter")
+    poses = {n: p.getBasePositionAndOrientation(b, physicsClientId=scene.client) for n, b in scene.objects.items()}
+    try:
+        reach.place_obstacles(poses)
+        resting = reach.layout
+        (x, y, z), orn = poses["cup"]
+        carried = set()
+        for lift in (0.10, 0.25):
+            reach.place_obstacles({**poses, "cup": ((x + lift, y, z + lift), orn)})
+            carried.add(reach.layout)
+            where = p.getBasePositionAndOrientation(module_ik.obstacles["cup"], physicsClientId=module_ik.client)[0]
+            assert where[2] < 0, where
+        assert len(carried) == 1 and resting not in carried
+        reach.place_obstacles({**poses, "cup": ((x + 0.10, y, z), orn)})
+        assert reach.layout != resting and reach.layout not in carried
+    finally:
+        reach.place_obstacles({n: ((px, py, pz + 1.0), o) for n, ((px, py, pz), o) in poses.items()})

@@ -24,6 +24,10 @@ ORN_TOL = 0.02
 # An arm link this deep (m) in another object counts as hitting it; a graze of the object's rim (planned
 # configurations are within millimetres of what the arm does) does not.
 OBSTACLE_DEPTH = 0.01
+# An object whose centre stands this far above its resting height is in a hand: not an obstacle, because it moves
+# with that hand (which the arms' clearance rule keeps away); it is parked out of the way instead.
+LIFTED = 0.03
+PARKED = (0.0, 0.0, -10.0)
 REST_MARGIN = np.array([0.3, 0.2, 0.3, 0.2, 0.5, 0.2, 0.3])
 
 SEEDS: tuple[tuple[float, ...], ...] = (
@@ -87,17 +91,26 @@ class IKSolver:
         self._specs = scenario.objects
         self.obstacles: dict[str, int] = {}  # the scenario's objects as fixed collision bodies, where last placed
 
-    def place_obstacles(self, poses: Mapping[str, tuple[Sequence[float], Sequence[float]]]) -> None:
+    def place_obstacles(
+        self, poses: Mapping[str, tuple[Sequence[float], Sequence[float]]],
+    ) -> dict[str, tuple[float, float, float]]:
         """Put the scenario's objects where ``poses`` (name -> position, orientation) has them, so ``collides``
-        sees an arm reaching through another object, not only through the table."""
+        sees an arm reaching through another object, not only through the table; an object lifted off the table
+        is parked (``LIFTED``). Returns where each obstacle now stands."""
+        placed: dict[str, tuple[float, float, float]] = {}
         for name, (pos, orn) in poses.items():
-            if name not in self._specs:
+            spec = self._specs.get(name)
+            if spec is None:
                 continue
+            if float(pos[2]) > self.table_top + spec.size[2] / 2.0 + LIFTED:
+                pos = PARKED
             if name not in self.obstacles:
-                shape = collision_shape(self.client, self._specs[name])
+                shape = collision_shape(self.client, spec)
                 self.obstacles[name] = p.createMultiBody(0.0, shape, -1, list(pos), list(orn), physicsClientId=self.client)
             else:
                 p.resetBasePositionAndOrientation(self.obstacles[name], list(pos), list(orn), physicsClientId=self.client)
+            placed[name] = (float(pos[0]), float(pos[1]), float(pos[2]))
+        return placed
 
     def _measured_top(self) -> float:
         top = p.getAABB(self.table, -1, physicsClientId=self.client)[1][2]
@@ -147,16 +160,16 @@ class IKSolver:
                     aim = aim + err
         return None
 
-    def collides(self, robot: str, q: Sequence[float], holding: str | None = None) -> bool:
-        """Whether at joint configuration ``q`` any moving link beyond the shoulder penetrates the table, or the
-        arm is more than ``OBSTACLE_DEPTH`` inside a placed object other than ``holding`` (the one it grasps)."""
+    def collides(self, robot: str, q: Sequence[float], holding: str | None = None, objects: bool = True) -> bool:
+        """Whether at joint configuration ``q`` any moving link beyond the shoulder penetrates the table, or (with
+        ``objects``) the arm is more than ``OBSTACLE_DEPTH`` inside a placed object other than ``holding``."""
         body = self.bodies[robot]
         self._set(body, q)
         p.performCollisionDetection(physicsClientId=self.client)
         for c in p.getContactPoints(body, self.table, physicsClientId=self.client):
             if c[3] >= 2 and c[8] < -0.001:
                 return True
-        for name, obstacle in self.obstacles.items():
+        for name, obstacle in self.obstacles.items() if objects else ():
             if name != holding and any(c[8] < -OBSTACLE_DEPTH for c in p.getClosestPoints(
                     body, obstacle, 0.0, physicsClientId=self.client)):
                 return True
