@@ -101,3 +101,30 @@ def test_an_object_in_a_hand_is_no_obstacle_and_changes_no_kept_answer(solvers) 
         assert reach.layout != resting and reach.layout not in carried
     finally:
         reach.place_obstacles({n: ((px, py, pz + 1.0), o) for n, ((px, py, pz), o) in poses.items()})
+
+
+def test_a_refused_grasp_is_not_planned_again_until_the_object_moves(solvers) -> None:
+    """pr2 cannot carry the cup to a goal beside baxter's base: the first frame plans and refuses its grasps;
+    the next frame, nothing having moved, plans none of those again and still scores 0; moved, it plans afresh."""
+    from grasping.primitives import sample_object
+    from grasping.score import score_object
+
+    _, _, module_ik = solvers
+    team, spec = SCENARIO.robot("pr2"), SCENARIO.objects["cup"]
+    top = SCENARIO.world.table_top
+    reach = Reachability(module_ik, "pr2")
+    cloud, _ = sample_object(spec, 3000, np.random.default_rng(0), (0.0, -0.25, top + 0.045))
+
+    def frame(shift: float, seed: int):
+        centre = (0.0 + shift, -0.25, top + 0.045)
+        delivery = Delivery(reach, team.gripper, team.base, top, centre, (0.0, 0.40, top + 0.045), None, "cup")
+        before = reach.planned
+        result = score_object(cloud + [shift, 0.0, 0.0], None, top, team.gripper, delivery, np.random.default_rng(seed))
+        return result, reach.planned - before
+
+    first, planned = frame(0.0, 1)
+    assert first.raw_score > 50 and first.score == 0 and planned > 0
+    again, replanned = frame(0.0, 2)
+    assert again.score == 0 and replanned < planned, (planned, replanned)
+    moved, fresh = frame(0.05, 3)
+    assert moved.score == 0 and fresh > 0
