@@ -32,14 +32,26 @@ def spans(events: Sequence[Mapping], agent: str, end: float) -> dict[str, list[t
     return rows
 
 
-def _panel(ax, events: Sequence[Mapping], agent: str, nodes: Sequence[str], end: float, title: str) -> None:
-    rows = spans(events, agent, end)
+def time_range(events: Sequence[Mapping]) -> tuple[float, float]:
+    """The simulated span a run's diagram shows: from its first state change (the team reporting in; the world
+    clock runs from the launch, seconds of start-up earlier) to just past its last event."""
+    times = [e[TIME] for e in events if TIME in e]
+    first = min((e[TIME] for e in events if TIME in e and "state" in e), default=0.0)
+    end = max(times, default=1.0)
+    pad = 0.02 * max(end - first, 1.0)
+    return max(0.0, first - pad), end + pad
+
+
+def _panel(
+    ax, events: Sequence[Mapping], agent: str, nodes: Sequence[str], shown: tuple[float, float], title: str,
+) -> None:
+    rows = spans(events, agent, shown[1])
     for i, node in enumerate(nodes):
         for start, width, state in rows.get(node, []):
             ax.broken_barh([(start, width)], (i - 0.4, 0.8), facecolors=COLORS[state])
     ax.set_yticks(range(len(nodes)), [n.removeprefix("PLACE-") for n in nodes])
     ax.set_ylim(-0.6, len(nodes) - 0.4)
-    ax.set_xlim(0, end)
+    ax.set_xlim(*shown)
     ax.invert_yaxis()
     ax.set_title(title, fontsize=10)
     ax.set_xlabel("simulated time (s)")
@@ -61,9 +73,9 @@ def draw(runs: Sequence[tuple[str, Sequence[Mapping]]], nodes: Sequence[str], pa
         squeeze=False,
     )
     for r, (label, events) in enumerate(runs):
-        end = max((e[TIME] for e in events if TIME in e), default=1.0) * 1.02 or 1.0
+        shown = time_range(events)
         for c, agent in enumerate(agents):
-            _panel(axes[r][c], events, agent, nodes, end, f"{agent} — {label}" if label else agent)
+            _panel(axes[r][c], events, agent, nodes, shown, f"{agent} — {label}" if label else agent)
     fig.legend(handles=[Patch(color=c, label=s) for s, c in COLORS.items()], loc="lower center", ncol=4, frameon=False)
     fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(path, dpi=110)

@@ -9,7 +9,7 @@ import pytest
 
 from agents.compare import attempts, describe
 from agents.recorder import Recorder
-from agents.timeline import draw, spans
+from agents.timeline import draw, spans, time_range
 from agents.invariants import working_intervals
 from bus.messages import GraspScores, HumanTruth, NodeEvent, ObjectGrasp
 from scenarios.schema import SHIPPED, load_scenario
@@ -25,6 +25,14 @@ def ev(agent: str, node: str, state: str, t: float) -> dict:
 def test_spans_last_until_the_next_change() -> None:
     events = [ev("pr2", "PLACE-cup", "inactive", 0), ev("pr2", "PLACE-cup", "working", 1), ev("pr2", "PLACE-cup", "done", 3)]
     assert spans(events, "pr2", 50.0)["PLACE-cup"] == [(0, 10, "inactive"), (10, 20, "working"), (30, 20, "done")]
+
+
+def test_the_diagram_starts_when_the_team_reports_in_not_at_the_launch() -> None:
+    """The world's clock runs from the launch; a minute of start-up at --speed 10 must not fill the picture."""
+    events = [{"t": 5.0, "sim_time": 50.0, "agent": "world", "detail": "up"}, ev("pr2", "PLACE-cup", "inactive", 58),
+              ev("pr2", "PLACE-cup", "working", 60), ev("pr2", "PLACE-cup", "done", 78)]
+    start, end = time_range(events)
+    assert 570 < start < 580 and 780 < end < 800
 
 
 def test_timeline_png_has_a_panel_per_teammate_and_run(tmp_path: Path) -> None:
