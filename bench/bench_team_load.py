@@ -120,7 +120,8 @@ def main() -> None:
         lat_all.extend(lat)
         for role, cpu in roles.items():
             per_role.setdefault(role, []).append(cpu / wall)
-        print(f"run {i} (seed {i}): {wall:.1f} s wall, success {summary.get('success')}, team CPU {total:.1f} s"
+        outcome = "complete" if summary.get("success") else f"not complete ({summary.get('ended')})"
+        print(f"run {i} (seed {i}): {wall:.1f} s wall, {outcome}, team CPU {total:.1f} s"
               f" = {100 * total / wall / cores:.0f} % of {cores} cores; {len(lat)} scored frames")
     print(f"{args.scenario} with distance-and-grasp at --speed {args.speed:g}, {args.runs} runs")
     print(f"  whole team CPU share     median {100 * statistics.median(shares):5.1f} % of {cores} cores"
