@@ -107,7 +107,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--scenario", default="paper-1")
     ap.add_argument("--speed", type=float, default=1.0)
-    ap.add_argument("--runs", type=int, default=2)
+    ap.add_argument("--runs", type=int, default=3)
     args = ap.parse_args()
     cores = os.cpu_count() or 1
     shares, lat_all, walls = [], [], []
