@@ -62,8 +62,8 @@ class Reachability:
         self.seeds = [tuple(s) for s in seeds]
         self.iters = iters
         self.checks = 0
-        self.plans: dict[tuple, bool] = {}  # Delivery's planner answers, kept across frames
-        self.planned = 0  # how many of them had to be planned (not kept)
+        self.plans: dict[tuple, tuple[np.ndarray, np.ndarray] | None] = {}  # Delivery's planned grasps, kept across frames
+        self.plans_made = 0  # how many of them had to be planned (not kept)
         self.refusals: dict[tuple, list[tuple[np.ndarray, np.ndarray]]] = {}  # Delivery.refused, per situation
         self.layout: tuple[int, ...] = ()  # where the objects stood when last placed as obstacles (to PLAN_KEY_M)
         base_pos, base_orn = ik.bases[robot]
@@ -92,6 +92,12 @@ class Reachability:
         """Grasps (position, approach) refused so far that ``score_object`` need not ask about again: this
         frame's only (the answer depends on nothing kept)."""
         return []
+
+    def planned(self, position: Sequence[float], rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """The grasp to publish for this candidate if it is reachable (itself: nothing is kept), else None."""
+        if not self.reachable(position, rotation):
+            return None
+        return np.asarray(position, dtype=float), np.asarray(rotation, dtype=float)
 
     def reachable(self, position: Sequence[float], rotation: np.ndarray) -> bool:
         """Whether the grasp at world ``position`` with world ``rotation`` (3x3, grasp-frame columns) is reachable."""
@@ -168,9 +174,15 @@ class Delivery:
     def reachable(self, position: Sequence[float], rotation: np.ndarray) -> bool:
         """Whether the arm's own planner (``world.plan``, the one the executing arm runs, same seeds) plans this
         grasp's whole pick-and-place: approach, lift, carry and put-down at the goal, clear of the table and of
-        the other objects where they stand (``place_obstacles``).
+        the other objects where they stand (``place_obstacles``)."""
+        return self.planned(position, rotation) is not None
+
+    def planned(self, position: Sequence[float], rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """The grasp to publish for this candidate if the planner plans it (see ``reachable``), else None.
         Answers are kept per executed pose, object and goal (to ``PLAN_KEY_M`` and ``PLAN_KEY_ROT`` in each
-        rotation entry), across frames: an object at rest keeps asking about nearly the same grasps."""
+        rotation entry), across frames: an object at rest keeps asking about nearly the same grasps. A kept
+        answer returns the very grasp that was planned, not the candidate near it, so that what the arm is sent
+        is what the planner accepted."""
         pos, rot = self.executed(position, np.asarray(rotation, dtype=float))
         key = tuple(np.round(np.concatenate([pos, self.centre, self.goal]) / PLAN_KEY_M).astype(int).tolist()) + tuple(
             np.round(rot.ravel() / PLAN_KEY_ROT).astype(int).tolist()) + (self.name, self.reach.layout)
@@ -178,16 +190,17 @@ class Delivery:
         if key in cache:
             return cache[key]
         self.checks += 1
-        self.reach.planned += 1
+        self.reach.plans_made += 1
         grasp = Pose(position=tuple(float(v) for v in pos), orientation=frame_quat(rot[:, 0], rot[:, 1], rot[:, 2]))  # type: ignore[arg-type]
         site = Site(tuple(float(v) for v in self.reach.ik.bases[self.reach.robot][0]),  # type: ignore[arg-type]
                     (float(self.goal[0]), float(self.goal[1])), float(self.goal[2]))
         try:
             plan_pick_place(self.reach.ik, self.reach.robot, grasp, pos - self.centre, site, self.reach.seeds, self.name)
-            ok = True
+            chosen: tuple[np.ndarray, np.ndarray] | None = (
+                np.asarray(position, dtype=float).copy(), np.asarray(rotation, dtype=float).copy())
         except MotionAbort:
-            ok = False
+            chosen = None
         if len(cache) > PLAN_CACHE:
             cache.clear()
-        cache[key] = ok
-        return ok
+        cache[key] = chosen
+        return chosen

@@ -196,7 +196,7 @@ class GraspModule:
                 continue
             self.bus.publish(self.bus.keys.grasp_scores(self.scorer.robot), scores)
             self.published += 1
-            planned = self.scorer.reach.planned if self.scorer.reach is not None else 0
+            planned = self.scorer.reach.plans_made if self.scorer.reach is not None else 0
             log.info(
                 "frame %d: %s (%.0f ms, %d plans)", frame.header.seq,
                 ", ".join(f"{n} {g.score:.0f}" for n, g in scores.objects.items()), scores.latency_ms,

@@ -145,9 +145,11 @@ def score_object(
         if known[i] or _like_any(pos_w[i:i + 1], rot_w[i:i + 1, :, 2], refused[len(refused) - checks:])[0]:
             continue
         checks += 1
-        if reach.reachable(pos_w[i], rot_w[i]):
+        chosen = reach.planned(pos_w[i], rot_w[i])
+        if chosen is not None:
             any_reachable = True
             best = int(i)
+            pos_w[i], rot_w[i] = chosen
             break
         refused.append((pos_w[i], rot_w[i, :, 2]))
     if best is None and not any_reachable and not oriented.any() and reach is not None and plausible[raw]:

@@ -118,9 +118,9 @@ def test_a_refused_grasp_is_not_planned_again_until_the_object_moves(solvers) ->
     def frame(shift: float, seed: int):
         centre = (0.0 + shift, -0.25, top + 0.045)
         delivery = Delivery(reach, team.gripper, team.base, top, centre, (0.0, 0.40, top + 0.045), None, "cup")
-        before = reach.planned
+        before = reach.plans_made
         result = score_object(cloud + [shift, 0.0, 0.0], None, top, team.gripper, delivery, np.random.default_rng(seed))
-        return result, reach.planned - before
+        return result, reach.plans_made - before
 
     first, planned = frame(0.0, 1)
     assert first.raw_score > 50 and first.score == 0 and planned > 0
@@ -128,3 +128,18 @@ def test_a_refused_grasp_is_not_planned_again_until_the_object_moves(solvers) ->
     assert again.score == 0 and replanned < planned, (planned, replanned)
     moved, fresh = frame(0.05, 3)
     assert moved.score == 0 and fresh > 0
+
+
+def test_a_kept_answer_gives_the_grasp_that_was_planned_not_the_candidate_near_it(solvers) -> None:
+    """Answers are kept to the centimetre; the arm must be sent the pose the planner accepted, not a neighbour
+    that only shares its bucket (which the arm may fail to plan)."""
+    scene, _, module_ik = solvers
+    pos, orn, grasp, goal = _case(scene, "baxter", "cup")
+    team = SCENARIO.robot("baxter")
+    d = Delivery(Reachability(module_ik, "baxter"), team.gripper, team.base, SCENARIO.world.table_top, pos, goal, orn, "cup")
+    rot = quat_to_matrix(grasp.orientation)
+    first = d.planned(grasp.position, rot)
+    assert first is not None and np.allclose(first[0], grasp.position)
+    near = np.asarray(grasp.position) + [0.002, -0.002, 0.0]
+    again = d.planned(near, rot)
+    assert again is not None and np.allclose(again[0], grasp.position) and d.checks == 1
