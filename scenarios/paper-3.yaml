@@ -5,14 +5,15 @@
 # The paper's apple (to pr2 by distance) cannot happen here: only baxter can take the sandwich, so baxter is free
 # the moment the fruit becomes eligible, before pr2 (slower, sideways) has finished the cup, and takes a fruit.
 # Instead the burger plays that part: after the fruit baxter chooses between the sugar, nearer but at the edge of
-# what its grasp filter accepts (score ~0, though the arm can do it), and the burger (~87, pr2 0: too short for
-# its sideways jaws). By distance baxter takes the sugar and leaves the burger to pr2; with the grasp score baxter
-# takes the burger and pr2 the sugar, which ends in the paper's allocation (pr2: cup, teapot, sugar).
+# what its grasp filter accepts (score 0-25 then, though the arm can do it), and the burger (~86; pr2 0: too short
+# for its sideways jaws). By distance baxter takes the sugar and leaves the burger to pr2, or pr2 reaches for the
+# sugar (out of its reach) and then the burger, and fails; with the grasp score baxter takes the burger first and
+# then the sugar, which pr2 scores 0 (it cannot carry it to its goal), and pr2 tries neither.
 name: paper-3
 description: >
-  The paper's scenario 3: by distance alone baxter takes the nearer sugar and pr2 is left the burger, which it
-  cannot grasp; with the grasp score baxter takes the burger (it scores the sugar at the edge of its reach near 0)
-  and pr2, which scores the sugar ~86 and the burger 0, takes the sugar.
+  The paper's scenario 3: by distance alone pr2 ends up trying the burger (too short for its sideways jaws) or the
+  far sugar, and fails; with the grasp score baxter takes the burger first (it scores the nearer sugar, at the edge
+  of its reach, low then) and the sugar after it, and pr2 takes neither (it scores both 0).
 world:
   table_top: 0.625
   goal_tolerance: 0.05
