@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -26,12 +27,38 @@ def describe(tries: list[tuple[str, bool]]) -> str:
     return " -> ".join(f"{agent} {'placed' if ok else 'FAILED'}" for agent, ok in tries) or "-"
 
 
-def table(scenario: Scenario, results: Mapping[str, tuple[RunResult, list[dict]]]) -> str:
-    """A plain-text table: one row per behavior, one column per metric, then outcome rows."""
+def first_scores(run_dir: Path) -> dict[str, dict[str, str]]:
+    """object -> {robot: filtered grasp score} when the object was first allocated, from ``grasp_scores.csv``."""
+    path = run_dir / "grasp_scores.csv"
+    if not path.exists():
+        return {}
+    out: dict[str, dict[str, str]] = {}
+    for row in csv.DictReader(path.open(encoding="utf-8")):
+        scores = {k: v for k, v in row.items() if k not in ("t", "object", "allocated_to") and v}
+        out.setdefault(row["object"], scores)
+    return out
+
+
+def _scores_cell(scores: Mapping[str, str] | None) -> str:
+    if not scores:
+        return ""
+    return "  [" + ", ".join(f"{robot} {float(v):.0f}" for robot, v in scores.items()) + "]"
+
+
+def table(
+    scenario: Scenario, results: Mapping[str, tuple[RunResult, list[dict]]],
+    scores: Mapping[str, Mapping[str, Mapping[str, str]]] | None = None,
+) -> str:
+    """A plain-text table: one row per behavior, one column per metric (who tried it, in order, and every
+    robot's grasp score when it was first allocated, if given per metric), then outcome rows."""
     rows = [["behavior", *results]]
     per_metric = {m: attempts(ev) for m, (_, ev) in results.items()}
+    scores = scores or {}
     for b in scenario.behaviors():
-        rows.append([b.label, *(describe(per_metric[m].get(b.label, [])) for m in results)])
+        rows.append([b.label, *(
+            describe(per_metric[m].get(b.label, [])) + _scores_cell(scores.get(m, {}).get(b.object or ""))
+            for m in results
+        )])
     rows.append(["success", *(str(r.summary["success"]) for r, _ in results.values())])
     rows.append(["ended", *(r.summary["ended"] for r, _ in results.values())])
     rows.append(["makespan (sim s)", *(str(r.summary.get("makespan_sim_s")) for r, _ in results.values())])
@@ -50,7 +77,8 @@ async def compare(scenario: Scenario, scenario_path: Path, out_dir: Path, opts: 
         results[metric] = (result, _read_events(out_dir / metric))
     nodes = [b.label for b in scenario.behaviors()]
     draw([(m, ev) for m, (_, ev) in results.items()], nodes, out_dir / "compare.png")
-    return table(scenario, results), {m: r.summary for m, (r, _) in results.items()}
+    scores = {m: first_scores(out_dir / m) for m in results}
+    return table(scenario, results, scores), {m: r.summary for m, (r, _) in results.items()}
 
 
 def _read_events(run_dir: Path) -> list[dict]:

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from agents.compare import attempts, describe
+from agents.compare import attempts, describe, first_scores, table
+from agents.team import RunResult
 from agents.recorder import Recorder
 from agents.timeline import draw, spans, time_range
 from agents.invariants import working_intervals
@@ -77,3 +78,18 @@ def test_a_person_stopping_a_behavior_ends_their_working_span(tmp_path: Path, st
                                 state=state, wall_time=t, sim_time=t))
     rec.close()
     assert [(iv.start, iv.end, iv.finished) for iv in working_intervals(rec.events)] == [(1.0, 1.5, False)]
+
+
+def test_compare_shows_every_robots_score_when_a_behavior_was_first_allocated(tmp_path: Path) -> None:
+    """The paper's argument is in the scores at allocation ("91 vs 13"): the table prints them beside who tried."""
+    run = tmp_path / "distance-and-grasp"
+    run.mkdir()
+    (run / "grasp_scores.csv").write_text(
+        "t,object,pr2,baxter,allocated_to\n1.0,sandwich,0.0,83.4,baxter\n5.0,sandwich,0.0,61.0,baxter\n")
+    scores = first_scores(run)
+    assert scores == {"sandwich": {"pr2": "0.0", "baxter": "83.4"}}
+    events = [ev("baxter", "PLACE-sandwich", "working", 1), ev("baxter", "PLACE-sandwich", "done", 2)]
+    summary = {"success": True, "ended": "complete", "makespan_sim_s": 20.0}
+    text = table(SCENARIO, {"distance-and-grasp": (RunResult(0, summary, run), events)}, {"distance-and-grasp": scores})
+    row = next(line for line in text.splitlines() if line.startswith("PLACE-sandwich"))
+    assert "baxter placed  [pr2 0, baxter 83]" in row, text
