@@ -101,6 +101,8 @@ class GraspScorer:
         top = self.scenario.world.table_top
         rest = top + (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
         pose = world.objects.get(name) if world is not None else None
+        if pose is not None:
+            centre = np.asarray(pose.position, dtype=float)  # as the arm will hold it: the world's pose, not the crop's
         return Delivery(
             self.reach, self.gripper, self.scenario.robot(self.robot).base, top, centre,
             (spec.goal[0], spec.goal[1], rest), pose.orientation if pose is not None else None, name,
