@@ -59,14 +59,14 @@ def _role(pid: int) -> str:
     try:
         argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
     except OSError:
-        return "?"
+        return "other (ended before it was seen)"
     words = [a.decode(errors="replace") for a in argv if a]
     if "cli" in words:
         rest = words[words.index("cli") + 1:]
         if rest and rest[0] == "run":
             return "launcher (hrteam run)"
         return rest[0] if rest[:1] in (["world"], ["router"], ["recorder"]) else " ".join(rest[:2])
-    return Path(words[0]).name if words else "?"
+    return Path(words[0]).name if words else "other (ended before it was seen)"
 
 
 def once(scenario: str, speed: float, seed: int) -> tuple[dict[str, float], float, list[float], dict]:
