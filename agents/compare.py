@@ -33,16 +33,21 @@ def first_scores(run_dir: Path) -> dict[str, dict[str, str]]:
     if not path.exists():
         return {}
     out: dict[str, dict[str, str]] = {}
-    for row in csv.DictReader(path.open(encoding="utf-8")):
-        scores = {k: v for k, v in row.items() if k not in ("t", "object", "allocated_to") and v}
-        out.setdefault(row["object"], scores)
+    with path.open(encoding="utf-8", newline="") as f:
+        for row in csv.DictReader(f):
+            scores = {k: v for k, v in row.items() if k not in ("t", "object", "allocated_to") and v}
+            out.setdefault(row["object"], scores)
     return out
 
 
 def _scores_cell(scores: Mapping[str, str] | None) -> str:
-    if not scores:
-        return ""
-    return "  [" + ", ".join(f"{robot} {float(v):.0f}" for robot, v in scores.items()) + "]"
+    shown = []
+    for robot, value in (scores or {}).items():
+        try:
+            shown.append(f"{robot} {float(value):.0f}")
+        except ValueError:
+            continue
+    return "  [" + ", ".join(shown) + "]" if shown else ""
 
 
 def table(
