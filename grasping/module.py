@@ -25,6 +25,7 @@ from bus.lifecycle import serve, unless_world_gone
 from bus.session import Bus
 from grasping.candidates import complete_by_half_turn
 from grasping.filters import Delivery, Reachability
+from grasping.nominal import quat_to_matrix
 from grasping.score import ScoringParams, score_object
 from perception.cloud import depth_to_points
 from perception.crops import Crop, ObjectCrops
@@ -36,6 +37,10 @@ log = logging.getLogger("hrteam.grasp")
 
 MIN_CROP_POINTS = 30
 HELD_CLEARANCE = 0.03
+# A resting object seen with fewer points than this share of its best view since it last moved is (partly)
+# hidden, by an arm most often: its half-turn completion is then off by centimetres, so the grasp found in the
+# better view is kept (re-checked against the arm's planner as the table stands now) instead.
+OCCLUDED = 0.6
 
 
 @dataclass
@@ -78,6 +83,8 @@ class GraspScorer:
         self.crops = ObjectCrops(sizes=sizes, seed=seed)
         self.seq = 0
         self.history: dict[str, deque[ObjectGrasp]] = {}
+        self.views: dict[str, tuple[int, np.ndarray]] = {}  # object -> (points in its best view, where it stood)
+        self.last: dict[str, ObjectGrasp] = {}
 
     def smoothed(self, name: str, latest: ObjectGrasp) -> ObjectGrasp:
         """The median filtered score of the object's last few frames (single noisy frames flip marginal grasps),
@@ -108,6 +115,31 @@ class GraspScorer:
             (spec.goal[0], spec.goal[1], rest), pose.orientation if pose is not None else None, name,
         )
 
+    def _hidden(self, name: str, points: int, centre: np.ndarray | None, world: WorldState | None) -> bool:
+        """Whether this view of a resting object (``points`` of it seen, maybe none) is much poorer than its best
+        since it last moved (see ``OCCLUDED``); records the view otherwise. Where the object stands comes from the
+        world state if there is one, else from its crop."""
+        pose = world.objects.get(name) if world is not None else None
+        here = np.asarray(pose.position, dtype=float) if pose is not None else centre
+        if here is None:
+            return False
+        best = self.views.get(name)
+        if best is None or float(np.linalg.norm(here - best[1])) > MOVED or points >= best[0]:
+            self.views[name] = (points, here)
+            return False
+        return points < OCCLUDED * best[0] and name in self.last
+
+    def _kept(self, name: str, world: WorldState | None) -> ObjectGrasp:
+        """The grasp found in the object's better view, if the arm's planner still plans it; else score 0."""
+        kept = self.last[name]
+        where = kept.position if kept.position is not None else kept.grasp.position if kept.grasp is not None else None
+        delivery = self._delivery(name, np.asarray(where, dtype=float), world) if where is not None else None
+        if kept.grasp is None or kept.score <= 0 or delivery is None:
+            return kept
+        if delivery.planned(kept.grasp.position, quat_to_matrix(kept.grasp.orientation)) is None:
+            return kept.model_copy(update={"score": 0.0, "grasp": None, "reachable": False})
+        return kept
+
     def _held(self, world: WorldState | None) -> set[str]:
         if world is None:
             return set()
@@ -131,17 +163,21 @@ class GraspScorer:
         objects: dict[str, ObjectGrasp] = {}
         for name in self.scenario.objects:
             crop = crops.get(name)
-            if crop is None or len(crop.points) < MIN_CROP_POINTS or name in held:
+            seen = len(crop.points) if crop is not None else 0
+            centre = crop.to_world(crop.centre[None])[0] if crop is not None else None
+            if name not in held and self._hidden(name, seen, centre, world):
+                objects[name] = self._kept(name, world)
+                continue
+            if crop is None or centre is None or seen < MIN_CROP_POINTS or name in held:
                 objects[name] = ObjectGrasp(object=name, score=0.0)
                 continue
             cloud = complete_by_half_turn(crop.points) if self.complete else crop.points
-            centre = crop.to_world(crop.centre[None])[0]
             result = score_object(
                 cloud, crop.obstacles, table_height(crop), self.gripper, self._delivery(name, centre, world),
                 self.rng, base=h.base, params=self.params,
             )
             latest = result.message(name, (float(centre[0]), float(centre[1]), float(centre[2])))
-            objects[name] = self.smoothed(name, latest)
+            objects[name] = self.last[name] = self.smoothed(name, latest)
         self.seq += 1
         latency = (time.time() - h.wall_time) * 1e3 if h.wall_time > 0 else (time.perf_counter() - t0) * 1e3
         return GraspScores(

@@ -273,3 +273,36 @@ def test_a_cameras_depth_noise_comes_from_the_scenario_and_the_seed(scene: Scene
     assert 0.01 < lost.sum() / seen.sum() < 0.03
     kept = seen & ~lost
     assert 0.001 < float(np.std(runs[0][kept] - depth[kept])) < 0.01
+
+
+@pytest.mark.timeout(60)
+def test_a_resting_object_hidden_behind_something_keeps_the_grasp_of_its_better_view(fresh_scene: Scene) -> None:
+    """An arm passing in front of a resting cup hides most of it: the half-turn completion of what is left is off
+    by centimetres, so the grasp module must keep the grasp it found in the full view; once the cup moves, the
+    poorer view counts again."""
+    from bus.messages import Pose
+    from grasping.module import Frame as ModuleFrame, GraspScorer
+
+    scene = fresh_scene
+    cid = scene.client
+    poses = {n: p.getBasePositionAndOrientation(b, physicsClientId=cid) for n, b in scene.objects.items()}
+    world = WorldState(seq=1, sim_time=0.0, effectors={},
+                       objects={n: Pose(position=pos, orientation=orn) for n, (pos, orn) in poses.items()})
+    scorer = GraspScorer(SCENARIO, "baxter", reach=None, seed=3)
+
+    def score(seq: int, state: WorldState):
+        frame = ModuleFrame(*render_head_camera(scene, "baxter", seq, 0.0))
+        return scorer.score_frame(frame, state).objects["cup"]
+
+    full = score(1, world)
+    assert full.score > 50 and full.grasp is not None
+    camera = np.asarray(render_head_camera(scene, "baxter", 2, 0.0)[0].camera.position)
+    cup = np.asarray(poses["cup"][0])
+    screen = cup + 0.3 * (camera - cup)  # the teapot floats in the line of sight, as an arm would pass
+    p.resetBasePositionAndOrientation(scene.objects["teapot"], screen.tolist(), (0, 0, 0, 1), physicsClientId=cid)
+    hidden = score(2, world)
+    assert hidden.grasp == full.grasp and hidden.score == full.score
+
+    (x, y, z), orn = poses["cup"]
+    moved = world.model_copy(update={"objects": {**world.objects, "cup": Pose(position=(x + 0.05, y, z), orientation=orn)}})
+    assert score(3, moved).grasp != full.grasp
