@@ -122,7 +122,8 @@ def main() -> None:
             per_role.setdefault(role, []).append(cpu / wall)
         outcome = "complete" if summary.get("success") else f"not complete ({summary.get('ended')})"
         print(f"run {i} (seed {i}): {wall:.1f} s wall, {outcome}, team CPU {total:.1f} s"
-              f" = {100 * total / wall / cores:.0f} % of {cores} cores; {len(lat)} scored frames")
+              f" = {100 * total / wall / cores:.0f} % of {cores} cores; {len(lat)} scored frames"
+              + (f", camera to score median {statistics.median(lat):.0f} ms" if lat else ""))
     print(f"{args.scenario} with distance-and-grasp at --speed {args.speed:g}, {args.runs} runs")
     print(f"  whole team CPU share     median {100 * statistics.median(shares):5.1f} % of {cores} cores"
           f" (wall median {statistics.median(walls):.1f} s)")
