@@ -13,6 +13,7 @@ import argparse
 import asyncio
 from collections import deque
 import logging
+import math
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -41,6 +42,7 @@ HELD_CLEARANCE = 0.03
 # hidden, by an arm most often: its half-turn completion is then off by centimetres, so the grasp found in the
 # better view is kept (re-checked against the arm's planner as the table stands now) instead.
 OCCLUDED = 0.6
+TURNED_COS = math.cos(math.radians(15.0))  # an object tilted further than this since its best view has moved
 
 
 @dataclass
@@ -83,7 +85,7 @@ class GraspScorer:
         self.crops = ObjectCrops(sizes=sizes, seed=seed)
         self.seq = 0
         self.history: dict[str, deque[ObjectGrasp]] = {}
-        self.views: dict[str, tuple[int, np.ndarray]] = {}  # object -> (points in its best view, where it stood)
+        self.views: dict[str, tuple[int, np.ndarray, np.ndarray]] = {}  # object -> (points in its best view, where it stood, its up axis)
         self.last: dict[str, ObjectGrasp] = {}
 
     def smoothed(self, name: str, latest: ObjectGrasp) -> ObjectGrasp:
@@ -123,9 +125,11 @@ class GraspScorer:
         here = np.asarray(pose.position, dtype=float) if pose is not None else centre
         if here is None:
             return False
+        up = quat_to_matrix(pose.orientation)[:, 2] if pose is not None else np.array([0.0, 0.0, 1.0])
         best = self.views.get(name)
-        if best is None or float(np.linalg.norm(here - best[1])) > MOVED or points >= best[0]:
-            self.views[name] = (points, here)
+        if (best is None or float(np.linalg.norm(here - best[1])) > MOVED or float(up @ best[2]) < TURNED_COS
+                or points >= best[0]):
+            self.views[name] = (points, here, up)
             return False
         return points < OCCLUDED * best[0] and name in self.last
 

@@ -304,5 +304,7 @@ def test_a_resting_object_hidden_behind_something_keeps_the_grasp_of_its_better_
     assert hidden.grasp == full.grasp and hidden.score == full.score
 
     (x, y, z), orn = poses["cup"]
+    tipped = world.model_copy(update={"objects": {**world.objects, "cup": Pose(position=(x, y, z), orientation=(0.7071068, 0, 0, 0.7071068))}})
+    assert score(3, tipped).grasp != full.grasp  # tipped where it stood: what is seen now is all there is
     moved = world.model_copy(update={"objects": {**world.objects, "cup": Pose(position=(x + 0.05, y, z), orientation=orn)}})
-    assert score(3, moved).grasp != full.grasp
+    assert score(4, moved).grasp != full.grasp
