@@ -31,13 +31,13 @@ from grasping.score import ScoringParams, score_object
 from perception.cloud import depth_to_points
 from perception.crops import Crop, ObjectCrops
 from perception.detect import detect_objects
+from scenarios.goals import lifted, rest_height
 from scenarios.schema import Scenario, load_scenario
 from world.ik import IKSolver
 
 log = logging.getLogger("hrteam.grasp")
 
 MIN_CROP_POINTS = 30
-HELD_CLEARANCE = 0.03
 # A resting object seen with fewer points than this share of its best view since it last moved is (partly)
 # hidden, by an arm most often: its half-turn completion is then off by centimetres, so the grasp found in the
 # better view is kept (re-checked against the arm's planner as the table stands now) instead.
@@ -108,7 +108,7 @@ class GraspScorer:
             return None
         spec = self.scenario.objects[name]
         top = self.scenario.world.table_top
-        rest = top + (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
+        rest = rest_height(self.scenario, name)
         pose = world.objects.get(name) if world is not None else None
         if pose is not None:
             centre = np.asarray(pose.position, dtype=float)  # as the arm will hold it: the world's pose, not the crop's
@@ -147,11 +147,9 @@ class GraspScorer:
     def _held(self, world: WorldState | None) -> set[str]:
         if world is None:
             return set()
-        top = self.scenario.world.table_top
         return {
             name for name, pose in world.objects.items()
-            if name in self.scenario.objects
-            and pose.position[2] > top + self.scenario.objects[name].size[2] / 2.0 + HELD_CLEARANCE
+            if name in self.scenario.objects and lifted(self.scenario, name, pose.position[2])
         }
 
     def score_frame(self, frame: Frame, world: WorldState | None = None) -> GraspScores:

@@ -13,6 +13,7 @@ from scenarios.schema import Scenario
 
 TILT_LIMIT_DEG = 25.0
 REST_Z_TOL = 0.02
+LIFTED = 0.03  # an object whose centre stands this far above its resting height is in a hand
 
 
 def tilt_deg(orientation: Sequence[float]) -> float:
@@ -26,6 +27,11 @@ def rest_height(scenario: Scenario, obj: str) -> float:
     """The z of ``obj``'s centre when it stands on the table."""
     spec = scenario.objects[obj]
     return scenario.world.table_top + (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
+
+
+def lifted(scenario: Scenario, obj: str, z: float) -> bool:
+    """Whether ``obj`` with its centre at height ``z`` is held up off the table (``LIFTED``), in a hand."""
+    return float(z) > rest_height(scenario, obj) + LIFTED
 
 
 def upright(scenario: Scenario, obj: str, orientation: Sequence[float]) -> bool:

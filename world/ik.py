@@ -14,6 +14,7 @@ import pybullet as p
 import pybullet_data
 
 from bus.messages import Pose
+from scenarios.goals import lifted
 from scenarios.schema import Scenario
 from world.scene import HOME, TABLE_URDF, TABLE_URDF_TOP, Scene, collision_shape, load_panda, robot_base
 
@@ -24,9 +25,8 @@ ORN_TOL = 0.02
 # An arm link this deep (m) in another object counts as hitting it; a graze of the object's rim (planned
 # configurations are within millimetres of what the arm does) does not.
 OBSTACLE_DEPTH = 0.01
-# An object whose centre stands this far above its resting height is in a hand: not an obstacle, because it moves
-# with that hand (which the arms' clearance rule keeps away); it is parked out of the way instead.
-LIFTED = 0.03
+# An object in a hand (``scenarios.goals.lifted``) is no obstacle, because it moves with that hand (which the arms'
+# clearance rule keeps away); it is parked out of the way instead.
 PARKED = (0.0, 0.0, -10.0)
 REST_MARGIN = np.array([0.3, 0.2, 0.3, 0.2, 0.5, 0.2, 0.3])
 
@@ -88,6 +88,7 @@ class IKSolver:
         self.bases = bases
         self.bodies: dict[str, int] = {n: load_panda(self.client, pos, orn) for n, (pos, orn) in bases.items()}
         self._ranges = list(UPPER - LOWER) + [0.04, 0.04]
+        self._scenario = scenario
         self._specs = scenario.objects
         self.obstacles: dict[str, int] = {}  # the scenario's objects as fixed collision bodies, where last placed
 
@@ -95,14 +96,14 @@ class IKSolver:
         self, poses: Mapping[str, tuple[Sequence[float], Sequence[float]]],
     ) -> dict[str, tuple[float, float, float]]:
         """Put the scenario's objects where ``poses`` (name -> position, orientation) has them, so ``collides``
-        sees an arm reaching through another object, not only through the table; an object lifted off the table
-        is parked (``LIFTED``). Returns where each obstacle now stands."""
+        sees an arm reaching through another object, not only through the table; an object in a hand
+        (``scenarios.goals.lifted``) is parked. Returns where each obstacle now stands."""
         placed: dict[str, tuple[float, float, float]] = {}
         for name, (pos, orn) in poses.items():
             spec = self._specs.get(name)
             if spec is None:
                 continue
-            if float(pos[2]) > self.table_top + spec.size[2] / 2.0 + LIFTED:
+            if lifted(self._scenario, name, pos[2]):
                 pos = PARKED
             if name not in self.obstacles:
                 shape = collision_shape(self.client, spec)
