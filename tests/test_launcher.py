@@ -25,11 +25,13 @@ def _start(tmp_path: Path, team: str, scenario: str = "multi-robot-1", speed: st
     )
 
 
-def _wait_for_work(tmp_path: Path, launcher: subprocess.Popen, deadline: float = 60) -> None:
+def _wait_for_work(tmp_path: Path, launcher: subprocess.Popen, deadline: float = 60, agent: str | None = None) -> None:
+    """Until a teammate (``agent``, if given) is seen working in the run's events."""
     events = tmp_path / "run" / "events.jsonl"
     end = time.monotonic() + deadline
     while time.monotonic() < end and launcher.poll() is None:
-        if events.exists() and any(json.loads(x)["state"] == "working" for x in events.read_text().splitlines()):
+        rows = [json.loads(x) for x in events.read_text().splitlines()] if events.exists() else []
+        if any(r["state"] == "working" and agent in (None, r["agent"]) for r in rows):
             return
         time.sleep(0.1)
     raise AssertionError("no teammate started working")
@@ -42,7 +44,7 @@ def test_a_crashed_robot_is_reported_and_the_team_finishes_without_it(tmp_path: 
     team = "kill" + uuid.uuid4().hex[:8]
     launcher = _start(tmp_path, team, str(ROOT / "tests" / "scenarios" / "two-robots-small.yaml"), "10")
     try:
-        _wait_for_work(tmp_path, launcher)
+        _wait_for_work(tmp_path, launcher, agent="pr2")  # killed mid-behavior, so that there is work to hand over
         victim = [pid for pid, args in processes_with(team) if " robot pr2 " in f" {args} "]
         assert victim, processes_with(team)
         os.kill(victim[0], signal.SIGKILL)
