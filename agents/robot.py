@@ -35,7 +35,7 @@ from bus.messages import (
     WorldState,
 )
 from bus.session import Bus
-from grasping.nominal import nominal_grasp, snap_to_gripper
+from grasping.nominal import box_orientation, nominal_grasp, snap_to_gripper
 from scenarios.goals import at_goal
 from scenarios.schema import Scenario
 
@@ -211,7 +211,8 @@ class RobotTeammate:
             if finite and math.dist(position, pose.position) <= GRASP_NEAR:
                 grasp = Pose(position=position, orientation=g.grasp.orientation)  # type: ignore[arg-type]
                 return snap_to_gripper(
-                    grasp, self.spec.gripper, self.spec.base, self.scenario.world.table_top, pose.orientation
+                    grasp, self.spec.gripper, self.spec.base, self.scenario.world.table_top,
+                    box_orientation(self.scenario.objects[obj], pose.orientation),
                 )
             log.warning("%s: published grasp for %s is %s; using the nominal grasp", self.me, obj,
                         "nowhere near it" if finite else "not finite")

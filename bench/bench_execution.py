@@ -28,7 +28,7 @@ import pybullet as p  # noqa: E402
 from bus.messages import EffectorState, Pose, WorldState  # noqa: E402
 from grasping.filters import Reachability  # noqa: E402
 from grasping.module import Frame, GraspScorer  # noqa: E402
-from grasping.nominal import nominal_grasp, snap_to_gripper  # noqa: E402
+from grasping.nominal import box_orientation, nominal_grasp, snap_to_gripper  # noqa: E402
 from perception.cloud import SensorNoise  # noqa: E402
 from scenarios.schema import load_scenario, resolve  # noqa: E402
 from world.camera import render_head_camera  # noqa: E402
@@ -86,7 +86,7 @@ def main() -> None:
                 pos, orn = p.getBasePositionAndOrientation(scene.objects[obj], physicsClientId=client)
                 team = scenario.robot(robot)
                 grasp = g.grasp if g.grasp is not None else nominal_grasp(pos, orn, spec, team.gripper, team.base, scene.table_top)
-                grasp = snap_to_gripper(grasp, team.gripper, team.base, scenario.world.table_top, orn)
+                grasp = snap_to_gripper(grasp, team.gripper, team.base, scenario.world.table_top, box_orientation(spec, orn))
                 (result,) = run_to_end(scene, [ArmMotion(scene, world_ik, robot, obj, grasp, (*spec.goal, scene.table_top)).run()])
                 why = result.outcome if result.outcome == "placed" else result.detail.split(";")[0].split("(")[0].strip()
                 outcomes.setdefault((robot, verdict), Counter())[why] += 1

@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from bus.messages import Pose
-from grasping.nominal import frame_quat, quat_to_matrix, snap_to_gripper
+from grasping.nominal import frame_quat, quat_to_matrix, snap_poses
 from scenarios.schema import GripperSpec
 from world.ik import SEEDS, IKSolver
 from world.plan import MotionAbort, Site, plan_pick_place, pregrasp_distance
@@ -88,6 +88,10 @@ class Reachability:
             self.robot, position, orn, seeds, iters=self.iters, pos_tol=self.pos_tol, orn_tol=self.orn_tol
         )
 
+    def executed(self, positions: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The poses the arm goes to for these grasps: the grasps themselves (this filter checks them as given)."""
+        return np.asarray(positions, dtype=float), np.asarray(rotations, dtype=float)
+
     def refused(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """Grasps (position, approach) refused so far that ``score_object`` need not ask about again: this
         frame's only (the answer depends on nothing kept)."""
@@ -133,7 +137,7 @@ class Delivery:
 
     def __init__(
         self, reach: Reachability, gripper: GripperSpec, base: Sequence[float], table_top: float,
-        centre: Sequence[float], goal: Sequence[float], object_orientation: Sequence[float] | None = None,
+        centre: Sequence[float], goal: Sequence[float], square_to: Sequence[float] | None = None,
         name: str | None = None,
     ) -> None:
         self.reach = reach
@@ -143,20 +147,15 @@ class Delivery:
         self.table_top = table_top
         self.centre = np.asarray(centre, dtype=float)
         self.goal = np.asarray(goal, dtype=float)
-        self.object_orientation = object_orientation
+        self.square_to = square_to  # a box's orientation (``snap_to_gripper``)
         self.checks = 0
 
     def within_reach(self, positions: np.ndarray, rotations: np.ndarray) -> np.ndarray:
         return self.reach.within_reach(positions, rotations)
 
-    def executed(self, position: Sequence[float], rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The pose the arm will actually go to for this grasp."""
-        orn = frame_quat(rotation[:, 0], rotation[:, 1], rotation[:, 2])
-        pose = snap_to_gripper(
-            Pose(position=tuple(float(v) for v in position), orientation=orn),  # type: ignore[arg-type]
-            self.gripper, self.base, self.table_top, self.object_orientation,
-        )
-        return np.asarray(pose.position), quat_to_matrix(pose.orientation)
+    def executed(self, positions: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The poses (Kx3, Kx3x3, world) the arm will actually go to for these grasps (``snap_poses``)."""
+        return snap_poses(positions, rotations, self.gripper, self.base, self.table_top, self.square_to)
 
     def refused(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """Grasps (position, approach) refused for this object while it, its goal and the obstacles stood where
@@ -183,7 +182,7 @@ class Delivery:
         rotation entry), across frames: an object at rest keeps asking about nearly the same grasps. A kept
         answer returns the very grasp that was planned, not the candidate near it, so that what the arm is sent
         is what the planner accepted."""
-        pos, rot = self.executed(position, np.asarray(rotation, dtype=float))
+        pos, rot = (a[0] for a in self.executed(np.asarray([position], dtype=float), np.asarray(rotation, dtype=float)[None]))
         key = tuple(np.round(np.concatenate([pos, self.centre, self.goal]) / PLAN_KEY_M).astype(int).tolist()) + tuple(
             np.round(rot.ravel() / PLAN_KEY_ROT).astype(int).tolist()) + (self.name, self.reach.layout)
         cache = self.reach.plans

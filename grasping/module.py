@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 from collections import deque
+from collections.abc import Sequence
 import logging
 import math
 import time
@@ -26,7 +27,7 @@ from bus.lifecycle import serve, unless_world_gone
 from bus.session import Bus
 from grasping.candidates import complete_by_half_turn
 from grasping.filters import Delivery, Reachability
-from grasping.nominal import quat_to_matrix
+from grasping.nominal import box_orientation, quat_to_matrix
 from grasping.score import ScoringParams, score_object
 from perception.cloud import depth_to_points
 from perception.crops import Crop, ObjectCrops
@@ -114,7 +115,7 @@ class GraspScorer:
             centre = np.asarray(pose.position, dtype=float)  # as the arm will hold it: the world's pose, not the crop's
         return Delivery(
             self.reach, self.gripper, self.scenario.robot(self.robot).base, top, centre,
-            (spec.goal[0], spec.goal[1], rest), pose.orientation if pose is not None else None, name,
+            (spec.goal[0], spec.goal[1], rest), box_orientation(spec, pose.orientation if pose is not None else None), name,
         )
 
     def _hidden(self, name: str, points: int, centre: np.ndarray | None, world: WorldState | None) -> bool:
@@ -144,6 +145,20 @@ class GraspScorer:
             return kept.model_copy(update={"score": 0.0, "grasp": None, "reachable": False})
         return kept
 
+    def _obstacles(self, world: WorldState) -> dict[str, tuple[Sequence[float], Sequence[float]]]:
+        """Where the planner should see the objects: where the world has them, except that an object in a hand
+        stands at its goal, where it is being carried, so that a put-down planned now does not meet it there."""
+        out: dict[str, tuple[Sequence[float], Sequence[float]]] = {}
+        for name, pose in world.objects.items():
+            if name not in self.scenario.objects:
+                continue
+            if lifted(self.scenario, name, pose.position[2]):
+                goal = self.scenario.objects[name].goal
+                out[name] = ((goal[0], goal[1], rest_height(self.scenario, name)), (0.0, 0.0, 0.0, 1.0))
+            else:
+                out[name] = (pose.position, pose.orientation)
+        return out
+
     def _held(self, world: WorldState | None) -> set[str]:
         if world is None:
             return set()
@@ -160,8 +175,7 @@ class GraspScorer:
         crops = self.crops.update(points, index, frame.seg, detections, h.base.position, h.base.orientation)
         held = self._held(world)
         if self.reach is not None and world is not None:
-            self.reach.place_obstacles({n: (o.position, o.orientation) for n, o in world.objects.items()
-                                        if n in self.scenario.objects})
+            self.reach.place_obstacles(self._obstacles(world))
         objects: dict[str, ObjectGrasp] = {}
         for name in self.scenario.objects:
             crop = crops.get(name)

@@ -27,6 +27,7 @@ FINGERTIP_BEYOND = 0.0075
 HAND_HALF_THICKNESS = 0.0316
 TOPDOWN_TABLE_CLEARANCE = 0.016
 SIDEWAYS_TABLE_CLEARANCE = 0.05
+AZIMUTH_STEP_DEG = 15.0
 SIDEWAYS_TILT_DEG = 0.0  # pitching the approach down pushed the wrist into joint 5's limit on lift and carry
 TOPDOWN_TOP_MARGIN = 0.012
 PREGRASP_DISTANCE = 0.12
@@ -152,42 +153,76 @@ def pregrasp(grasp: Pose, distance: float = PREGRASP_DISTANCE) -> Pose:
     return Pose(position=(float(pos[0]), float(pos[1]), float(pos[2])), orientation=grasp.orientation)
 
 
+def box_orientation(spec: ObjectSpec, orientation: Sequence[float] | None) -> Sequence[float] | None:
+    """The orientation ``snap_to_gripper`` squares a top-down grasp to: a box's own, none for a round object."""
+    return orientation if spec.shape == "box" else None
+
+
 def snap_to_gripper(
     grasp: Pose,
     gripper: GripperSpec,
     base: Sequence[float],
     table_top: float = 0.625,
-    object_orientation: Sequence[float] | None = None,
+    square_to: Sequence[float] | None = None,
 ) -> Pose:
     """A perceived grasp turned into the exact posture the gripper constraint names, keeping where it grasps.
 
     The orientation filter admits grasps within ``max_tilt_deg`` of the ideal, but a table-height arm that
     executes a tilted or off-axis grasp often cannot carry afterwards (measured). So execution keeps the
-    grasp centre and, top-down, the perceived closing axis; sideways it approaches along the line from the
-    base, level, which is the one posture in which a sideways panda carries (the filters already checked
-    that the object fits the jaws that way). Top-down, given the object's orientation, the closing axis turns
-    to the nearer of the object's two horizontal axes: a box is held square, not across its diagonal.
+    grasp centre and, top-down, the perceived closing axis (to ``AZIMUTH_STEP_DEG``) with the approach
+    straight down; sideways it approaches along the line from the base, level, which is the one posture in
+    which a sideways panda carries (the filters already checked that the object fits the jaws that way).
+    Top-down, given a box's orientation (``square_to``), the closing axis turns to the nearer of the box's two
+    horizontal axes: a box is held square, not across its diagonal; a round object is held across the
+    perceived axis, the one its grasp was scored for.
     """
-    r = quat_to_matrix(grasp.orientation)
-    c = np.asarray(grasp.position, dtype=float)
-    down = np.array([0.0, 0.0, -1.0])
+    if gripper.orientation not in ("sideways", "top-down"):
+        return grasp
+    pos, rot = snap_poses(np.asarray([grasp.position], dtype=float), quat_to_matrix(grasp.orientation)[None],
+                          gripper, base, table_top, square_to)
+    x, y, z = rot[0].T
+    return Pose(position=tuple(float(v) for v in pos[0]), orientation=frame_quat(x, y, z))  # type: ignore[arg-type]
+
+
+def _horizontal_rows(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    h = np.column_stack([v[:, 0], v[:, 1], np.zeros(len(v))])
+    n = np.linalg.norm(h, axis=1, keepdims=True)
+    return np.where(n > 1e-9, h / np.maximum(n, 1e-12), fallback)
+
+
+def _to_step(h: np.ndarray) -> np.ndarray:
+    """Horizontal unit vectors turned to the nearest multiple of ``AZIMUTH_STEP_DEG``."""
+    step = math.radians(AZIMUTH_STEP_DEG)
+    az = np.round(np.arctan2(h[:, 1], h[:, 0]) / step) * step
+    return np.column_stack([np.cos(az), np.sin(az), np.zeros(len(h))])
+
+
+def snap_poses(
+    positions: np.ndarray, rotations: np.ndarray, gripper: GripperSpec, base: Sequence[float],
+    table_top: float = 0.625, square_to: Sequence[float] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``snap_to_gripper`` for K grasps at once (positions Kx3, rotations Kx3x3, world frame). A kept closing
+    axis is turned to the nearest ``AZIMUTH_STEP_DEG``, so that nearby candidates share an executed pose and
+    the planner's kept answers (``Delivery.planned``, per executed pose) serve them all, frame after frame."""
+    c = np.asarray(positions, dtype=float).reshape(-1, 3).copy()
+    r = np.asarray(rotations, dtype=float).reshape(-1, 3, 3)
+    if gripper.orientation not in ("sideways", "top-down"):
+        return c, r.copy()
+    down = np.broadcast_to(np.array([0.0, 0.0, -1.0]), c.shape)
+    radial = _horizontal_rows(c - np.array([base[0], base[1], 0.0]), np.array([1.0, 0.0, 0.0]))
     if gripper.orientation == "sideways":
-        z = _horizontal(c - np.array([base[0], base[1], c[2]]))
+        z = radial
         x = down
         y = np.cross(z, x)
-        height = max(float(c[2]), table_top + SIDEWAYS_TABLE_CLEARANCE)
-        return Pose(position=(float(c[0]), float(c[1]), height), orientation=frame_quat(x, y, z))
-    if gripper.orientation == "top-down":
-        radial = _horizontal(c - np.array([base[0], base[1], c[2]]))
-        left = np.array([-radial[1], radial[0], 0.0])
-        y = _horizontal(r[:, 1])
-        if object_orientation is not None:
-            o = quat_to_matrix(object_orientation)
-            axes = [_horizontal(o[:, 0]), _horizontal(o[:, 1])]
-            y = max(axes, key=lambda a: abs(float(np.dot(a, y))))
-        if float(np.dot(y, left)) > 0:
-            y = -y
-        x = np.cross(y, down)
-        height = max(float(c[2]), table_top + TOPDOWN_TABLE_CLEARANCE)
-        return Pose(position=(float(c[0]), float(c[1]), height), orientation=frame_quat(x, y, down))
-    return grasp
+        c[:, 2] = np.maximum(c[:, 2], table_top + SIDEWAYS_TABLE_CLEARANCE)
+        return c, np.stack([x, y, z], axis=-1)
+    left = np.column_stack([-radial[:, 1], radial[:, 0], np.zeros(len(c))])
+    y = _to_step(_horizontal_rows(r[:, :, 1], left))
+    if square_to is not None:
+        o = quat_to_matrix(square_to)
+        ax, ay = _horizontal(o[:, 0]), _horizontal(o[:, 1])
+        y = np.where((np.abs(y @ ax) >= np.abs(y @ ay))[:, None], ax, ay)
+    y = np.where((np.einsum("kj,kj->k", y, left) > 0)[:, None], -y, y)
+    x = np.cross(y, down)
+    c[:, 2] = np.maximum(c[:, 2], table_top + TOPDOWN_TABLE_CLEARANCE)
+    return c, np.stack([x, y, down], axis=-1)

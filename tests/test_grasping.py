@@ -301,3 +301,26 @@ async def test_grasp_module_process_scores_the_latest_camera_frame(router, route
     while "grasp-pr2" in alive:
         assert loop.time() < deadline
         await asyncio.sleep(0.05)
+
+
+def test_the_planner_sees_an_object_in_a_hand_standing_at_its_goal() -> None:
+    """A grasp module plans other objects' put-downs around an object being carried as if it already stood at
+    its goal (it soon will); resting objects stay where the world has them."""
+    from bus.messages import EffectorState, WorldState
+    from grasping.module import GraspScorer
+    from scenarios.goals import rest_height
+
+    cup, sugar = SCENARIO.objects["cup"], SCENARIO.objects["sugar"]
+    carried = (0.05, 0.10, rest_height(SCENARIO, "cup") + 0.20)
+    resting = (sugar.start[0], sugar.start[1], rest_height(SCENARIO, "sugar"))
+    level = (0.0, 0.0, 0.0, 1.0)
+    world = WorldState(seq=1, sim_time=0.0, objects={
+        "cup": Pose(position=carried, orientation=(0.3, 0.0, 0.0, 0.954)),
+        "sugar": Pose(position=resting, orientation=level),
+        "ghost": Pose(position=(0.0, 0.0, 1.0), orientation=level),
+    }, effectors={"pr2": EffectorState(pose=Pose(position=(0, 0, 1), orientation=level), busy=True)})
+    obstacles = GraspScorer(SCENARIO, "pr2", None)._obstacles(world)
+    assert set(obstacles) == {"cup", "sugar"}
+    (x, y, z), orn = obstacles["cup"]
+    assert (x, y) == tuple(cup.goal) and z == pytest.approx(rest_height(SCENARIO, "cup")) and orn == level
+    assert obstacles["sugar"] == (resting, level)

@@ -9,7 +9,7 @@ import pybullet as p
 import pytest
 
 from grasping.filters import Delivery, Reachability
-from grasping.nominal import nominal_grasp, quat_to_matrix, snap_to_gripper
+from grasping.nominal import box_orientation, nominal_grasp, quat_to_matrix, snap_to_gripper
 from scenarios.schema import load_scenario, resolve
 from world.ik import SEEDS, IKSolver
 from world.plan import MotionAbort, Site, plan_pick_place
@@ -37,7 +37,7 @@ def _case(scene: Scene, robot: str, obj: str, goal: tuple[float, float] | None =
     pos, orn = p.getBasePositionAndOrientation(scene.objects[obj], physicsClientId=scene.client)
     team, spec = SCENARIO.robot(robot), SCENARIO.objects[obj]
     grasp = snap_to_gripper(nominal_grasp(pos, orn, spec, team.gripper, team.base, scene.table_top),
-                            team.gripper, team.base, SCENARIO.world.table_top, orn)
+                            team.gripper, team.base, SCENARIO.world.table_top, box_orientation(spec, orn))
     half = (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
     goal = goal or tuple(spec.goal)
     return pos, orn, grasp, (goal[0], goal[1], SCENARIO.world.table_top + half)
@@ -143,3 +143,40 @@ def test_a_kept_answer_gives_the_grasp_that_was_planned_not_the_candidate_near_i
     near = np.asarray(grasp.position) + [0.002, -0.002, 0.0]
     again = d.planned(near, rot)
     assert again is not None and np.allclose(again[0], grasp.position) and d.checks == 1
+
+
+def test_the_executed_posture_levels_a_grasp_to_the_gripper() -> None:
+    """Sideways: level, along the line from the base, closing horizontal, clear of the table; top-down:
+    straight down across the perceived axis (to 15 degrees) for a round object, squared to a box's own axes;
+    one pose and many give the same answer."""
+    from bus.messages import Pose
+    from grasping.nominal import frame_quat, snap_poses
+
+    pr2, baxter = SCENARIO.robot("pr2"), SCENARIO.robot("baxter")
+    top = SCENARIO.world.table_top
+    rng = np.random.default_rng(3)
+    tilt = np.radians(10.0)
+    az = rng.uniform(-np.pi, np.pi, 20)
+    z = np.column_stack([np.cos(az) * np.cos(tilt), np.sin(az) * np.cos(tilt), -np.full(20, np.sin(tilt))])
+    y = np.column_stack([-np.sin(az), np.cos(az), np.zeros(20)])
+    rot = np.stack([np.cross(y, z), y, z], axis=-1)
+    pos = np.column_stack([rng.uniform(-0.3, 0.3, 20), rng.uniform(-0.2, 0.2, 20), np.full(20, top + 0.03)])
+    p_s, r_s = snap_poses(pos, rot, pr2.gripper, pr2.base, top)
+    radial = pos[:, :2] - np.asarray(pr2.base[:2])
+    assert np.allclose(r_s[:, :2, 2], radial / np.linalg.norm(radial, axis=1, keepdims=True))
+    assert np.allclose(r_s[:, 2, 2], 0) and np.allclose(r_s[:, 2, 1], 0)
+    assert np.all(p_s[:, 2] >= top + 0.05 - 1e-9) and np.allclose(p_s[:, :2], pos[:, :2])
+
+    down = np.stack([np.cross(y, [0, 0, -1.0]), y, np.broadcast_to([0, 0, -1.0], (20, 3))], axis=-1)
+    _, r_round = snap_poses(pos, down, baxter.gripper, baxter.base, top)
+    assert np.allclose(r_round[:, :, 2], [0, 0, -1.0])
+    assert np.all(np.abs(np.einsum("kj,kj->k", r_round[:, :, 1], y)) >= np.cos(np.radians(7.5)) - 1e-9)
+    box = (0.0, 0.0, np.sin(np.radians(15.0)), np.cos(np.radians(15.0)))
+    _, r_box = snap_poses(pos, down, baxter.gripper, baxter.base, top, box)
+    ax = np.array([np.cos(np.radians(30.0)), np.sin(np.radians(30.0)), 0.0])
+    ay = np.array([-ax[1], ax[0], 0.0])
+    assert np.allclose(np.maximum(np.abs(r_box[:, :, 1] @ ax), np.abs(r_box[:, :, 1] @ ay)), 1.0)
+    for k in range(20):
+        for team, rots, want in ((pr2, rot, r_s), (baxter, down, r_round)):
+            one = snap_to_gripper(Pose(position=tuple(pos[k]), orientation=frame_quat(*rots[k].T)), team.gripper, team.base, top)
+            assert np.allclose(quat_to_matrix(one.orientation), want[k], atol=1e-6)
