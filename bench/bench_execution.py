@@ -86,7 +86,8 @@ def main() -> None:
                 pos, orn = p.getBasePositionAndOrientation(scene.objects[obj], physicsClientId=client)
                 team = scenario.robot(robot)
                 grasp = g.grasp if g.grasp is not None else nominal_grasp(pos, orn, spec, team.gripper, team.base, scene.table_top)
-                grasp = snap_to_gripper(grasp, team.gripper, team.base, scenario.world.table_top, box_orientation(spec, orn))
+                grasp = snap_to_gripper(grasp, team.gripper, team.base, scenario.world.table_top,
+                                        box_orientation(spec, orn))
                 (result,) = run_to_end(scene, [ArmMotion(scene, world_ik, robot, obj, grasp, (*spec.goal, scene.table_top)).run()])
                 why = result.outcome if result.outcome == "placed" else result.detail.split(";")[0].split("(")[0].strip()
                 outcomes.setdefault((robot, verdict), Counter())[why] += 1

@@ -113,9 +113,10 @@ class GraspScorer:
         pose = world.objects.get(name) if world is not None else None
         if pose is not None:
             centre = np.asarray(pose.position, dtype=float)  # as the arm will hold it: the world's pose, not the crop's
+        square = box_orientation(spec, pose.orientation) if pose is not None else None
         return Delivery(
             self.reach, self.gripper, self.scenario.robot(self.robot).base, top, centre,
-            (spec.goal[0], spec.goal[1], rest), box_orientation(spec, pose.orientation if pose is not None else None), name,
+            (spec.goal[0], spec.goal[1], rest), square, name,
         )
 
     def _hidden(self, name: str, points: int, centre: np.ndarray | None, world: WorldState | None) -> bool:

@@ -178,5 +178,6 @@ def test_the_executed_posture_levels_a_grasp_to_the_gripper() -> None:
     assert np.allclose(np.maximum(np.abs(r_box[:, :, 1] @ ax), np.abs(r_box[:, :, 1] @ ay)), 1.0)
     for k in range(20):
         for team, rots, want in ((pr2, rot, r_s), (baxter, down, r_round)):
-            one = snap_to_gripper(Pose(position=tuple(pos[k]), orientation=frame_quat(*rots[k].T)), team.gripper, team.base, top)
+            grasp = Pose(position=tuple(pos[k]), orientation=frame_quat(*rots[k].T))
+            one = snap_to_gripper(grasp, team.gripper, team.base, top)
             assert np.allclose(quat_to_matrix(one.orientation), want[k], atol=1e-6)
