@@ -158,3 +158,20 @@ def test_a_stopped_arm_puts_a_held_object_back_upright_and_can_start_again(
         again = run_to_end(scene, [_motion(scene, ik, robot, obj)])[0]
         assert again.outcome == "placed", (steps, again)
     assert put_back >= 1, "some stop came while the object was held"
+
+
+@pytest.mark.timeout(60)
+def test_an_object_moved_during_the_approach_is_not_closed_on(world: tuple[Scene, IKSolver]) -> None:
+    """Pushed away after the arm planned its grasp (another arm, a person), the object is not closed on where
+    it no longer stands: the arm reports it moved and backs off, leaving it standing for a fresh grasp."""
+    scene, ik = world
+    _alone(scene, "cup")
+    body = scene.objects["cup"]
+    motion = _motion(scene, ik, "baxter", "cup")
+    next(motion)  # the grasp is planned where the cup stands
+    (x, y, z), orn = p.getBasePositionAndOrientation(body, physicsClientId=scene.client)
+    p.resetBasePositionAndOrientation(body, (x + 0.12, y, z), orn, physicsClientId=scene.client)
+    (result,) = run_to_end(scene, [motion])
+    assert result.outcome == "failed" and "moved" in result.detail, result.detail
+    pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=scene.client)
+    assert math.hypot(pos[0] - x - 0.12, pos[1] - y) < 0.01 and tilt_deg(orn) < 5.0

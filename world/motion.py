@@ -34,6 +34,7 @@ STOP_HOLD_STEPS = 20
 PUT_BACK_GAP = 0.003
 PUT_BACK_MIN = 0.008
 LIFT_CHECK = 0.04
+MOVED_BEFORE_CLOSE = 0.02  # m the object may have slid, from where the grasp was planned, when the fingers close
 WELD_FORCE = 200.0
 
 Q = tuple[float, float, float, float]
@@ -223,6 +224,13 @@ class ArmMotion:
         if down:
             yield from self._follow(down, settle=20)
         yield from self._follow(approach, steps_each=CM_STEPS, settle=480)
+        moved = float(np.linalg.norm(self._object_pose()[0][:2] - obj_pos0[:2]))
+        if moved > MOVED_BEFORE_CLOSE:
+            # pushed while the arm came in (by the other arm, or held still beside it): closing now would
+            # close beside the object and tip it; the team retries with a grasp perceived where it stands now
+            yield from self._retreat()
+            why = f"{self.obj_name} moved {moved * 100:.0f} cm before the fingers closed"
+            return self._finish(too_wide, width, opening, why)
         self._fingers(0.0)
         yield from self._wait(120)
         ta, tb = self._touching()
