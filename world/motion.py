@@ -226,7 +226,7 @@ class ArmMotion:
         yield from self._follow(approach, steps_each=CM_STEPS, settle=480)
         moved = float(np.linalg.norm(self._object_pose()[0][:2] - obj_pos0[:2]))
         if moved > MOVED_BEFORE_CLOSE:
-            # pushed while the arm came in (by the other arm, or held still beside it): closing now would
+            # pushed while the arm came in (by the other arm, or by this arm's own fingers): closing now would
             # close beside the object and tip it; the team retries with a grasp perceived where it stands now
             yield from self._retreat()
             why = f"{self.obj_name} moved {moved * 100:.0f} cm before the fingers closed"
