@@ -17,7 +17,7 @@ from agents.human_model import HumanModel
 from agents.tree import TaskTree
 from bus.messages import WorldState
 from perception.intent import IntentEstimate, IntentTracker, noisy
-from scenarios.goals import at_goal
+from scenarios.goals import at_goal, lifted
 from scenarios.schema import Scenario
 
 STILL = 0.002
@@ -77,6 +77,11 @@ class PersonWatch:
         free = all(math.dist(h.position, pose.position) > spec.size[2] / 2 + HAND_ON for h in world.hands.values())
         return still and free and at_goal(self.scenario, obj, pose.position, pose.orientation, z_tol=0.01)
 
+    def _carried_by_another(self, world: WorldState, obj: str, hand: tuple[float, float, float]) -> bool:
+        pose = world.objects[obj]
+        spec = self.scenario.objects[obj]
+        return lifted(self.scenario, obj, pose.position[2]) and math.dist(hand, pose.position) > spec.size[2] / 2 + HAND_ON
+
     def observe(self, world: WorldState, robot_working: set[str]) -> list[Observation]:
         """Fold one world state into every person's model; returns what changed."""
         out: list[Observation] = []
@@ -97,9 +102,12 @@ class PersonWatch:
                 if placed:
                     out.append(Observation(human, placed=placed))
                 continue
-            # a person goes for objects the task still needs: placed ones are no candidates
+            # a person goes for objects the task still needs: placed ones are no candidates, nor one up in
+            # another's hand (a person waits for a robot to let go; a carried object crossing the reach would
+            # otherwise look approached)
             unfinished = {b.object for b in model.tree.behaviors.values() if not b.done}
-            keep = [i for i, n in enumerate(names) if n in unfinished]
+            carried = {n for n in names if self._carried_by_another(world, n, hand.position)}
+            keep = [i for i, n in enumerate(names) if n in unfinished and n not in carried]
             # the person's own seat is a candidate too: a hand heading back there is withdrawing, not reaching
             est = self._track(human, world, [*(names[i] for i in keep), WITHDRAW],
                               np.vstack([positions[keep].reshape(-1, 3), self.seat[human]]))

@@ -93,3 +93,23 @@ def test_hand_going_home_past_an_object_is_withdrawing_not_reaching() -> None:
             hand = path[min(int(t / duration * (len(path) - 1)), len(path) - 1)]
             false_intents += [(trial, o.node) for o in watch.observe(state(seq, float(t), hand, objects), set()) if o.node]
     assert false_intents == []
+
+
+@pytest.mark.parametrize("in_a_robots_hand", [False, True])
+def test_an_object_up_in_a_robots_hand_is_no_intent(in_a_robots_hand: bool) -> None:
+    """A hand heading for the burger while a robot carries it: a person waits for the robot to let go, so the
+    carried burger is no candidate (carried across a reach it used to look approached); resting, it is."""
+    watch = PersonWatch(SCENARIO, seed=3)
+    objects = {n: rest(n) for n in SCENARIO.objects}
+    start = np.array([0.6, 0.0, TOP + 0.12])
+    burger = np.array(objects["burger"]) + ([0, 0, 0.20] if in_a_robots_hand else [0, 0, 0])
+    objects["burger"] = tuple(burger)
+    target = burger + [0, 0, 0.04]
+    short = target + 0.12 * (start - target) / np.linalg.norm(start - target)  # the first part of a reach
+    intents = []
+    for i in range(60):
+        hand = start + (short - start) * float(min_jerk(min(1.0, i / 45)))
+        for obs in watch.observe(state(i + 1, i / 30, hand, objects), robot_working=set()):
+            if obs.node:
+                intents.append(obs.node)
+    assert ("PLACE-burger" in intents) is not in_a_robots_hand, intents
