@@ -70,17 +70,19 @@ class PersonWatch:
         pose = world.objects.get(obj)
         if pose is None:
             return False
-        spec = self.scenario.objects[obj]
         before = self._last.get(obj)
         self._last[obj] = pose.position
         still = before is not None and math.dist(before, pose.position) < STILL
-        free = all(math.dist(h.position, pose.position) > spec.size[2] / 2 + HAND_ON for h in world.hands.values())
+        free = not any(self._at_hand(h.position, obj, pose.position) for h in world.hands.values())
         return still and free and at_goal(self.scenario, obj, pose.position, pose.orientation, z_tol=0.01)
 
+    def _at_hand(self, hand: tuple[float, float, float], obj: str, position: tuple[float, float, float]) -> bool:
+        """Whether ``obj`` at ``position`` is within reach of the fingers of the hand at ``hand``."""
+        return math.dist(hand, position) <= self.scenario.objects[obj].size[2] / 2 + HAND_ON
+
     def _carried_by_another(self, world: WorldState, obj: str, hand: tuple[float, float, float]) -> bool:
-        pose = world.objects[obj]
-        spec = self.scenario.objects[obj]
-        return lifted(self.scenario, obj, pose.position[2]) and math.dist(hand, pose.position) > spec.size[2] / 2 + HAND_ON
+        position = world.objects[obj].position
+        return lifted(self.scenario, obj, position[2]) and not self._at_hand(hand, obj, position)
 
     def observe(self, world: WorldState, robot_working: set[str]) -> list[Observation]:
         """Fold one world state into every person's model; returns what changed."""

@@ -69,10 +69,12 @@ class Reachability:
         base_pos, base_orn = ik.bases[robot]
         self.shoulder = np.asarray(base_pos, dtype=float) + SHOULDER_HEIGHT * (quat_to_matrix(base_orn) @ UP)
 
-    def place_obstacles(self, poses: Mapping[str, tuple[Sequence[float], Sequence[float]]]) -> None:
-        """Make the objects at ``poses`` obstacles for every later check (planner answers are kept per layout,
-        which objects in a hand do not change: they are no obstacles)."""
-        where = np.asarray(list(self.ik.place_obstacles(poses).values()), dtype=float).ravel()
+    def place_obstacles(
+        self, poses: Mapping[str, tuple[Sequence[float], Sequence[float]]], carried_at_goal: bool = False,
+    ) -> None:
+        """Make the objects at ``poses`` obstacles for every later check (``IKSolver.place_obstacles``; planner
+        answers are kept per layout, which an object's moving in a hand does not change)."""
+        where = np.asarray(list(self.ik.place_obstacles(poses, carried_at_goal).values()), dtype=float).ravel()
         self.layout = tuple(np.round(where / PLAN_KEY_M).astype(int).tolist())
 
     def within_reach(self, positions: np.ndarray, rotations: np.ndarray) -> np.ndarray:
@@ -87,10 +89,6 @@ class Reachability:
         return self.ik.solve(
             self.robot, position, orn, seeds, iters=self.iters, pos_tol=self.pos_tol, orn_tol=self.orn_tol
         )
-
-    def executed(self, positions: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The poses the arm goes to for these grasps: the grasps themselves (this filter checks them as given)."""
-        return np.asarray(positions, dtype=float), np.asarray(rotations, dtype=float)
 
     def refused(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """Grasps (position, approach) refused so far that ``score_object`` need not ask about again: this

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 from collections import deque
-from collections.abc import Sequence
 import logging
 import math
 import time
@@ -146,20 +145,6 @@ class GraspScorer:
             return kept.model_copy(update={"score": 0.0, "grasp": None, "reachable": False})
         return kept
 
-    def _obstacles(self, world: WorldState) -> dict[str, tuple[Sequence[float], Sequence[float]]]:
-        """Where the planner should see the objects: where the world has them, except that an object in a hand
-        stands at its goal, where it is being carried, so that a put-down planned now does not meet it there."""
-        out: dict[str, tuple[Sequence[float], Sequence[float]]] = {}
-        for name, pose in world.objects.items():
-            if name not in self.scenario.objects:
-                continue
-            if lifted(self.scenario, name, pose.position[2]):
-                goal = self.scenario.objects[name].goal
-                out[name] = ((goal[0], goal[1], rest_height(self.scenario, name)), (0.0, 0.0, 0.0, 1.0))
-            else:
-                out[name] = (pose.position, pose.orientation)
-        return out
-
     def _held(self, world: WorldState | None) -> set[str]:
         if world is None:
             return set()
@@ -176,7 +161,9 @@ class GraspScorer:
         crops = self.crops.update(points, index, frame.seg, detections, h.base.position, h.base.orientation)
         held = self._held(world)
         if self.reach is not None and world is not None:
-            self.reach.place_obstacles(self._obstacles(world))
+            # an object in a hand stands at its goal: a put-down planned now must not meet it there later
+            self.reach.place_obstacles({n: (o.position, o.orientation) for n, o in world.objects.items()
+                                        if n in self.scenario.objects}, carried_at_goal=True)
         objects: dict[str, ObjectGrasp] = {}
         for name in self.scenario.objects:
             crop = crops.get(name)

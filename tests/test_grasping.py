@@ -303,24 +303,27 @@ async def test_grasp_module_process_scores_the_latest_camera_frame(router, route
         await asyncio.sleep(0.05)
 
 
-def test_the_planner_sees_an_object_in_a_hand_standing_at_its_goal() -> None:
+def test_the_planner_sees_an_object_in_a_hand_standing_at_its_goal(ik: IKSolver) -> None:
     """A grasp module plans other objects' put-downs around an object being carried as if it already stood at
-    its goal (it soon will); resting objects stay where the world has them."""
-    from bus.messages import EffectorState, WorldState
-    from grasping.module import GraspScorer
+    its goal (it soon will); resting objects stay where the world has them, and names it does not know are
+    ignored. The world's own planner (the default) parks a carried object instead."""
+    import pybullet as p
+
     from scenarios.goals import rest_height
 
     cup, sugar = SCENARIO.objects["cup"], SCENARIO.objects["sugar"]
     carried = (0.05, 0.10, rest_height(SCENARIO, "cup") + 0.20)
     resting = (sugar.start[0], sugar.start[1], rest_height(SCENARIO, "sugar"))
     level = (0.0, 0.0, 0.0, 1.0)
-    world = WorldState(seq=1, sim_time=0.0, objects={
-        "cup": Pose(position=carried, orientation=(0.3, 0.0, 0.0, 0.954)),
-        "sugar": Pose(position=resting, orientation=level),
-        "ghost": Pose(position=(0.0, 0.0, 1.0), orientation=level),
-    }, effectors={"pr2": EffectorState(pose=Pose(position=(0, 0, 1), orientation=level), busy=True)})
-    obstacles = GraspScorer(SCENARIO, "pr2", None)._obstacles(world)
-    assert set(obstacles) == {"cup", "sugar"}
-    (x, y, z), orn = obstacles["cup"]
-    assert (x, y) == tuple(cup.goal) and z == pytest.approx(rest_height(SCENARIO, "cup")) and orn == level
-    assert obstacles["sugar"] == (resting, level)
+    poses = {"cup": (carried, (0.3, 0.0, 0.0, 0.954)), "sugar": (resting, level), "ghost": ((0.0, 0.0, 1.0), level)}
+    try:
+        placed = ik.place_obstacles(poses, carried_at_goal=True)
+        assert set(placed) == {"cup", "sugar"}
+        x, y, z = placed["cup"]
+        assert (x, y) == tuple(cup.goal) and z == pytest.approx(rest_height(SCENARIO, "cup"))
+        orn = p.getBasePositionAndOrientation(ik.obstacles["cup"], physicsClientId=ik.client)[1]
+        assert np.allclose(orn, level)
+        assert np.allclose(placed["sugar"], resting)
+        assert ik.place_obstacles(poses)["cup"][2] < 0  # parked
+    finally:
+        ik.place_obstacles({n: ((px, py, pz + 1.0), o) for n, ((px, py, pz), o) in poses.items()})

@@ -14,7 +14,7 @@ import pybullet as p
 import pybullet_data
 
 from bus.messages import Pose
-from scenarios.goals import lifted
+from scenarios.goals import lifted, rest_height
 from scenarios.schema import Scenario
 from world.scene import HOME, TABLE_URDF, TABLE_URDF_TOP, Scene, collision_shape, load_panda, robot_base
 
@@ -93,18 +93,23 @@ class IKSolver:
         self.obstacles: dict[str, int] = {}  # the scenario's objects as fixed collision bodies, where last placed
 
     def place_obstacles(
-        self, poses: Mapping[str, tuple[Sequence[float], Sequence[float]]],
+        self, poses: Mapping[str, tuple[Sequence[float], Sequence[float]]], carried_at_goal: bool = False,
     ) -> dict[str, tuple[float, float, float]]:
         """Put the scenario's objects where ``poses`` (name -> position, orientation) has them, so ``collides``
         sees an arm reaching through another object, not only through the table; an object in a hand
-        (``scenarios.goals.lifted``) is parked. Returns where each obstacle now stands."""
+        (``scenarios.goals.lifted``) is parked, or with ``carried_at_goal`` stands upright at its goal, where it
+        is being carried (a grasp module planning put-downs that will happen after it lands). Returns where
+        each obstacle now stands."""
         placed: dict[str, tuple[float, float, float]] = {}
         for name, (pos, orn) in poses.items():
             spec = self._specs.get(name)
             if spec is None:
                 continue
             if lifted(self._scenario, name, pos[2]):
-                pos = PARKED
+                if carried_at_goal:
+                    pos, orn = (spec.goal[0], spec.goal[1], rest_height(self._scenario, name)), (0.0, 0.0, 0.0, 1.0)
+                else:
+                    pos = PARKED
             if name not in self.obstacles:
                 shape = collision_shape(self.client, spec)
                 self.obstacles[name] = p.createMultiBody(0.0, shape, -1, list(pos), list(orn), physicsClientId=self.client)
