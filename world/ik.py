@@ -89,7 +89,6 @@ class IKSolver:
         self.bodies: dict[str, int] = {n: load_panda(self.client, pos, orn) for n, (pos, orn) in bases.items()}
         self._ranges = list(UPPER - LOWER) + [0.04, 0.04]
         self._scenario = scenario
-        self._specs = scenario.objects
         self.obstacles: dict[str, int] = {}  # the scenario's objects as fixed collision bodies, where last placed
 
     def place_obstacles(
@@ -102,7 +101,7 @@ class IKSolver:
         each obstacle now stands."""
         placed: dict[str, tuple[float, float, float]] = {}
         for name, (pos, orn) in poses.items():
-            spec = self._specs.get(name)
+            spec = self._scenario.objects.get(name)
             if spec is None:
                 continue
             if lifted(self._scenario, name, pos[2]):
