@@ -212,11 +212,15 @@ class FaultSpec(Strict):
 
 
 class WorldSpec(Strict):
-    """The table (pybullet_data's table.urdf, scaled) and how close to its goal a placed object must end up."""
+    """The table (pybullet_data's table.urdf, scaled), how close to its goal a placed object must end up, and
+    how long (simulated seconds) an arm that has let go of an object waits there, risen, for its robot's next
+    command before it goes home: the paper's robots chose their next object from where they had just put one
+    down. 0 sends it home at once, out of a person's way."""
 
     table_position: Vec3 = (0.0, 0.0, 0.0)
     table_top: Positive = 0.625
     goal_tolerance: Positive = 0.05
+    park_s: Annotated[float, Field(ge=0, le=60, allow_inf_nan=False)] = 0.0
 
 
 class Scenario(Strict):

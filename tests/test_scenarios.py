@@ -56,6 +56,7 @@ CASES = {
         "no object 'spoon'",
     ),
     "bad number": (_set(["objects", "cup", "mass"], -1), "objects.cup.mass", "greater than 0"),
+    "negative park": (_set(["world", "park_s"], -2.0), "world.park_s", "greater than or equal to 0"),
     "not a number": (_set(["objects", "cup", "size"], [0.06, "wide", 0.09]), "objects.cup.size[1]", "valid number"),
     "unknown field": (_set(["objects", "cup", "colour"], "red"), "objects.cup.colour", "Extra inputs"),
 }

@@ -51,27 +51,22 @@ class MotionResult:
     object_pose: Pose | None = None
 
 
-class ArmMotion:
-    """Drives one arm of a scene through a pick-and-place; ``run()`` is the per-step generator."""
+class Arm:
+    """One arm of a scene under joint position control: the low-level moves every motion is made of."""
 
-    def __init__(self, scene: Scene, ik: IKSolver, robot: str, obj: str, grasp: Pose, goal: Sequence[float]) -> None:
+    def __init__(self, scene: Scene, ik: IKSolver, robot: str) -> None:
         self.scene = scene
         self.cid = scene.client
         self.ik = ik
         self.robot: Robot = scene.robots[robot]
         self.name = robot
-        self.obj_name = obj
-        self.obj = scene.objects[obj]
-        self.spec = scene.object_spec(obj)
-        self.grasp = grasp
-        self.goal = (float(goal[0]), float(goal[1]))
         self.steps = 0
-        self.weld: int | None = None
-        self.stopping = False
-        self.picked_at: Pose | None = None
         self.q = self._joints()
 
-    # low-level -------------------------------------------------------------
+    def home(self) -> Generator[None, None, None]:
+        """From wherever the arm is to its home pose, one ``yield`` per simulation step."""
+        yield from self._joint_move(np.asarray(HOME))
+
     def _joints(self) -> np.ndarray:
         states = p.getJointStates(self.robot.body, list(self.robot.arm_joints), physicsClientId=self.cid)
         return np.array([s[0] for s in states])
@@ -109,13 +104,37 @@ class ArmMotion:
         n = max(2, int(math.ceil(float(np.max(np.abs(target - start))) / JOINT_STEP)))
         yield from self._follow([start + (target - start) * (i / n) for i in range(1, n + 1)])
 
-    def _object_pose(self) -> tuple[np.ndarray, Q]:
-        pos, orn = p.getBasePositionAndOrientation(self.obj, physicsClientId=self.cid)
-        return np.asarray(pos), tuple(orn)  # type: ignore[return-value]
-
     def _hand_pose(self) -> tuple[np.ndarray, Q]:
         s = p.getLinkState(self.robot.body, self.robot.grasp_link, computeForwardKinematics=True, physicsClientId=self.cid)
         return np.asarray(s[4]), tuple(s[5])  # type: ignore[return-value]
+
+
+class ArmMotion(Arm):
+    """Drives one arm of a scene through a pick-and-place; ``run()`` is the per-step generator.
+
+    With ``park`` the arm ends a pick-and-place risen above where it let go instead of at home, so that its
+    robot chooses its next object from there, as the paper's arms did (``WorldSpec.park_s``); ``parked`` then
+    says it did. A stop always ends at home, out of a person's way."""
+
+    def __init__(
+        self, scene: Scene, ik: IKSolver, robot: str, obj: str, grasp: Pose, goal: Sequence[float], park: bool = False,
+    ) -> None:
+        super().__init__(scene, ik, robot)
+        self.obj_name = obj
+        self.obj = scene.objects[obj]
+        self.spec = scene.object_spec(obj)
+        self.grasp = grasp
+        self.goal = (float(goal[0]), float(goal[1]))
+        self.park = park
+        self.parked = False
+        self.leaving = False  # on the way home from where it parked, before this pick-and-place proper
+        self.weld: int | None = None
+        self.stopping = False
+        self.picked_at: Pose | None = None
+
+    def _object_pose(self) -> tuple[np.ndarray, Q]:
+        pos, orn = p.getBasePositionAndOrientation(self.obj, physicsClientId=self.cid)
+        return np.asarray(pos), tuple(orn)  # type: ignore[return-value]
 
     def _touching(self) -> tuple[bool, bool]:
         a, b = self.robot.finger_joints
@@ -147,7 +166,8 @@ class ArmMotion:
     def _site(self) -> Site:
         return Site(tuple(self.robot.base_position), self.goal, self._rest_z())  # type: ignore[arg-type]
 
-    def _retreat(self) -> Generator[None, None, None]:
+    def _retreat(self, home: bool = True) -> Generator[None, None, None]:
+        """Fingers open, straight up ``RETREAT``, then home, or parked there when not ``home``."""
         self._fingers(self.robot.finger_open)
         yield from self._wait(60)
         pos, orn = self._hand_pose()
@@ -155,15 +175,32 @@ class ArmMotion:
         rise = self.ik.path(self.name, here, offset(here, dz=RETREAT), self._joints())
         if rise is not None:
             yield from self._follow(rise, settle=20)
-        yield from self._joint_move(np.asarray(HOME))
+        if home:
+            yield from self.home()
+        else:
+            self.parked = True
+
+    def _done(self) -> Generator[None, None, None]:
+        """The retreat that ends a pick-and-place, failed or not: parked if ``park``."""
+        yield from self._retreat(home=not self.park)
 
     def _result(self, outcome: str, detail: str) -> MotionResult:
         pos, orn = self._object_pose()
         return MotionResult(outcome, detail, self.steps, pose(pos, orn))
 
-    def run(self) -> Generator[None, None, MotionResult]:
-        """The whole pick-and-place, one ``yield`` per simulation step; returns the observed outcome."""
+    def run(self, via_home: bool = False) -> Generator[None, None, MotionResult]:
+        """The whole pick-and-place, one ``yield`` per simulation step; returns the observed outcome. With
+        ``via_home`` the arm first goes home (from where it parked; ``leaving`` until it is there), so it sets
+        out on a known clear path and plans where the objects then stand."""
+        self.leaving = via_home
+        return self._whole()
+
+    def _whole(self) -> Generator[None, None, MotionResult]:
         try:
+            if self.leaving:
+                yield from self.home()
+                self.leaving = False
+                self.q = self._joints()
             return (yield from self._run())
         finally:
             if not self.stopping:
@@ -174,6 +211,7 @@ class ArmMotion:
         back onto the table before the fingers open (dropped from the lift it would tip), then the arm retreats up
         and goes home, out of the person's way. Replaces ``run()``, which must not be stepped again."""
         self.stopping = True
+        self.leaving = False
         return self._stop()
 
     def _stop(self) -> Generator[None, None, MotionResult]:
@@ -228,7 +266,7 @@ class ArmMotion:
         if moved > MOVED_BEFORE_CLOSE:
             # pushed while the arm came in (by the other arm, or by this arm's own fingers): closing now would
             # close beside the object and tip it; the team retries with a grasp perceived where it stands now
-            yield from self._retreat()
+            yield from self._done()
             why = f"{self.obj_name} moved {moved * 100:.0f} cm before the fingers closed"
             return self._finish(too_wide, width, opening, why)
         self._fingers(0.0)
@@ -251,7 +289,7 @@ class ArmMotion:
         obj_pos, _ = self._object_pose()
         if obj_pos[2] - obj_pos0[2] < LIFT_CHECK:
             self._detach()
-            yield from self._retreat()
+            yield from self._done()
             return self._finish(too_wide, width, opening, "not grasped")
 
         yield from self._follow(carry)
@@ -259,12 +297,12 @@ class ArmMotion:
         obj_pos, _ = self._object_pose()
         if abs(float(np.linalg.norm(hand_pos - obj_pos)) - float(np.linalg.norm(held))) > 0.03:
             self._detach()
-            yield from self._retreat()
+            yield from self._done()
             return self._finish(too_wide, width, opening, "dropped")
 
         yield from self._follow(lower, steps_each=CM_STEPS + 2)
         self._detach()
-        yield from self._retreat()
+        yield from self._done()
         yield from self._wait(30)
         return self._finish(too_wide, width, opening, "")
 

@@ -5,6 +5,8 @@ staggered wall-clock rate (``world.camera``, binary frames on ``keys.camera``), 
 commands as real arm motion (``world.motion``), several arms at once, replying with what the physics saw.
 Each person of the scenario has a hand (``world.hand``) driven by ``HandCommand``s; an ``ArmStop`` halts a
 robot's pick-and-place where it is (fingers open, weld released, a short retreat up) and answers it "stopped".
+With ``world.park_s`` an arm that has finished waits above where it let go for its robot's next command, which
+then sets out via home, or goes home when the wait is over (``Parked``).
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from scenarios.schema import CameraSpec, DepthNoiseSpec, Scenario, load_scenario
 from world.camera import render_head_camera
 from world.hand import HandController, build_hands
 from world.clearance import holding
-from world.motion import ArmMotion, IKSolver, MotionResult
+from world.motion import Arm, ArmMotion, IKSolver, MotionResult
 from world.scene import TIMESTEP, Scene, build_scene
 
 log = logging.getLogger("hrteam.world")
@@ -57,6 +59,16 @@ class Job:
     started: float
     seq: int = 0
     stopping: bool = False
+    since: float | None = None  # when it parked, if it set out from there (``Parked``)
+
+
+@dataclass
+class Parked:
+    """An arm that has finished its command and waits above where it let go (``WorldSpec.park_s``), then goes
+    home (``homing``) unless its robot commands it first."""
+
+    since: float
+    homing: Generator[None, None, None] | None = None
 
 
 @dataclass
@@ -94,6 +106,8 @@ class WorldServer:
         self.ik = ik
         self.bus = bus
         self.jobs: dict[str, Job] = {}
+        self.parked: dict[str, Parked] = {}
+        self.park_s = scene.scenario.world.park_s
         self.held: set[str] = set()  # robots whose arm gives way this step (world.clearance)
         self._job_seq = itertools.count()
         self.answered: dict[str, PickPlaceResult] = {}
@@ -139,8 +153,10 @@ class WorldServer:
         for other, job in self.jobs.items():
             if job.command.object == cmd.object:
                 return self._reply(cmd, "busy", f"{cmd.object} is being handled by {other}")
-        arm = ArmMotion(self.scene, self.ik, cmd.robot, cmd.object, cmd.grasp, cmd.goal)
-        self.jobs[cmd.robot] = Job(cmd, arm, arm.run(), self.sim_time, next(self._job_seq))
+        arm = ArmMotion(self.scene, self.ik, cmd.robot, cmd.object, cmd.grasp, cmd.goal, park=self.park_s > 0)
+        parked = self.parked.pop(cmd.robot, None)
+        self.jobs[cmd.robot] = Job(cmd, arm, arm.run(via_home=parked is not None), self.sim_time, next(self._job_seq),
+                                   since=parked.since if parked is not None else None)
         log.info("%s %s %s: started, grasp at %s, goal %s", cmd.request_id, cmd.robot, cmd.object,
                  tuple(round(v, 3) for v in cmd.grasp.position), tuple(round(v, 3) for v in cmd.goal))
 
@@ -195,9 +211,11 @@ class WorldServer:
             if self.hands.hands:
                 for result in self.hands.advance(self.sim_time):
                     self._hand_reply(result)
+            if (self.jobs or self.parked) and self.steps % CLEARANCE_EVERY == 0:
+                self.held = self._giving_way()
+            if self.parked:
+                self._park_step()
             if self.jobs:
-                if self.steps % CLEARANCE_EVERY == 0:
-                    self.held = self._giving_way()
                 for robot in list(self.jobs):
                     job = self.jobs[robot]
                     if robot in self.held:
@@ -216,16 +234,43 @@ class WorldServer:
             if self.hands.hands and self.steps % self.track_every == 0:
                 self.hands.record(self.sim_time)
 
+    def _park_step(self) -> None:
+        """Parked arms whose wait is over set out for home; homing arms move on unless they give way."""
+        for robot, parked in list(self.parked.items()):
+            if parked.homing is None:
+                if self.sim_time - parked.since < self.park_s:
+                    continue
+                parked.homing = Arm(self.scene, self.ik, robot).home()
+                log.info("%s: parked %.1f s with no command; going home", robot, self.park_s)
+            if robot in self.held:
+                continue
+            try:
+                next(parked.homing)
+            except StopIteration:
+                del self.parked[robot]
+
     def _giving_way(self) -> set[str]:
-        if len(self.jobs) < 2:
+        """Which arms hold this step: each near one ranked before it. Parked arms, and arms on their way home from
+        a park, rank first (a parked arm stands where the others' planners do not see it, so they wait for it to
+        leave, which it does within ``park_s`` and the way home); the others in the order their jobs started."""
+        ranks: dict[str, tuple[int, float, int]] = {}
+        for r, job in self.jobs.items():
+            if job.arm.leaving and job.since is not None:
+                ranks[r] = (0, job.since, job.seq)
+            else:
+                ranks[r] = (1, job.started, job.seq)
+        ranks.update({r: (0, parked.since, -1) for r, parked in self.parked.items()})
+        if len(ranks) < 2:
             return set()
-        order = sorted(self.jobs, key=lambda r: (self.jobs[r].started, self.jobs[r].seq))
+        order = sorted(ranks, key=lambda r: ranks[r])
         held = holding(self.scene.client, [(r, self.scene.robots[r].body) for r in order])
         for robot in held - self.held:
-            log.info("%s holds: its arm is near %s's, whose job started first", robot, order[0])
+            log.info("%s holds: its arm is near %s's, which goes first", robot, order[0])
         return held
 
     def _finish(self, job: Job, result: MotionResult) -> None:
+        if job.arm.parked:
+            self.parked[job.command.robot] = Parked(self.sim_time)
         pose = result.object_pose
         if pose is None and job.command.object in self.scene.objects:
             pos, orn = p.getBasePositionAndOrientation(self.scene.objects[job.command.object], physicsClientId=self.scene.client)
