@@ -5,6 +5,7 @@
 # baxter's gripper than the sandwich (so by distance baxter takes it and pr2 the sandwich), the sugar beside
 # pr2, the teapot beside baxter, the orange nearest pr2. With the grasp score pr2 (sandwich 0) goes for the cup,
 # which it scores ~95, and claims it first or loses it to baxter by the claim rule.
+# Arms wait above their last goal (park_s) and choose from there, as the paper's did.
 name: paper-1
 description: >
   The paper's scenario 1: by distance alone the sideways pr2 is nearest the sandwich, too wide for its jaws that
@@ -13,6 +14,7 @@ description: >
 world:
   table_top: 0.625
   goal_tolerance: 0.05
+  park_s: 2.0
 objects:
   cup:      {shape: cylinder, size: [0.060, 0.060, 0.090], mass: 0.20, start: [ 0.20,  0.15], goal: [ 0.30,  0.14], color: [0.9, 0.9, 0.95, 1]}
   sugar:    {shape: cylinder, size: [0.055, 0.055, 0.080], mass: 0.15, start: [ 0.38, -0.18], goal: [ 0.16,  0.18], color: [0.95, 0.95, 0.8, 1]}

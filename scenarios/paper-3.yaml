@@ -6,17 +6,20 @@
 # the moment the fruit becomes eligible, before pr2 (slower, sideways) has finished the cup, and takes a fruit.
 # Instead the burger plays that part: after the fruit baxter chooses between the sugar, nearer but at the edge of
 # what its grasp filter accepts (score 0-25 then, though the arm can do it), and the burger (~86; pr2 0: too short
-# for its sideways jaws). By distance baxter takes the sugar and leaves the burger to pr2, or pr2 reaches for the
-# sugar (out of its reach) and then the burger, and fails; with the grasp score baxter takes the burger first and
-# then the sugar, which pr2 scores 0 (it cannot carry it to its goal), and pr2 tries neither.
+# for its sideways jaws). By distance pr2 reaches for the sugar (it cannot carry it to its goal) and baxter for the
+# orange (out of its reach), and both fail; with the grasp score baxter takes the apple, then the burger and
+# then the sugar, which pr2 scores 0, and pr2 tries neither. Arms wait above their last goal (park_s) and choose
+# from there, as the paper's did.
 name: paper-3
 description: >
-  The paper's scenario 3: by distance alone pr2 ends up trying the burger (too short for its sideways jaws) or the
-  far sugar, and fails; with the grasp score baxter takes the burger first (it scores the nearer sugar, at the edge
-  of its reach, low then) and the sugar after it, and pr2 takes neither (it scores both 0).
+  The paper's scenario 3: by distance alone pr2 tries the far sugar, which it cannot carry to its goal, and baxter
+  the orange, out of its reach, and both fail; with the grasp score baxter takes the apple, then the burger (it
+  scores the nearer sugar, at the edge of its reach, low then) and the sugar after it, and pr2 takes neither (it
+  scores both 0).
 world:
   table_top: 0.625
   goal_tolerance: 0.05
+  park_s: 2.0
 objects:
   cup:      {shape: cylinder, size: [0.060, 0.060, 0.090], mass: 0.20, start: [ 0.40, -0.15], goal: [ 0.30,  0.14], color: [0.9, 0.9, 0.95, 1]}
   sugar:    {shape: cylinder, size: [0.055, 0.055, 0.080], mass: 0.15, start: [-0.20,  0.25], goal: [ 0.16,  0.18], color: [0.95, 0.95, 0.8, 1]}
