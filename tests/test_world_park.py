@@ -1,5 +1,6 @@
-"""Parking (``WorldSpec.park_s``), in an in-process world server whose bus records instead of sending: an arm
-that has put an object down waits risen above it, not busy, then goes home, or sets out via home when commanded."""
+"""How arms share the table, in an in-process world server whose bus records instead of sending: parking
+(``WorldSpec.park_s``: an arm that has put an object down waits risen above it, not busy, then goes home, or
+sets out via home when commanded), and waiting to set out while another arm's hand is near the object."""
 
 from __future__ import annotations
 
@@ -35,9 +36,7 @@ class Replies:
             self.got.append(PickPlaceResult.model_validate_json(payload))
 
 
-@pytest.fixture
-def served() -> Iterator[tuple[WorldServer, Replies]]:
-    scenario = BASE.model_copy(update={"world": BASE.world.model_copy(update={"park_s": PARK_S})})
+def _served(scenario: Scenario) -> Iterator[tuple[WorldServer, Replies]]:
     client = p.connect(p.DIRECT)
     ik = None
     try:
@@ -50,6 +49,11 @@ def served() -> Iterator[tuple[WorldServer, Replies]]:
         if ik is not None:
             ik.close()
         p.disconnect(client)
+
+
+@pytest.fixture
+def served() -> Iterator[tuple[WorldServer, Replies]]:
+    yield from _served(BASE.model_copy(update={"world": BASE.world.model_copy(update={"park_s": PARK_S})}))
 
 
 def _command(server: WorldServer, robot: str, obj: str, rid: str) -> None:
@@ -142,3 +146,44 @@ def test_a_moving_arm_waits_for_a_parked_one_to_leave(served: tuple[WorldServer,
     assert result.outcome == "placed", result.detail
     assert (True, True) in held, "pr2 came near the parked arm and held"
     assert (True, False) not in held, "and held only while baxter's arm was there"
+
+
+@pytest.fixture
+def paper_1() -> Iterator[tuple[WorldServer, Replies]]:
+    yield from _served(load_scenario(resolve("paper-1")))
+
+
+def _hand(server: WorldServer, robot: str) -> np.ndarray:
+    r = server.scene.robots[robot]
+    return np.asarray(p.getLinkState(r.body, r.grasp_link, computeForwardKinematics=True,
+                                     physicsClientId=server.scene.client)[4])
+
+
+@pytest.mark.timeout(120)
+def test_an_arm_waits_to_set_out_while_another_hand_is_near_its_object(paper_1: tuple[WorldServer, Replies]) -> None:
+    """paper-1's apple stands 17 cm from the teapot: baxter, commanded the apple while pr2's hand is at the teapot,
+    stays home until pr2 has carried the teapot away, so neither arm brushes the other's object."""
+    server, replies = paper_1
+    apple = np.asarray(p.getBasePositionAndOrientation(server.scene.objects["apple"], physicsClientId=server.scene.client)[0])
+    _command(server, "pr2", "teapot", "p1")
+    for _ in range(4000):
+        server.step(8)
+        if float(np.linalg.norm(_hand(server, "pr2") - apple)) < 0.18:
+            break
+    _command(server, "baxter", "apple", "b1")
+    waited = 0
+    for _ in range(8000):
+        server.step(8)
+        arm = server.jobs["baxter"].arm if "baxter" in server.jobs else None
+        if arm is not None and not arm.set_out:
+            assert "baxter" in server.held
+            waited += 1
+        elif arm is not None:
+            assert float(np.linalg.norm(_hand(server, "pr2") - apple)) >= 0.2 or "pr2" not in server.jobs, \
+                "set out only once pr2's hand had left the apple"
+        if {r.request_id for r in replies.got} >= {"p1", "b1"}:
+            break
+    outcomes = {r.request_id: (r.outcome, r.detail) for r in replies.got}
+    assert outcomes["p1"][0] == "placed", outcomes
+    assert outcomes["b1"][0] == "placed", outcomes
+    assert waited > 10, "baxter waited at home"

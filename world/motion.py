@@ -128,6 +128,7 @@ class ArmMotion(Arm):
         self.park = park
         self.parked = False
         self.leaving = False  # on the way home from where it parked, before this pick-and-place proper
+        self.set_out = False  # has planned and started towards the object (``world.server`` may hold it before)
         self.weld: int | None = None
         self.stopping = False
         self.picked_at: Pose | None = None
@@ -201,6 +202,7 @@ class ArmMotion(Arm):
                 yield from self.home()
                 self.leaving = False
                 self.q = self._joints()
+                yield  # at home and not yet set out: the world may hold it here (``set_out``)
             return (yield from self._run())
         finally:
             if not self.stopping:
@@ -243,6 +245,7 @@ class ArmMotion(Arm):
         return MotionResult("stopped", detail + ", fingers open, back home", self.steps, pose(pos, orn))
 
     def _run(self) -> Generator[None, None, MotionResult]:
+        self.set_out = True
         opening = 2.0 * self.robot.finger_open
         obj_pos0, obj_orn0 = self._object_pose()
         self.ik.place_obstacles({n: p.getBasePositionAndOrientation(b, physicsClientId=self.cid)

@@ -42,6 +42,8 @@ log = logging.getLogger("hrteam.world")
 BATCH_WALL = 0.01
 MAX_LAG = 0.25
 CLEARANCE_EVERY = 8  # simulation steps between checks of whether arms must give way
+# An arm does not set out for an object while an arm that goes before it has its hand this close (m) to it.
+NEAR_TARGET = 0.2
 # The hand tracker samples every hand at this simulated rate; each state repeats its last samples (world.hand.TRACK_KEEP).
 HAND_TRACK_HZ = 30.0
 # State goes out at ``state_hz`` of simulated time (so hand tracking sees the same samples at any --speed),
@@ -157,6 +159,7 @@ class WorldServer:
         parked = self.parked.pop(cmd.robot, None)
         self.jobs[cmd.robot] = Job(cmd, arm, arm.run(via_home=parked is not None), self.sim_time, next(self._job_seq),
                                    since=parked.since if parked is not None else None)
+        self.held = self._giving_way()  # before its first step: it may have to wait to set out
         log.info("%s %s %s: started, grasp at %s, goal %s", cmd.request_id, cmd.robot, cmd.object,
                  tuple(round(v, 3) for v in cmd.grasp.position), tuple(round(v, 3) for v in cmd.goal))
 
@@ -250,9 +253,11 @@ class WorldServer:
                 del self.parked[robot]
 
     def _giving_way(self) -> set[str]:
-        """Which arms hold this step: each near one ranked before it. Parked arms, and arms on their way home from
-        a park, rank first (a parked arm stands where the others' planners do not see it, so they wait for it to
-        leave, which it does within ``park_s`` and the way home); the others in the order their jobs started."""
+        """Which arms hold this step: each near one ranked before it, and each that has yet to set out for an object
+        near which the hand of one ranked before it is (two arms working side by side brush and push each other's
+        objects). Parked arms, and arms on their way home from a park, rank first (a parked arm stands where the
+        others' planners do not see it, so they wait for it to leave, which it does within ``park_s`` and the way
+        home); the others in the order their jobs started."""
         ranks: dict[str, tuple[int, float, int]] = {}
         for r, job in self.jobs.items():
             if job.arm.leaving and job.since is not None:
@@ -266,7 +271,22 @@ class WorldServer:
         held = holding(self.scene.client, [(r, self.scene.robots[r].body) for r in order])
         for robot in held - self.held:
             log.info("%s holds: its arm is near %s's, which goes first", robot, order[0])
+        for i, robot in enumerate(order):
+            job = self.jobs.get(robot)
+            if job is None or job.arm.set_out or job.arm.leaving or robot in held:
+                continue
+            target = np.asarray(p.getBasePositionAndOrientation(job.arm.obj, physicsClientId=self.scene.client)[0])
+            near = next((other for other in order[:i] if self._hand_near(other, target)), None)
+            if near is not None:
+                held.add(robot)
+                if robot not in self.held:
+                    log.info("%s waits to set out: %s's hand is near %s", robot, near, job.command.object)
         return held
+
+    def _hand_near(self, robot: str, target: np.ndarray) -> bool:
+        r = self.scene.robots[robot]
+        hand = p.getLinkState(r.body, r.grasp_link, computeForwardKinematics=True, physicsClientId=self.scene.client)[4]
+        return float(np.linalg.norm(np.asarray(hand) - target)) < NEAR_TARGET
 
     def _finish(self, job: Job, result: MotionResult) -> None:
         if job.arm.parked:
