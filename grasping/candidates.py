@@ -188,6 +188,24 @@ def local_axes(points: np.ndarray, origins: np.ndarray, rotations: np.ndarray) -
     return tuple(out)
 
 
+def centre_on_chord(points: np.ndarray, position: np.ndarray, rotation: np.ndarray, hand: HandModel) -> np.ndarray:
+    """``position`` moved along the grasp's closing axis (``rotation``'s y column) to the middle of the object's
+    chord there: of the cloud ``points`` (one object's) the pads would sweep (within half a finger width of the
+    jaws' plane, in the pads' depth, up to an opening either side), the midpoint of the two outermost. A grasp turned to
+    the gripper's posture keeps its centre, which was centred across another axis: jaws that open only a few
+    millimetres wider than the object then push it as they come in. Unchanged when the pads would hold nothing."""
+    pos = np.asarray(position, dtype=float)
+    rot = np.asarray(rotation, dtype=float)
+    local = (np.asarray(points, dtype=float) - pos) @ rot
+    lo, hi = hand.pad_window
+    band = ((np.abs(local[:, 0]) <= hand.finger_width / 2.0) & (local[:, 2] >= lo) & (local[:, 2] <= hi)
+            & (np.abs(local[:, 1]) <= hand.max_opening))
+    if int(band.sum()) < 2 * hand.min_pad_points:
+        return pos
+    y = local[band, 1]
+    return pos + 0.5 * (float(y.max()) + float(y.min())) * rot[:, 1]
+
+
 def _masked_min(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.where(mask, values, np.inf).min(axis=-1)
 

@@ -77,6 +77,10 @@ class Reachability:
         where = np.asarray(list(self.ik.place_obstacles(poses, carried_at_goal).values()), dtype=float).ravel()
         self.layout = tuple(np.round(where / PLAN_KEY_M).astype(int).tolist())
 
+    def executed(self, positions: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The poses the arm goes to for these grasps: themselves (``Delivery`` snaps them to the gripper)."""
+        return np.asarray(positions, dtype=float), np.asarray(rotations, dtype=float)
+
     def within_reach(self, positions: np.ndarray, rotations: np.ndarray) -> np.ndarray:
         """A necessary condition, vectorised: the point ``WRIST_BACK`` behind each grasp along its approach lies
         within ``WRIST_REACH`` of the shoulder (the farthest it gets over random joint configurations is 0.81 m),

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bus.messages import ObjectGrasp, Pose
-from grasping.candidates import generate_candidates, hand_for, surface_cloud
+from grasping.candidates import HandModel, centre_on_chord, generate_candidates, hand_for, surface_cloud
 from grasping.filters import Reachability, orientation_ok
 from grasping.nominal import frame_quat, quat_to_matrix
 from grasping.quality import grasp_quality
@@ -85,6 +85,18 @@ def _like_any(positions: np.ndarray, approaches: np.ndarray, refused: list[tuple
     return (near & (approaches @ approach.T > SAME_APPROACH_COS)).any(axis=1)
 
 
+def _centred(cloud_w: np.ndarray, position: np.ndarray, rotation: np.ndarray, reach: Reachability,
+             hand: HandModel) -> np.ndarray:
+    """The candidate's centre moved (horizontally) so that the grasp the arm executes (``reach.executed``)
+    is centred on the object's chord across its own closing axis (``centre_on_chord``)."""
+    ep, er = reach.executed(position[None], rotation[None])
+    if np.allclose(er[0], rotation) and np.allclose(ep[0], position):
+        return position  # executed as perceived: its candidate was centred across this very axis
+    shift = centre_on_chord(cloud_w, ep[0], er[0], hand) - ep[0]
+    shift[2] = 0.0
+    return position + shift
+
+
 def score_object(
     crop_points: np.ndarray,
     obstacle_points: np.ndarray | None,
@@ -132,6 +144,7 @@ def score_object(
     refused = reach.refused() if reach is not None else []
     known = _like_any(pos_w, rot_w[:, :, 2], refused)
     checks = 0
+    cloud_w = cloud.points @ rb.T + tb
     for i in order:
         if not oriented[i]:
             continue
@@ -142,6 +155,7 @@ def score_object(
             continue
         if checks >= params.max_ik_checks:
             break
+        pos_w[i] = _centred(cloud_w, pos_w[i], rot_w[i], reach, hand)
         if known[i] or _like_any(pos_w[i:i + 1], rot_w[i:i + 1, :, 2], refused[len(refused) - checks:])[0]:
             continue
         checks += 1

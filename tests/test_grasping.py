@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from bus.messages import Pose
-from grasping.candidates import generate_candidates, hand_for, surface_cloud
+from grasping.candidates import centre_on_chord, generate_candidates, hand_for, surface_cloud
 from grasping.filters import Reachability, chain, orientation_ok
 from grasping.nominal import quat_to_matrix
 from grasping.primitives import sample_box, sample_cylinder, sample_object, sample_sphere
@@ -327,3 +327,52 @@ def test_the_planner_sees_an_object_in_a_hand_standing_at_its_goal(ik: IKSolver)
         assert ik.place_obstacles(poses)["cup"][2] < 0  # parked
     finally:
         ik.place_obstacles({n: ((px, py, pz + 1.0), o) for n, ((px, py, pz), o) in poses.items()})
+
+
+def test_a_grasp_is_centred_on_the_chord_across_its_own_closing_axis() -> None:
+    """A 6 cm cylinder leaves a 6.5 cm jaw 2.5 mm a side: a grasp centred 15 mm off across its closing axis is
+    moved onto the axis (along the closing axis only); one whose pads would hold nothing stays where it is."""
+    pts, _ = sample_cylinder(0.06, 0.09, 4000, _rng())
+    pts = pts + np.array([0.2, 0.1, TABLE + 0.045])
+    hand = hand_for(SIDEWAYS)
+    rot = SIDEWAYS_R  # approach +y, closing +x, level
+    off = np.array([0.2 + 0.015, 0.1, TABLE + 0.05])
+    centred = centre_on_chord(pts, off, rot, hand)
+    assert np.allclose(centred, [0.2, 0.1, TABLE + 0.05], atol=0.0015)
+    far = np.array([0.6, 0.1, TABLE + 0.05])
+    assert np.array_equal(centre_on_chord(pts, far, rot, hand), far)
+
+
+@pytest.mark.timeout(120)
+def test_the_executed_grasp_is_centred_on_the_object_it_perceived(ik: IKSolver) -> None:
+    """The whole module pipeline on pr2's rendered view of multi-robot-1: each published grasp, turned to the
+    posture the arm executes, has its jaws within 3 mm of the object's true axis (pr2's jaws open 2.5 mm a side
+    wider than the cup; before centring the published grasps were 4-6 mm off, and the fingers pushed the object)."""
+    import pybullet as p
+
+    from bus.messages import EffectorState, WorldState
+    from grasping.module import Frame, GraspScorer
+    from grasping.nominal import snap_poses
+    from world.camera import render_head_camera
+    from world.scene import build_scene
+
+    client = p.connect(p.DIRECT)
+    try:
+        scene = build_scene(SCENARIO, client)
+        objects = {n: Pose(position=pos, orientation=orn) for n, b in scene.objects.items()
+                   for pos, orn in [p.getBasePositionAndOrientation(b, physicsClientId=client)]}
+        state = WorldState(seq=1, sim_time=0.0, objects=objects, effectors={
+            n: EffectorState(pose=Pose(position=(0, 0, 1), orientation=(0, 0, 0, 1)), busy=False) for n in scene.robots})
+        team = SCENARIO.robot("pr2")
+        scorer = GraspScorer(SCENARIO, "pr2", Reachability(ik, "pr2"), seed=1)
+        for i in range(2):
+            scores = scorer.score_frame(Frame(*render_head_camera(scene, "pr2", i + 1, 0.0)), state)
+        published = {n: g for n, g in scores.objects.items() if g.score > 0 and g.grasp is not None}
+        assert {"cup", "sugar"} <= set(published), scores.objects
+        for name, g in published.items():
+            pos, rot = snap_poses(np.asarray([g.grasp.position]), quat_to_matrix(g.grasp.orientation)[None],
+                                  team.gripper, team.base, SCENARIO.world.table_top)
+            axis = np.asarray(objects[name].position)
+            assert abs(float((pos[0] - axis) @ rot[0][:, 1])) < 0.003, name
+    finally:
+        p.disconnect(client)
