@@ -40,8 +40,9 @@ log = logging.getLogger("hrteam.grasp")
 MIN_CROP_POINTS = 30
 # A resting object seen with fewer points than this share of its best view since it last moved is (partly)
 # hidden, by an arm most often: its half-turn completion is then off by centimetres, so the grasp found in the
-# better view is kept (re-checked against the arm's planner as the table stands now) instead.
-OCCLUDED = 0.6
+# better view is kept (re-checked against the arm's planner as the table stands now) instead. An arm parked
+# above its last goal hides 15-40 % of a neighbour (measured), enough to put a grasp 2 cm off its centre.
+OCCLUDED = 0.85
 TURNED_COS = math.cos(math.radians(15.0))  # an object tilted further than this since its best view has moved
 
 

@@ -308,3 +308,20 @@ def test_a_resting_object_hidden_behind_something_keeps_the_grasp_of_its_better_
     assert score(3, tipped).grasp != full.grasp  # tipped where it stood: what is seen now is all there is
     moved = world.model_copy(update={"objects": {**world.objects, "cup": Pose(position=(x + 0.05, y, z), orientation=orn)}})
     assert score(4, moved).grasp != full.grasp
+
+
+def test_a_view_a_parked_arm_hides_a_fifth_of_is_not_trusted_for_a_resting_object() -> None:
+    """An arm parked above its last goal hides 15-40 % of a neighbouring object: for an object at rest a view
+    with under ``OCCLUDED`` of its best view's points keeps the better view's grasp; a view nearly as full counts."""
+    from bus.messages import ObjectGrasp, Pose
+    from grasping.module import OCCLUDED, GraspScorer
+
+    scorer = GraspScorer(SCENARIO, "baxter", reach=None, seed=3)
+    at = np.array([0.1, 0.2, 0.67])
+    world = WorldState(seq=1, sim_time=0.0, effectors={},
+                       objects={"cup": Pose(position=tuple(at), orientation=(0, 0, 0, 1))})
+    assert not scorer._hidden("cup", 400, at, world)  # the best view so far
+    scorer.last["cup"] = ObjectGrasp(object="cup", score=90.0)
+    assert OCCLUDED >= 0.8
+    assert scorer._hidden("cup", 320, at, world)  # a fifth hidden
+    assert not scorer._hidden("cup", int(400 * OCCLUDED) + 10, at, world)
