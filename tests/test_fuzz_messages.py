@@ -648,24 +648,10 @@ def test_robot_handlers_take_any_valid_world_grasps_results_and_answers(inbox: l
 @pytest.fixture(scope="module")
 def world_server() -> Iterator[tuple[WorldServer, Wire]]:
     """The human-robot world (both arms, the person's hand) served in-process, its bus a recording stand-in."""
-    import pybullet as p
+    from in_process import served_world
 
-    from world.ik import IKSolver
-    from world.scene import build_scene
-    from world.server import WorldServer
-
-    client = p.connect(p.DIRECT)
-    ik = None
-    try:
-        scene = build_scene(PEOPLE, client)
-        ik = IKSolver(scene)
-        bus = Bus(BusConfig(), "fuzz")
-        wire = Wire(bus)
-        yield WorldServer(scene, ik, bus, cameras={}), wire
-    finally:
-        if ik is not None:
-            ik.close()
-        p.disconnect(client)
+    with served_world(PEOPLE, "fuzz") as server:
+        yield server, Wire(server.bus)
 
 
 GRASP_POSES = st.fixed_dictionaries({

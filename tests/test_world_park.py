@@ -11,13 +11,12 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from bus.config import BusConfig
 from bus.messages import PickPlace, PickPlaceResult
 from bus.session import Bus
 from grasping.nominal import nominal_grasp
+from in_process import served_world
 from scenarios.schema import Scenario, load_scenario, resolve
-from world.ik import IKSolver
-from world.scene import HOME, TIMESTEP, build_scene
+from world.scene import HOME, TIMESTEP
 from world.server import WorldServer
 
 BASE: Scenario = load_scenario(resolve("multi-robot-1"))
@@ -37,18 +36,8 @@ class Replies:
 
 
 def _served(scenario: Scenario) -> Iterator[tuple[WorldServer, Replies]]:
-    client = p.connect(p.DIRECT)
-    ik = None
-    try:
-        scene = build_scene(scenario, client)
-        ik = IKSolver(scene)
-        bus = Bus(BusConfig(), "parktest")
-        replies = Replies(bus)
-        yield WorldServer(scene, ik, bus, cameras={}), replies
-    finally:
-        if ik is not None:
-            ik.close()
-        p.disconnect(client)
+    with served_world(scenario, "parktest") as server:
+        yield server, Replies(server.bus)
 
 
 @pytest.fixture
