@@ -273,7 +273,7 @@ class WorldServer:
             log.info("%s holds: its arm is near %s's, which goes first", robot, order[0])
         for i, robot in enumerate(order):
             job = self.jobs.get(robot)
-            if job is None or job.arm.set_out or job.arm.leaving or robot in held:
+            if job is None or job.stopping or job.arm.set_out or job.arm.leaving or robot in held:
                 continue
             target = np.asarray(p.getBasePositionAndOrientation(job.arm.obj, physicsClientId=self.scene.client)[0])
             near = next((other for other in order[:i] if self._hand_near(other, target)), None)
