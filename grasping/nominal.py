@@ -93,9 +93,7 @@ def width_along(spec: ObjectSpec, orientation: Sequence[float], axis: Sequence[f
 
 
 def _horizontal(v: np.ndarray) -> np.ndarray:
-    h = np.array([v[0], v[1], 0.0])
-    n = np.linalg.norm(h)
-    return h / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
+    return _horizontal_rows(np.asarray(v, dtype=float)[None], np.array([1.0, 0.0, 0.0]))[0]
 
 
 def nominal_grasp(
@@ -185,6 +183,7 @@ def snap_to_gripper(
 
 
 def _horizontal_rows(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """Each row of ``v`` (Kx3) flattened onto the floor and made unit length; ``fallback`` where it is vertical."""
     h = np.column_stack([v[:, 0], v[:, 1], np.zeros(len(v))])
     n = np.linalg.norm(h, axis=1, keepdims=True)
     return np.where(n > 1e-9, h / np.maximum(n, 1e-12), fallback)
