@@ -156,6 +156,34 @@ def tree(file: ScenarioArg = None) -> None:
 
 
 @app.command()
+def scores(
+    scenario: ScenarioArg = None,
+    object_: Annotated[Optional[str], typer.Option(
+        "--object", help="map where this object would score, over the whole table")] = None,
+    step: Annotated[float, typer.Option(help="grid spacing of the map, m")] = 0.1,
+    seed: Annotated[int, typer.Option(help="fixes the cameras' depth noise")] = 0,
+) -> None:
+    """Print what each robot's grasp module scores where SCENARIO's objects start, without starting a team."""
+    from grasping.survey import Survey, format_map, format_scores, grid
+
+    sc, _ = _load(scenario)
+    if object_ is not None and object_ not in sc.objects:
+        typer.echo(f"error: --object {object_!r}: not in {sc.name} (objects: {', '.join(sc.objects)})", err=True)
+        raise typer.Exit(2)
+    if not 0.02 <= step <= 1.0:
+        typer.echo(f"error: --step {step}: must be within 0.02 and 1 m", err=True)
+        raise typer.Exit(2)
+    logging.basicConfig(level=logging.WARNING)
+    with Survey(sc, seed=seed) as survey:
+        if object_ is None:
+            typer.echo(format_scores(sc, survey.scores()))
+            return
+        (x0, x1), (y0, y1) = survey.table_extent()
+        xs, ys = grid(x0, x1, step), grid(y0, y1, step)
+        typer.echo(format_map(sc, object_, xs, ys, survey.score_map(object_, xs, ys)))
+
+
+@app.command()
 def certs(
     scenario: ScenarioArg = None,
     out: Annotated[Optional[Path], typer.Option(help="directory to write (default: certs/SCENARIO)")] = None,

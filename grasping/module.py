@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 from collections import deque
+from collections.abc import Sequence
 import logging
 import math
 import time
@@ -154,7 +155,10 @@ class GraspScorer:
             if name in self.scenario.objects and lifted(self.scenario, name, pose.position[2])
         }
 
-    def score_frame(self, frame: Frame, world: WorldState | None = None) -> GraspScores:
+    def score_frame(
+        self, frame: Frame, world: WorldState | None = None, only: Sequence[str] | None = None
+    ) -> GraspScores:
+        """Score every object of the scenario (or those named in ``only``) in one camera frame."""
         h = frame.header
         t0 = time.perf_counter()
         points, index = depth_to_points(frame.depth, h.view_matrix, h.proj_matrix, h.near, h.far)
@@ -166,7 +170,7 @@ class GraspScorer:
             self.reach.place_obstacles({n: (o.position, o.orientation) for n, o in world.objects.items()
                                         if n in self.scenario.objects}, carried_at_goal=True)
         objects: dict[str, ObjectGrasp] = {}
-        for name in self.scenario.objects:
+        for name in self.scenario.objects if only is None else only:
             crop = crops.get(name)
             seen = len(crop.points) if crop is not None else 0
             centre = crop.to_world(crop.centre[None])[0] if crop is not None else None

@@ -1,0 +1,71 @@
+"""`hrteam scores`: each robot's grasp pipeline on its own rendered view, without a team, says who can grasp what
+where, and why a zero is zero."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from grasping.survey import Survey, format_scores, grid
+from scenarios.schema import load_scenario, resolve
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIO = load_scenario(resolve("paper-2"))
+
+
+@pytest.fixture(scope="module")
+def survey() -> Iterator[Survey]:
+    with Survey(SCENARIO) as s:
+        yield s
+
+
+@pytest.mark.timeout(60)
+def test_scores_say_who_can_grasp_what_and_why_not(survey: Survey) -> None:
+    """Where paper-2's objects start: the sideways pr2 finds no grasp of the sandwich (too wide for its jaws every
+    way it can close), both robots perceive a good grasp of the cup, but baxter's planner reaches none."""
+    scores = survey.scores()
+    assert scores["pr2"]["sandwich"].score == 0 and scores["pr2"]["sandwich"].why == "no grasp"
+    assert scores["pr2"]["cup"].score > 50
+    cup = scores["baxter"]["cup"]
+    assert cup.score == 0 and cup.raw_score > 50 and cup.why == "unreachable"
+
+
+@pytest.mark.timeout(90)
+def test_a_score_map_follows_each_robots_reach(survey: Survey) -> None:
+    """The cup near pr2's edge of the table is pr2's alone and near baxter's edge baxter's alone; a point where it
+    would overlap another object is not scored, and the cup is back at its start afterwards."""
+    xs, ys = [0.40, -0.20], [-0.20, 0.30]
+    maps = survey.score_map("cup", xs, ys)
+    assert maps["pr2"][0, 0] > 50 and maps["baxter"][0, 0] == 0
+    assert maps["baxter"][1, 0] > 50 and maps["pr2"][1, 0] == 0
+    assert not survey.free("cup", *SCENARIO.objects["sandwich"].start)
+    assert survey.free("cup", 0.40, -0.20)
+    moved = survey.score_map("cup", [SCENARIO.objects["sugar"].start[0]], [SCENARIO.objects["sugar"].start[1]])
+    assert all(math.isnan(m[0, 0]) for m in moved.values())
+    assert survey.scores()["pr2"]["cup"].score > 50
+
+
+def test_grid_points_are_centred_and_cover_the_interval() -> None:
+    assert grid(-0.5, 0.5, 0.25) == [-0.5, -0.25, 0.0, 0.25, 0.5]
+    assert grid(0.0, 0.3, 0.2) == [0.05, 0.25]
+    assert grid(0.0, 0.05, 0.2) == [0.025]
+
+
+@pytest.mark.timeout(60)
+def test_the_command_rejects_an_unknown_object_in_one_line() -> None:
+    r = subprocess.run([sys.executable, "-m", "cli", "scores", "paper-2", "--object", "pizza"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert "--object 'pizza': not in paper-2" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_the_table_names_every_object_and_why_a_zero_is_zero(survey: Survey) -> None:
+    text = format_scores(SCENARIO, survey.scores())
+    rows = {line.split()[0]: line for line in text.splitlines() if line.split()}
+    assert set(SCENARIO.objects) <= set(rows)
+    assert "0 (0, no grasp)" in rows["sandwich"] and "unreachable" in rows["cup"]
