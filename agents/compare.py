@@ -15,16 +15,22 @@ from scenarios.schema import Scenario
 METRICS = ("distance", "distance-and-grasp")
 
 
-def attempts(events: Sequence[Mapping]) -> dict[str, list[tuple[str, bool]]]:
-    """behavior -> [(teammate, ended in done)] in the order the attempts started."""
-    out: dict[str, list[tuple[str, bool]]] = {}
+REFUSED = "failed: refused"
+
+
+def attempts(events: Sequence[Mapping]) -> dict[str, list[tuple[str, str]]]:
+    """behavior -> [(teammate, how it ended)] in the order the attempts started: ``placed``; ``refused`` (the
+    world's planner found no clear way, so the arm never moved); ``FAILED`` (the arm tried, the physics said no,
+    or the work was released)."""
+    out: dict[str, list[tuple[str, str]]] = {}
     for iv in sorted(working_intervals(events), key=lambda iv: iv.start):
-        out.setdefault(iv.node, []).append((iv.agent, iv.finished))
+        how = "placed" if iv.finished else "refused" if iv.detail.startswith(REFUSED) else "FAILED"
+        out.setdefault(iv.node, []).append((iv.agent, how))
     return out
 
 
-def describe(tries: list[tuple[str, bool]]) -> str:
-    return " -> ".join(f"{agent} {'placed' if ok else 'FAILED'}" for agent, ok in tries) or "-"
+def describe(tries: list[tuple[str, str]]) -> str:
+    return " -> ".join(f"{agent} {how}" for agent, how in tries) or "-"
 
 
 def first_scores(run_dir: Path) -> dict[str, dict[str, str]]:

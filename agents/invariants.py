@@ -25,6 +25,7 @@ class Interval:
     finished: bool
     sim_start: float | None = None  # the world's clock, where the rows carry it
     sim_end: float | None = None
+    detail: str = ""  # what the row that ended it said (e.g. "failed: refused ..."), if anything
 
 
 @dataclass(frozen=True)
@@ -46,7 +47,8 @@ def working_intervals(events: Iterable[Mapping]) -> list[Interval]:
             open_.setdefault(key, (e["t"], e.get("sim_time")))
         elif key in open_:
             start, sim_start = open_.pop(key)
-            out.append(Interval(e["agent"], e["node"], start, e["t"], e["state"] == "done", sim_start, e.get("sim_time")))
+            out.append(Interval(e["agent"], e["node"], start, e["t"], e["state"] == "done", sim_start, e.get("sim_time"),
+                                str(e.get("detail", ""))))
     for (agent, node), (start, sim_start) in open_.items():
         out.append(Interval(agent, node, start, INF, False, sim_start, INF))
     return out

@@ -80,12 +80,14 @@ class PickPlace(Message):
 
 
 class PickPlaceResult(Message):
-    """What the simulation saw after a pick-and-place command."""
+    """What the simulation saw after a pick-and-place command. ``refused``: the arm's planner found no way
+    through it clear of the table and the other objects, and the arm never moved; ``failed``: the arm tried and
+    the physics left the object somewhere other than upright at its goal (the detail says how)."""
 
     request_id: Name
     robot: Name
     object: Name
-    outcome: Literal["placed", "failed", "busy", "rejected", "stopped"]
+    outcome: Literal["placed", "failed", "refused", "busy", "rejected", "stopped"]
     detail: str = ""
     object_pose: Pose | None = None
     sim_duration: Finite = 0.0

@@ -610,7 +610,7 @@ ROBOT_MESSAGES = st.one_of(
     st.tuples(st.just(GraspScores), SCORES),
     st.tuples(st.just(PickPlaceResult), st.fixed_dictionaries({
         "request_id": st.sampled_from(["pr2-1", "baxter-1", "x"]), "robot": AGENTS, "object": OBJECT_NAMES,
-        "outcome": st.sampled_from(["placed", "failed", "busy", "rejected", "stopped"]), "sim_duration": TIMES,
+        "outcome": st.sampled_from(["placed", "failed", "refused", "busy", "rejected", "stopped"]), "sim_duration": TIMES,
     })),
     st.tuples(st.just(DialogAnswer), st.fixed_dictionaries({
         "id": st.sampled_from(["pr2-q1", "x"]), "human": AGENTS, "robot": AGENTS, "node": NODE_NAMES,

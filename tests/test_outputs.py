@@ -68,6 +68,17 @@ def test_compare_describes_failed_then_recovered_attempts() -> None:
     assert describe(attempts(events)["PLACE-sandwich"]) == "pr2 FAILED -> baxter placed"
 
 
+def test_compare_tells_a_refused_command_from_a_failed_attempt() -> None:
+    """A command the world's planner refused (the arm never moved) reads ``refused``; one the arm tried and the
+    physics failed reads ``FAILED``."""
+    refused = {**ev("pr2", "PLACE-sandwich", "inactive", 2),
+               "detail": "failed: refused arm would hit the table or another object at the grasp"}
+    failed = {**ev("pr2", "PLACE-sandwich", "inactive", 4), "detail": "failed: failed too wide: 75 mm"}
+    events = [ev("pr2", "PLACE-sandwich", "working", 1), refused, ev("pr2", "PLACE-sandwich", "working", 3), failed,
+              ev("baxter", "PLACE-sandwich", "working", 5), ev("baxter", "PLACE-sandwich", "done", 6)]
+    assert describe(attempts(events)["PLACE-sandwich"]) == "pr2 refused -> pr2 FAILED -> baxter placed"
+
+
 @pytest.mark.parametrize("stop", ["conceded", "idle"])
 def test_a_person_stopping_a_behavior_ends_their_working_span(tmp_path: Path, stop: str) -> None:
     """A person who leaves a behavior (conceded, or idle because its object moved away) no longer works on it;

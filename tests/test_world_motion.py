@@ -104,7 +104,7 @@ def test_an_arm_does_not_reach_through_another_object(world: tuple[Scene, IKSolv
     with the cup gone the same grasp is planned."""
     scene, ik = world
     (blocked,) = run_to_end(scene, [_motion(scene, ik, "pr2", "teapot")])
-    assert blocked.outcome == "failed" and "another object" in blocked.detail and blocked.steps == 0, blocked
+    assert blocked.outcome == "refused" and "another object" in blocked.detail and blocked.steps == 0, blocked
     _alone(scene, "teapot")
     (result,) = run_to_end(scene, [_motion(scene, ik, "pr2", "teapot")])
     assert result.outcome == "placed", result.detail
@@ -115,7 +115,7 @@ def test_unreachable_grasp_fails_without_moving(world: tuple[Scene, IKSolver]) -
     scene, ik = world
     far = Pose(position=(0.0, 2.0, 0.7), orientation=(1.0, 0.0, 0.0, 0.0))
     (result,) = run_to_end(scene, [pick_and_place(scene, ik, "baxter", "cup", far, (0.3, 0.14, 0.7))])
-    assert result.outcome == "failed" and "IK unreachable" in result.detail
+    assert result.outcome == "refused" and "IK unreachable" in result.detail
     assert result.steps == 0
 
 

@@ -254,7 +254,7 @@ class ArmMotion(Arm):
             g, planned = plan_pick_place(self.ik, self.name, self.grasp, np.asarray(self.grasp.position) - obj_pos0,
                                          self._site(), [self.q, *SEEDS], self.obj_name)
         except MotionAbort as exc:
-            return self._result("failed", str(exc))
+            return self._result("refused", str(exc))
         grasp, down, approach, q_hover = g.grasp, g.down, g.approach, g.q_hover
         closing = quat_to_matrix(grasp.orientation)[:, 1]
         width = width_along(self.spec, obj_orn0, closing)

@@ -160,8 +160,9 @@ class WorldServer:
         self.jobs[cmd.robot] = Job(cmd, arm, arm.run(via_home=parked is not None), self.sim_time, next(self._job_seq),
                                    since=parked.since if parked is not None else None)
         self.held = self._giving_way()  # before its first step: it may have to wait to set out
-        log.info("%s %s %s: started, grasp at %s, goal %s", cmd.request_id, cmd.robot, cmd.object,
-                 tuple(round(v, 3) for v in cmd.grasp.position), tuple(round(v, 3) for v in cmd.goal))
+        log.info("%s %s %s: started, grasp at %s orientation %s, goal %s", cmd.request_id, cmd.robot, cmd.object,
+                 tuple(round(v, 4) for v in cmd.grasp.position), tuple(round(v, 4) for v in cmd.grasp.orientation),
+                 tuple(round(v, 3) for v in cmd.goal))
 
     def on_hand(self, cmd: HandCommand, key: str) -> None:
         if key.rsplit("/", 1)[-1] != cmd.human:
