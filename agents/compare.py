@@ -15,6 +15,8 @@ from scenarios.schema import Scenario
 METRICS = ("distance", "distance-and-grasp")
 
 
+# How a robot's event reads when the world refused its command (agents.robot passes "<outcome> <detail>" to
+# PeerProtocol.finish, which prefixes "failed: " to any end short of done).
 REFUSED = "failed: refused"
 
 

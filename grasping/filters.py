@@ -30,6 +30,9 @@ PLAN_CACHE = 4096
 PLAN_KEY_M = 0.01
 PLAN_KEY_ROT = 0.05
 REFUSALS_KEPT = 256
+# m: the hold the filter plans must also plan this much higher and lower (``plan_pick_place``'s margin), so
+# that the arm, planning the same grasp where the object has settled since, does not refuse it.
+PLAN_MARGIN = 0.003
 
 
 def orientation_ok(rotations: np.ndarray, gripper: GripperSpec, up: np.ndarray = UP) -> np.ndarray:
@@ -197,7 +200,8 @@ class Delivery:
         site = Site(tuple(float(v) for v in self.reach.ik.bases[self.reach.robot][0]),  # type: ignore[arg-type]
                     (float(self.goal[0]), float(self.goal[1])), float(self.goal[2]))
         try:
-            plan_pick_place(self.reach.ik, self.reach.robot, grasp, pos - self.centre, site, self.reach.seeds, self.name)
+            plan_pick_place(self.reach.ik, self.reach.robot, grasp, pos - self.centre, site, self.reach.seeds, self.name,
+                            margin=PLAN_MARGIN)
             chosen: tuple[np.ndarray, np.ndarray] | None = (
                 np.asarray(position, dtype=float).copy(), np.asarray(rotation, dtype=float).copy())
         except MotionAbort:

@@ -8,6 +8,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
+from bus.messages import Pose
 from grasping.filters import Delivery, Reachability
 from grasping.nominal import box_orientation, nominal_grasp, quat_to_matrix, snap_to_gripper
 from scenarios.schema import load_scenario, resolve
@@ -78,6 +79,41 @@ def test_the_filter_and_the_executing_arm_give_the_same_answer(solvers, robot: s
         answers.append((obj, _delivers(module_ik, robot, pos, orn, grasp, goal), planned))
     assert all(filtered == planned for _, filtered, planned in answers), answers
     assert any(planned for *_, planned in answers), answers
+
+
+def test_the_filter_offers_no_hold_at_the_edge_of_the_arms_reach(solvers) -> None:
+    """pr2 carrying paper-1's teapot to its goal, held ever higher up its side: near the arm's reach the object's
+    settling by half a millimetre decides (a sweep run showed the arm refusing a grasp its module had offered).
+    A hold the filter lets through (planned with its margin) is one the arm plans with the object 2 mm lower or
+    higher; the highest holds the arm alone would just take are not offered."""
+    scene, world_ik, module_ik = solvers
+    pos, orn, _, goal = _case(scene, "pr2", "teapot")
+    q = np.array([-0.4854, 0.5141, 0.4854, 0.5141])  # the grasp of that run, 2 mm off the teapot's axis
+    grasp = Pose(position=(0.0482, 0.219, 0.7004), orientation=tuple(q / np.linalg.norm(q)))
+    team, base = SCENARIO.robot("pr2"), scene.robots["pr2"].base_position
+    rest = goal[2] - SCENARIO.world.table_top + scene.table_top
+    rot = quat_to_matrix(grasp.orientation)
+
+    def arm_plans(at: np.ndarray, settled: float) -> bool:
+        try:
+            plan_pick_place(world_ik, "pr2", Pose(position=tuple(at), orientation=grasp.orientation),
+                            at - (np.asarray(pos) + [0.0, 0.0, settled]), Site(tuple(base), goal[:2], rest), [HOME, *SEEDS])
+            return True
+        except MotionAbort:
+            return False
+
+    offered, arm_only = [], []
+    for dz in np.arange(0.0, 0.045, 0.0025):
+        at = np.asarray(grasp.position) + [0.0, 0.0, dz]
+        d = Delivery(Reachability(module_ik, "pr2"), team.gripper, team.base, SCENARIO.world.table_top, pos, goal, orn,
+                     "teapot")
+        if d.planned(at, rot) is not None:
+            offered.append(dz)
+            assert all(arm_plans(at, s) for s in (-0.002, 0.0, 0.002)), dz
+        elif arm_plans(at, 0.0):
+            arm_only.append(dz)
+    assert offered and arm_only, (offered, arm_only)
+    assert max(offered) < min(arm_only), (offered, arm_only)
 
 
 def test_an_object_in_a_hand_is_no_obstacle_and_changes_no_kept_answer(solvers) -> None:

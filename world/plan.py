@@ -145,12 +145,14 @@ def plan_place(
 
 def plan_pick_place(
     ik: IKSolver, robot: str, grasp: Pose, held_offset: np.ndarray, site: Site,
-    seeds: Sequence[Sequence[float]] = SEEDS, obj: str | None = None,
+    seeds: Sequence[Sequence[float]] = SEEDS, obj: str | None = None, margin: float = 0.0,
 ) -> tuple[GraspPlan, PlacePlan]:
     """The whole pick-and-place, trying each IK seed in turn until one plans every phase (a seed whose grasp
     configuration cannot carry to the goal is another arm posture, not a reason to give up); raises
     ``MotionAbort`` with the furthest phase's reason. Objects the solver has placed (``IKSolver.place_obstacles``)
-    other than ``obj`` count as obstacles."""
+    other than ``obj`` count as obstacles. With ``margin`` (m) the lift, carry and put-down must also plan with
+    the object held ``margin`` higher and lower in the hand: near the edge of the arm's reach the object's
+    settling by half a millimetre decides, and a filter that offers such a grasp is contradicted by the arm."""
     why: MotionAbort | None = None
     for seed in seeds:
         try:
@@ -159,7 +161,10 @@ def plan_pick_place(
             why = why or exc
             continue
         try:
-            return g, plan_place(ik, robot, g.grasp, held_offset, site, g.approach[-1], obj)
+            placing = plan_place(ik, robot, g.grasp, held_offset, site, g.approach[-1], obj)
+            for dz in (margin, -margin) if margin > 0 else ():
+                plan_place(ik, robot, g.grasp, held_offset + np.array([0.0, 0.0, dz]), site, g.approach[-1], obj)
+            return g, placing
         except MotionAbort as exc:
             why = exc
     raise why or MotionAbort("IK unreachable: grasp")
