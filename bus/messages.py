@@ -33,10 +33,12 @@ class Pose(Message):
 
 
 class EffectorState(Message):
-    """An arm's end effector (the grasp frame between the fingertips) and whether it is executing a command."""
+    """An arm's end effector (the grasp frame between the fingertips), whether it is executing a command, and
+    the object that command is taking to its goal (none while the arm stops: it puts the object back)."""
 
     pose: Pose
     busy: bool = False
+    working_on: Name | None = None
 
 
 class HandSample(Message):

@@ -9,7 +9,7 @@ world-frame poses one at a time (IK is the expensive step, so callers check only
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 
 import numpy as np
 
@@ -74,10 +74,12 @@ class Reachability:
 
     def place_obstacles(
         self, poses: Mapping[str, tuple[Sequence[float], Sequence[float]]], carried_at_goal: bool = False,
+        working_on: Collection[str] = (),
     ) -> None:
         """Make the objects at ``poses`` obstacles for every later check (``IKSolver.place_obstacles``; planner
         answers are kept per layout, which an object's moving in a hand does not change)."""
-        where = np.asarray(list(self.ik.place_obstacles(poses, carried_at_goal).values()), dtype=float).ravel()
+        placed = self.ik.place_obstacles(poses, carried_at_goal, working_on)
+        where = np.asarray(list(placed.values()), dtype=float).ravel()
         self.layout = tuple(np.round(where / PLAN_KEY_M).astype(int).tolist())
 
     def executed(self, positions: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

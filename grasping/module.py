@@ -166,9 +166,11 @@ class GraspScorer:
         crops = self.crops.update(points, index, frame.seg, detections, h.base.position, h.base.orientation)
         held = self._held(world)
         if self.reach is not None and world is not None:
-            # an object in a hand stands at its goal: a put-down planned now must not meet it there later
+            # an object in a hand, or one an arm has set out for, stands at its goal: a put-down planned now must
+            # not meet it there later
+            working = {e.working_on for e in world.effectors.values() if e.working_on is not None}
             self.reach.place_obstacles({n: (o.position, o.orientation) for n, o in world.objects.items()
-                                        if n in self.scenario.objects}, carried_at_goal=True)
+                                        if n in self.scenario.objects}, carried_at_goal=True, working_on=working)
         objects: dict[str, ObjectGrasp] = {}
         for name in self.scenario.objects if only is None else only:
             crop = crops.get(name)

@@ -97,7 +97,8 @@ def test_the_filter_offers_no_hold_at_the_edge_of_the_arms_reach(solvers) -> Non
     def arm_plans(at: np.ndarray, settled: float) -> bool:
         try:
             plan_pick_place(world_ik, "pr2", Pose(position=tuple(at), orientation=grasp.orientation),
-                            at - (np.asarray(pos) + [0.0, 0.0, settled]), Site(tuple(base), goal[:2], rest), [HOME, *SEEDS])
+                            at - (np.asarray(pos) + [0.0, 0.0, settled]), Site(tuple(base), goal[:2], rest),
+                            [HOME, *SEEDS])
             return True
         except MotionAbort:
             return False
@@ -135,6 +136,43 @@ def test_an_object_in_a_hand_is_no_obstacle_and_changes_no_kept_answer(solvers) 
         assert len(carried) == 1 and resting not in carried
         reach.place_obstacles({**poses, "cup": ((x + 0.10, y, z), orn)})
         assert reach.layout != resting and reach.layout not in carried
+    finally:
+        reach.place_obstacles({n: ((px, py, pz + 1.0), o) for n, ((px, py, pz), o) in poses.items()})
+
+
+def test_an_object_an_arm_has_set_out_for_stands_at_its_goal_for_the_filter(solvers) -> None:
+    """A grasp module's frame takes seconds, and by the time its answers are used the cup that baxter has set
+    out for stands at its goal: the module's planner puts it there while it is still on the table (the world's
+    planner, planning what happens next, keeps it where it stands). A sweep run had pr2 refused putting the sugar
+    down beside the cup, on a score planned before the cup got there."""
+    from bus.messages import EffectorState, WorldState
+    from grasping.module import Frame, GraspScorer
+    from scenarios.goals import rest_height
+    from world.camera import render_head_camera
+
+    scene, _, module_ik = solvers
+    poses = {n: p.getBasePositionAndOrientation(b, physicsClientId=scene.client) for n, b in scene.objects.items()}
+    start, goal = np.asarray(poses["cup"][0]), (*SCENARIO.objects["cup"].goal, rest_height(SCENARIO, "cup"))
+
+    def cup() -> np.ndarray:
+        return np.asarray(p.getBasePositionAndOrientation(module_ik.obstacles["cup"], physicsClientId=module_ik.client)[0])
+
+    reach = Reachability(module_ik, "pr2")
+    try:
+        reach.place_obstacles(poses, carried_at_goal=True, working_on={"cup"})
+        assert np.allclose(cup(), goal, atol=1e-6)
+        reach.place_obstacles(poses, working_on={"cup"})
+        assert np.allclose(cup(), start, atol=1e-6)
+        reach.place_obstacles(poses, carried_at_goal=True)
+        assert np.allclose(cup(), start, atol=1e-6)
+
+        hand = Pose(position=(0.0, 0.0, 1.0), orientation=(0.0, 0.0, 0.0, 1.0))
+        objects = {n: Pose(position=pos, orientation=orn) for n, (pos, orn) in poses.items()}
+        effectors = {"pr2": EffectorState(pose=hand), "baxter": EffectorState(pose=hand, busy=True, working_on="cup")}
+        world = WorldState(seq=1, sim_time=0.0, objects=objects, effectors=effectors)
+        scorer = GraspScorer(SCENARIO, "pr2", Reachability(module_ik, "pr2"))
+        scorer.score_frame(Frame(*render_head_camera(scene, "pr2", 1, 0.0)), world, only=["teapot"])
+        assert np.allclose(cup(), goal, atol=1e-6)
     finally:
         reach.place_obstacles({n: ((px, py, pz + 1.0), o) for n, ((px, py, pz), o) in poses.items()})
 

@@ -7,7 +7,7 @@ from a ``Scene`` or straight from a ``Scenario`` for a subset of the arms.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 
 import numpy as np
 import pybullet as p
@@ -93,18 +93,21 @@ class IKSolver:
 
     def place_obstacles(
         self, poses: Mapping[str, tuple[Sequence[float], Sequence[float]]], carried_at_goal: bool = False,
+        working_on: Collection[str] = (),
     ) -> dict[str, tuple[float, float, float]]:
         """Put the scenario's objects where ``poses`` (name -> position, orientation) has them, so ``collides``
         sees an arm reaching through another object, not only through the table; an object in a hand
         (``scenarios.goals.lifted``) is parked, or with ``carried_at_goal`` stands upright at its goal, where it
-        is being carried (a grasp module planning put-downs that will happen after it lands). Returns where
-        each obstacle now stands."""
+        is being carried (a grasp module planning put-downs that will happen after it lands), as does, with
+        ``carried_at_goal``, an object an arm is ``working_on`` that has yet to leave the table (a frame takes
+        seconds, and by the time its answers are used that object stands at its goal). Returns where each
+        obstacle now stands."""
         placed: dict[str, tuple[float, float, float]] = {}
         for name, (pos, orn) in poses.items():
             spec = self._scenario.objects.get(name)
             if spec is None:
                 continue
-            if lifted(self._scenario, name, pos[2]):
+            if lifted(self._scenario, name, pos[2]) or (carried_at_goal and name in working_on):
                 if carried_at_goal:
                     pos, orn = (spec.goal[0], spec.goal[1], rest_height(self._scenario, name)), (0.0, 0.0, 0.0, 1.0)
                 else:

@@ -307,7 +307,10 @@ class WorldServer:
         effectors = {}
         for name, robot in self.scene.robots.items():
             s = p.getLinkState(robot.body, robot.grasp_link, computeForwardKinematics=True, physicsClientId=cid)
-            effectors[name] = EffectorState(pose=Pose(position=s[4], orientation=s[5]), busy=name in self.jobs)
+            job = self.jobs.get(name)
+            working_on = job.command.object if job is not None and not job.stopping else None
+            effectors[name] = EffectorState(pose=Pose(position=s[4], orientation=s[5]), busy=job is not None,
+                                            working_on=working_on)
         self.seq += 1
         return WorldState(
             seq=self.seq, sim_time=self.sim_time, objects=objects, effectors=effectors, hands=self.hands.poses(),
