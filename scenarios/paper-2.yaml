@@ -1,8 +1,8 @@
 # The paper's multi-robot experiment, scenario 2, as this pipeline allows it: the continuous-valued grasp score.
 # Table 1.5 m (x) by 1.0 m (y), centred at the origin, top at z = 0.625.
 # pr2 (sideways gripper) stands on the -y side facing +y, baxter (top-down) on the +y side facing -y.
-# Same objects, goals and task as paper-1; only the start positions differ. Arms wait above their last goal
-# (park_s) and choose from there, as the paper's did.
+# Same objects and task as paper-1; the starts differ, and the tea set's goals lie mid-table (paper-1 lays
+# them on pr2's side). Arms wait above their last goal (park_s) and choose from there, as the paper's did.
 # The paper's own scenario 2 (the burger moving from baxter to pr2) cannot be built here: pr2's sideways score on
 # the 4.5 cm burger is 0-20 wherever it stands, under min_grasp_score. The same element is shown on baxter's side:
 # when baxter has placed the apple, its hand above the apple's goal, it chooses between the burger (a little

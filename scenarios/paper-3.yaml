@@ -1,7 +1,8 @@
 # The paper's multi-robot experiment, scenario 3, as this pipeline allows it: a mix of scenarios 1 and 2.
 # Table 1.5 m (x) by 1.0 m (y), centred at the origin, top at z = 0.625.
 # pr2 (sideways gripper) stands on the -y side facing +y, baxter (top-down) on the +y side facing -y.
-# Same objects, goals and task as paper-1; only the start positions differ.
+# Same objects and task as paper-1; the starts differ, and the tea set's goals lie mid-table (paper-1 lays
+# them on pr2's side).
 # The paper's apple (to pr2 by distance) cannot happen here: only baxter can take the sandwich, so baxter is free
 # the moment the fruit becomes eligible, before pr2 (slower, sideways) has finished the cup, and takes a fruit.
 # Instead the burger plays that part: after the fruit baxter chooses between the sugar, nearer but at the edge of

@@ -63,21 +63,32 @@ def test_a_goal_out_of_the_arms_reach_zeroes_a_grasp_the_arm_reaches(solvers) ->
 @pytest.mark.parametrize("robot", ["pr2", "baxter"])
 def test_the_filter_and_the_executing_arm_give_the_same_answer(solvers, robot: str) -> None:
     """For every object, the grasp module's answer (its own solver, the standard seeds) is the world's answer
-    (the scene's solver, the arm's current joints tried first): a grasp let through is one the arm plans."""
+    (the scene's solver, the arm's current joints tried first): a grasp let through is one the arm plans, and one
+    refused is one the arm refuses too or plans only with no room to spare (the filter's ``PLAN_MARGIN``)."""
+    from grasping.filters import PLAN_MARGIN
+
     scene, world_ik, module_ik = solvers
+    base = scene.robots[robot].base_position
+
+    def arm_plans(pos, grasp, goal, settled: float = 0.0) -> bool:
+        rest = goal[2] - SCENARIO.world.table_top + scene.table_top  # the arm rests objects on the measured table
+        try:
+            plan_pick_place(world_ik, robot, grasp, np.asarray(grasp.position) - np.asarray(pos) - [0.0, 0.0, settled],
+                            Site(tuple(base), goal[:2], rest), [HOME, *SEEDS])
+            return True
+        except MotionAbort:
+            return False
+
     answers = []
     for obj in SCENARIO.objects:
         pos, orn, grasp, goal = _case(scene, robot, obj)
-        base = scene.robots[robot].base_position
-        rest = goal[2] - SCENARIO.world.table_top + scene.table_top  # the arm rests objects on the measured table
-        try:
-            plan_pick_place(world_ik, robot, grasp, np.asarray(grasp.position) - np.asarray(pos),
-                            Site(tuple(base), goal[:2], rest), [HOME, *SEEDS])
-            planned = True
-        except MotionAbort:
-            planned = False
-        answers.append((obj, _delivers(module_ik, robot, pos, orn, grasp, goal), planned))
-    assert all(filtered == planned for _, filtered, planned in answers), answers
+        filtered, planned = _delivers(module_ik, robot, pos, orn, grasp, goal), arm_plans(pos, grasp, goal)
+        answers.append((obj, filtered, planned))
+        if filtered:
+            assert planned, (obj, answers)
+        elif planned:
+            assert not all(arm_plans(pos, grasp, goal, s) for s in (-PLAN_MARGIN, PLAN_MARGIN)), (obj, answers)
+    assert sum(f == a for _, f, a in answers) >= len(answers) - 1, answers
     assert any(planned for *_, planned in answers), answers
 
 
@@ -87,7 +98,7 @@ def test_the_filter_offers_no_hold_at_the_edge_of_the_arms_reach(solvers) -> Non
     A hold the filter lets through (planned with its margin) is one the arm plans with the object 2 mm lower or
     higher; the highest holds the arm alone would just take are not offered."""
     scene, world_ik, module_ik = solvers
-    pos, orn, _, goal = _case(scene, "pr2", "teapot")
+    pos, orn, _, goal = _case(scene, "pr2", "teapot", goal=(0.30, -0.02))  # that run's layout had it there
     q = np.array([-0.4854, 0.5141, 0.4854, 0.5141])  # the grasp of that run, 2 mm off the teapot's axis
     grasp = Pose(position=(0.0482, 0.219, 0.7004), orientation=tuple(q / np.linalg.norm(q)))
     team, base = SCENARIO.robot("pr2"), scene.robots["pr2"].base_position
@@ -208,7 +219,7 @@ def test_a_kept_answer_gives_the_grasp_that_was_planned_not_the_candidate_near_i
     """Answers are kept to the centimetre; the arm must be sent the pose the planner accepted, not a neighbour
     that only shares its bucket (which the arm may fail to plan)."""
     scene, _, module_ik = solvers
-    pos, orn, grasp, goal = _case(scene, "baxter", "cup")
+    pos, orn, grasp, goal = _case(scene, "baxter", "cup", goal=(0.30, 0.14))  # a goal within baxter's reach
     team = SCENARIO.robot("baxter")
     d = Delivery(Reachability(module_ik, "baxter"), team.gripper, team.base, SCENARIO.world.table_top, pos, goal, orn, "cup")
     rot = quat_to_matrix(grasp.orientation)
