@@ -26,6 +26,7 @@ IK_ITERS = 12
 SHOULDER_HEIGHT = 0.333
 WRIST_BACK = 0.2
 WRIST_REACH = 0.82
+GOAL_SLACK = 0.01
 PLAN_CACHE = 4096
 PLAN_KEY_M = 0.01
 PLAN_KEY_ROT = 0.05
@@ -158,7 +159,22 @@ class Delivery:
         self.checks = 0
 
     def within_reach(self, positions: np.ndarray, rotations: np.ndarray) -> np.ndarray:
-        return self.reach.within_reach(positions, rotations)
+        """``Reachability.within_reach`` at the grasp and at the put-down: the object, held as grasped, standing at
+        its goal with the hand's approach turned as the arm carries it (sideways: along the line from the base to
+        the goal; else as grasped). A goal out of reach then costs no planning at all (``GOAL_SLACK`` absorbs the
+        millimetres by which the put-down's turn moves a hold that is not quite centred)."""
+        pos = np.asarray(positions, dtype=float)
+        rot = np.asarray(rotations, dtype=float)
+        place = np.broadcast_to(self.goal, pos.shape).copy()
+        place[:, 2] += pos[:, 2] - self.centre[2]
+        approach = rot[:, :, 2]
+        if self.gripper.orientation == "sideways":
+            radial = self.goal[:2] - np.asarray(self.base[:2], dtype=float)
+            radial = radial / max(float(np.linalg.norm(radial)), 1e-9)
+            approach = np.broadcast_to([radial[0], radial[1], 0.0], pos.shape)
+        wrist = place - WRIST_BACK * approach
+        at_goal = np.linalg.norm(wrist - self.reach.shoulder, axis=1) <= WRIST_REACH + GOAL_SLACK
+        return self.reach.within_reach(pos, rot) & at_goal
 
     def executed(self, positions: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The poses (Kx3, Kx3x3, world) the arm will actually go to for these grasps (``snap_poses``)."""

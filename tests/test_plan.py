@@ -189,8 +189,9 @@ def test_an_object_an_arm_has_set_out_for_stands_at_its_goal_for_the_filter(solv
 
 
 def test_a_refused_grasp_is_not_planned_again_until_the_object_moves(solvers) -> None:
-    """pr2 cannot carry the cup to a goal beside baxter's base: the first frame plans and refuses its grasps;
-    the next frame, nothing having moved, plans none of those again and still scores 0; moved, it plans afresh."""
+    """pr2 cannot carry the cup to a goal near baxter's base (within the wrist's reach, so it is planned): the
+    first frame plans and refuses its grasps; the next frame, nothing having moved, plans none of those again
+    and still scores 0; moved, it plans afresh."""
     from grasping.primitives import sample_object
     from grasping.score import score_object
 
@@ -202,7 +203,7 @@ def test_a_refused_grasp_is_not_planned_again_until_the_object_moves(solvers) ->
 
     def frame(shift: float, seed: int):
         centre = (0.0 + shift, -0.25, top + 0.045)
-        delivery = Delivery(reach, team.gripper, team.base, top, centre, (0.0, 0.40, top + 0.045), None, "cup")
+        delivery = Delivery(reach, team.gripper, team.base, top, centre, (0.0, 0.30, top + 0.045), None, "cup")
         before = reach.plans_made
         result = score_object(cloud + [shift, 0.0, 0.0], None, top, team.gripper, delivery, np.random.default_rng(seed))
         return result, reach.plans_made - before
@@ -266,3 +267,17 @@ def test_the_executed_posture_levels_a_grasp_to_the_gripper() -> None:
             grasp = Pose(position=tuple(pos[k]), orientation=frame_quat(*rots[k].T))
             one = snap_to_gripper(grasp, team.gripper, team.base, top)
             assert np.allclose(quat_to_matrix(one.orientation), want[k], atol=1e-6)
+
+
+def test_a_goal_beyond_the_wrists_reach_costs_no_planning(solvers) -> None:
+    """baxter cannot take paper-1's cup to its goal on pr2's side: the put-down fails the wrist-reach bound, so
+    every candidate is refused without asking the planner (whose answer is the same), while pr2's pass it."""
+    scene, world_ik, module_ik = solvers
+    for robot, expect in (("baxter", False), ("pr2", True)):
+        pos, orn, grasp, goal = _case(scene, robot, "cup")
+        team = SCENARIO.robot(robot)
+        d = Delivery(Reachability(module_ik, robot), team.gripper, team.base, SCENARIO.world.table_top, pos, goal, orn,
+                     "cup")
+        rot = quat_to_matrix(grasp.orientation)
+        assert bool(d.within_reach(np.asarray([grasp.position]), rot[None])[0]) is expect, robot
+        assert d.reachable(grasp.position, rot) is expect, robot

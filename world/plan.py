@@ -143,6 +143,20 @@ def plan_place(
     return PlacePlan(up, carry, lower)
 
 
+def _room_at_goal(
+    ik: IKSolver, robot: str, grasp: Pose, held_offset: np.ndarray, site: Site, placing: PlacePlan, obj: str | None,
+) -> None:
+    """Whether the carry's end above the goal and the put-down are still reached, continuing the planned ones,
+    with the object held as ``held_offset`` says; raises ``MotionAbort`` if not."""
+    _, above, place = place_poses(grasp, held_offset, site)
+    for target, q in ((above, placing.carry[-1]), (place, placing.lower[-1])):
+        sol = ik.solve(robot, target.position, target.orientation, [q], iters=12)
+        if sol is None or float(np.max(np.abs(sol - q))) > 0.6:
+            raise MotionAbort("IK unreachable: no room to spare at the goal")
+    if ik.collides(robot, sol, obj):
+        raise MotionAbort("arm would hit the table or another object at the goal, with no room to spare")
+
+
 def plan_pick_place(
     ik: IKSolver, robot: str, grasp: Pose, held_offset: np.ndarray, site: Site,
     seeds: Sequence[Sequence[float]] = SEEDS, obj: str | None = None, margin: float = 0.0,
@@ -150,9 +164,10 @@ def plan_pick_place(
     """The whole pick-and-place, trying each IK seed in turn until one plans every phase (a seed whose grasp
     configuration cannot carry to the goal is another arm posture, not a reason to give up); raises
     ``MotionAbort`` with the furthest phase's reason. Objects the solver has placed (``IKSolver.place_obstacles``)
-    other than ``obj`` count as obstacles. With ``margin`` (m) the lift, carry and put-down must also plan with
-    the object held ``margin`` higher and lower in the hand: near the edge of the arm's reach the object's
-    settling by half a millimetre decides, and a filter that offers such a grasp is contradicted by the arm."""
+    other than ``obj`` count as obstacles. With ``margin`` (m) the carry's end above the goal and the put-down
+    must also be reached with the object held ``margin`` higher and lower in the hand: near the edge of the arm's
+    reach the object's settling by half a millimetre decides, and a filter that offers such a grasp is
+    contradicted by the arm."""
     why: MotionAbort | None = None
     for seed in seeds:
         try:
@@ -163,7 +178,7 @@ def plan_pick_place(
         try:
             placing = plan_place(ik, robot, g.grasp, held_offset, site, g.approach[-1], obj)
             for dz in (margin, -margin) if margin > 0 else ():
-                plan_place(ik, robot, g.grasp, held_offset + np.array([0.0, 0.0, dz]), site, g.approach[-1], obj)
+                _room_at_goal(ik, robot, g.grasp, held_offset + np.array([0.0, 0.0, dz]), site, placing, obj)
             return g, placing
         except MotionAbort as exc:
             why = exc
