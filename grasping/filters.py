@@ -31,8 +31,9 @@ PLAN_CACHE = 4096
 PLAN_KEY_M = 0.01
 PLAN_KEY_ROT = 0.05
 REFUSALS_KEPT = 256
-# m: the hold the filter plans must also plan this much higher and lower (``plan_pick_place``'s margin), so
-# that the arm, planning the same grasp where the object has settled since, does not refuse it.
+# m: the put-down the filter plans must also be reached with the object held this much higher and lower
+# (``plan_pick_place``'s margin), so that the arm, planning the same grasp where the object has settled since,
+# does not refuse it.
 PLAN_MARGIN = 0.003
 
 

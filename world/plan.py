@@ -146,8 +146,8 @@ def plan_place(
 def _room_at_goal(
     ik: IKSolver, robot: str, grasp: Pose, held_offset: np.ndarray, site: Site, placing: PlacePlan, obj: str | None,
 ) -> None:
-    """Whether the carry's end above the goal and the put-down are still reached, continuing the planned ones,
-    with the object held as ``held_offset`` says; raises ``MotionAbort`` if not."""
+    """Check that the carry's end above the goal and the put-down are still reached, continuing the planned
+    ones, with the object held as ``held_offset`` says; raise ``MotionAbort`` if not."""
     _, above, place = place_poses(grasp, held_offset, site)
     for target, q in ((above, placing.carry[-1]), (place, placing.lower[-1])):
         sol = ik.solve(robot, target.position, target.orientation, [q], iters=12)
