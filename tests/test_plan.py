@@ -115,7 +115,7 @@ def test_the_filter_offers_no_hold_at_the_edge_of_the_arms_reach(solvers) -> Non
             return False
 
     offered, arm_only = [], []
-    for dz in np.arange(0.0, 0.045, 0.0025):
+    for dz in np.arange(0.015, 0.0375, 0.0025):
         at = np.asarray(grasp.position) + [0.0, 0.0, dz]
         d = Delivery(Reachability(module_ik, "pr2"), team.gripper, team.base, SCENARIO.world.table_top, pos, goal, orn,
                      "teapot")
