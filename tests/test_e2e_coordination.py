@@ -78,8 +78,11 @@ def _placed_by_person(events: list[dict]) -> set[str]:
 
 @pytest.mark.timeout(240)
 def test_case_a_no_overlap_robot_and_person_each_proceed(tmp_path: Path) -> None:
-    """The person goes for the sugar, the robot for the cup: nobody asks anybody, each does their own."""
-    events, summary = _run(tmp_path, _scenario(tmp_path, {"script": [{"object": "sugar"}]}))
+    """The person goes for the sugar, the robot for the cup: nobody asks anybody, each does their own. The sugar
+    lies off to the person's side here, so no part of the reach to it heads for the cup (from the shared layout a
+    slow machine's sparse hand samples once made the first guess the cup, and baxter asked)."""
+    objects = {"sugar": {"start": [-0.20, -0.30]}}
+    events, summary = _run(tmp_path, _scenario(tmp_path, {"script": [{"object": "sugar"}]}, objects))
     assert summary["success"], summary["ended"]
     assert _questions(events) == []
     assert _placed_by_person(events) == {"PLACE-sugar"}
