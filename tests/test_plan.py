@@ -50,6 +50,18 @@ def _delivers(module_ik: IKSolver, robot: str, pos, orn, grasp, goal) -> bool:
     return d.reachable(grasp.position, quat_to_matrix(grasp.orientation))
 
 
+def _arm_plans(scene: Scene, world_ik: IKSolver, robot: str, grasp, pos, goal, settled: float = 0.0) -> bool:
+    """The world's answer: whether the executing arm plans ``grasp`` of an object at ``pos`` (``settled`` m
+    higher) to ``goal``, from its home joints first."""
+    rest = goal[2] - SCENARIO.world.table_top + scene.table_top  # the arm rests objects on the measured table
+    try:
+        plan_pick_place(world_ik, robot, grasp, np.asarray(grasp.position) - np.asarray(pos) - [0.0, 0.0, settled],
+                        Site(tuple(scene.robots[robot].base_position), goal[:2], rest), [HOME, *SEEDS])
+        return True
+    except MotionAbort:
+        return False
+
+
 def test_a_goal_out_of_the_arms_reach_zeroes_a_grasp_the_arm_reaches(solvers) -> None:
     """pr2 reaches the cup, but not a goal beside baxter's base: the filter must refuse the behavior."""
     scene, _, module_ik = solvers
@@ -68,16 +80,9 @@ def test_the_filter_and_the_executing_arm_give_the_same_answer(solvers, robot: s
     from grasping.filters import PLAN_MARGIN
 
     scene, world_ik, module_ik = solvers
-    base = scene.robots[robot].base_position
 
     def arm_plans(pos, grasp, goal, settled: float = 0.0) -> bool:
-        rest = goal[2] - SCENARIO.world.table_top + scene.table_top  # the arm rests objects on the measured table
-        try:
-            plan_pick_place(world_ik, robot, grasp, np.asarray(grasp.position) - np.asarray(pos) - [0.0, 0.0, settled],
-                            Site(tuple(base), goal[:2], rest), [HOME, *SEEDS])
-            return True
-        except MotionAbort:
-            return False
+        return _arm_plans(scene, world_ik, robot, grasp, pos, goal, settled)
 
     answers = []
     for obj in SCENARIO.objects:
@@ -101,18 +106,12 @@ def test_the_filter_offers_no_hold_at_the_edge_of_the_arms_reach(solvers) -> Non
     pos, orn, _, goal = _case(scene, "pr2", "teapot", goal=(0.30, -0.02))  # that run's layout had it there
     q = np.array([-0.4854, 0.5141, 0.4854, 0.5141])  # the grasp of that run, 2 mm off the teapot's axis
     grasp = Pose(position=(0.0482, 0.219, 0.7004), orientation=tuple(q / np.linalg.norm(q)))
-    team, base = SCENARIO.robot("pr2"), scene.robots["pr2"].base_position
-    rest = goal[2] - SCENARIO.world.table_top + scene.table_top
+    team = SCENARIO.robot("pr2")
     rot = quat_to_matrix(grasp.orientation)
 
     def arm_plans(at: np.ndarray, settled: float) -> bool:
-        try:
-            plan_pick_place(world_ik, "pr2", Pose(position=tuple(at), orientation=grasp.orientation),
-                            at - (np.asarray(pos) + [0.0, 0.0, settled]), Site(tuple(base), goal[:2], rest),
-                            [HOME, *SEEDS])
-            return True
-        except MotionAbort:
-            return False
+        return _arm_plans(scene, world_ik, "pr2", Pose(position=tuple(at), orientation=grasp.orientation), pos, goal,
+                          settled)
 
     offered, arm_only = [], []
     for dz in np.arange(0.015, 0.0375, 0.0025):
