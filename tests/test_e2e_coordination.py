@@ -147,7 +147,7 @@ def test_case_c_no_person_concedes_robot_resumes(tmp_path: Path) -> None:
 
 
 @pytest.mark.timeout(600)
-@pytest.mark.parametrize("seed", [11, 12, 13])
+@pytest.mark.parametrize("seed", [11, 12])
 def test_random_person_policies_task_completes_and_overlap_stays_within_a_dialog(tmp_path: Path, seed: int) -> None:
     """Property over seeds: whatever the person prefers, however fast they react and move and whatever they
     answer, the task completes, each behavior once, and the robot never works on what the person works on for

@@ -32,27 +32,6 @@ def _events(out: Path) -> list[dict]:
 
 
 @pytest.mark.timeout(300)
-def test_grasp_scores_keep_the_sideways_robot_off_what_it_cannot_hold(tmp_path: Path) -> None:
-    """Allocation follows ability. The run itself may still end "cannot complete" when an executed grasp tips a
-    tall object (a known gap, see the README's status); the protocol invariants hold either way."""
-    r, out, team = _run(tmp_path, "multi-robot-1", "--speed", "10", "--metric", "distance-and-grasp")
-    assert r.returncode in (0, 1) and "hrteam: " in r.stdout, r.stdout[-3000:] + r.stderr[-2000:]
-    events = _events(out)
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["ended"] == "complete" or "task cannot complete" in summary["ended"], summary["ended"]
-    assert check(load_scenario(SHIPPED / "multi-robot-1.yaml").task, events, require_complete=False) == []
-    pr2_tried = {iv.node for iv in working_intervals(events) if iv.agent == "pr2"}
-    assert not pr2_tried & {"PLACE-sandwich", "PLACE-orange"}, pr2_tried
-    rows = list(csv.DictReader((out / "grasp_scores.csv").open()))
-    assert rows and all(row["allocated_to"] in ("pr2", "baxter") for row in rows)
-    for row in rows:
-        if row["object"] in ("sandwich", "orange") and row["pr2"]:
-            assert float(row["pr2"]) < 20, row
-    assert (out / "timeline.png").stat().st_size > 10_000
-    assert processes_with(team) == []
-
-
-@pytest.mark.timeout(300)
 def test_human_robot_task_with_a_watched_person(tmp_path: Path) -> None:
     """Robots and a scripted person share the paper's human-robot task; robots learn the person's intent from the
     hand alone. The run completes, robots never overlap, nothing is done twice, and a robot and the person share

@@ -1,7 +1,10 @@
-"""End to end: `hrteam run` on the multi-robot task with a real world server and two robot processes."""
+"""End to end: `hrteam run` on the multi-robot task with the grasp score, a real world server, two robot
+processes and their grasp modules. The task succeeds and allocation follows ability: pr2, whose sideways jaws
+cannot hold the sandwich or the orange, never sets out for either."""
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -18,12 +21,12 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.mark.timeout(300)
-def test_multi_robot_task_completes_with_both_robots(tmp_path: Path) -> None:
+def test_multi_robot_task_completes_and_the_sideways_robot_keeps_off_what_it_cannot_hold(tmp_path: Path) -> None:
     team = "e2e" + uuid.uuid4().hex[:8]
     out = tmp_path / "run"
     r = subprocess.run(
-        [sys.executable, "-m", "cli", "run", "multi-robot-1", "--speed", "10", "--out", str(out),
-         "--team", team, "--timeout", "240"],
+        [sys.executable, "-m", "cli", "run", "multi-robot-1", "--metric", "distance-and-grasp", "--speed", "10",
+         "--out", str(out), "--team", team, "--timeout", "240"],
         cwd=ROOT, capture_output=True, text=True, timeout=280,
     )
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in sorted(out.glob("*.log")))
@@ -32,7 +35,7 @@ def test_multi_robot_task_completes_with_both_robots(tmp_path: Path) -> None:
     events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
     task = load_scenario(SHIPPED / "multi-robot-1.yaml").task
 
-    assert summary["success"] is True
+    assert summary["success"] is True and summary["metric"] == "distance-and-grasp", summary
     assert check(task, events) == []
     behaviors = {n.label for _, n in task.walk() if n.type == "PLACE"}
     done = summary["allocation"]
@@ -47,4 +50,14 @@ def test_multi_robot_task_completes_with_both_robots(tmp_path: Path) -> None:
     assert all(iv.end != float("inf") for iv in working_intervals(events)), "a teammate was still working at the end"
     assert summary["makespan_s"] > 0 and isinstance(summary["conflicts"], int)
     assert "done 6/6" in r.stdout
+
+    pr2_tried = {iv.node for iv in working_intervals(events) if iv.agent == "pr2"}
+    assert not pr2_tried & {"PLACE-sandwich", "PLACE-orange"}, pr2_tried
+    rows = list(csv.DictReader((out / "grasp_scores.csv").open()))
+    assert {row["object"] for row in rows} == {b.removeprefix("PLACE-") for b in done}, rows
+    assert all(row["allocated_to"] in ("pr2", "baxter") for row in rows), rows
+    for row in rows:
+        if row["object"] in ("sandwich", "orange") and row["pr2"]:
+            assert float(row["pr2"]) < 20, row
+    assert (out / "timeline.png").stat().st_size > 10_000
     assert processes_with(team) == [], "child processes outlived the run"

@@ -17,9 +17,12 @@ from conftest import processes_with
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _start(tmp_path: Path, team: str, scenario: str = "multi-robot-1", speed: str = "1") -> subprocess.Popen:
+SMALL = str(ROOT / "tests" / "scenarios" / "two-robots-small.yaml")
+
+
+def _start(tmp_path: Path, team: str) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "cli", "run", scenario, "--speed", speed, "--out", str(tmp_path / "run"),
+        [sys.executable, "-m", "cli", "run", SMALL, "--speed", "10", "--out", str(tmp_path / "run"),
          "--team", team, "--timeout", "120"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
@@ -42,7 +45,7 @@ def test_a_crashed_robot_is_reported_and_the_team_finishes_without_it(tmp_path: 
     """kill -9 of a robot that `hrteam run` did not plan: the run says so at once and at the end, the other robot
     finishes the task (its claims released, its work returned), and nothing is left running."""
     team = "kill" + uuid.uuid4().hex[:8]
-    launcher = _start(tmp_path, team, str(ROOT / "tests" / "scenarios" / "two-robots-small.yaml"), "10")
+    launcher = _start(tmp_path, team)
     try:
         _wait_for_work(tmp_path, launcher, agent="pr2")  # killed mid-behavior, so that there is work to hand over
         victim = [pid for pid, args in processes_with(team) if " robot pr2 " in f" {args} "]
