@@ -9,7 +9,7 @@ world-frame poses one at a time (IK is the expensive step, so callers check only
 from __future__ import annotations
 
 import math
-from collections.abc import Collection, Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -17,7 +17,7 @@ from bus.messages import Pose
 from grasping.nominal import frame_quat, quat_to_matrix, snap_poses
 from scenarios.schema import GripperSpec
 from world.ik import SEEDS, IKSolver
-from world.plan import MotionAbort, Site, plan_pick_place, pregrasp_distance
+from world.plan import MotionAbort, Site, checked, plan_pick_place, pregrasp_distance
 
 UP = np.array([0.0, 0.0, 1.0])
 POS_TOL = 0.005
@@ -67,10 +67,12 @@ class Reachability:
         self.seeds = [tuple(s) for s in seeds]
         self.iters = iters
         self.checks = 0
-        self.plans: dict[tuple, tuple[np.ndarray, np.ndarray] | None] = {}  # Delivery's planned grasps, kept across frames
+        self.plans: dict[tuple, tuple] = {}  # grasps Delivery let through: (grasp, its checked configurations, layout)
         self.plans_made = 0  # how many of them had to be planned (not kept)
-        self.refusals: dict[tuple, list[tuple[np.ndarray, np.ndarray]]] = {}  # Delivery.refused, per situation
+        self.refusals: dict[tuple, list[tuple[np.ndarray, np.ndarray, tuple]]] = {}  # Delivery.refused, per situation
+        self.unplannable: dict[tuple, tuple] = {}  # Delivery's refused grasps -> where the objects in the way stood
         self.layout: tuple[int, ...] = ()  # where the objects stood when last placed as obstacles (to PLAN_KEY_M)
+        self.placed: dict[str, np.ndarray] = {}  # the same, per object (m)
         base_pos, base_orn = ik.bases[robot]
         self.shoulder = np.asarray(base_pos, dtype=float) + SHOULDER_HEIGHT * (quat_to_matrix(base_orn) @ UP)
 
@@ -81,8 +83,14 @@ class Reachability:
         """Make the objects at ``poses`` obstacles for every later check (``IKSolver.place_obstacles``; planner
         answers are kept per layout, which an object's moving in a hand does not change)."""
         placed = self.ik.place_obstacles(poses, carried_at_goal, working_on)
+        self.placed = {name: np.asarray(at, dtype=float) for name, at in placed.items()}
         where = np.asarray(list(placed.values()), dtype=float).ravel()
         self.layout = tuple(np.round(where / PLAN_KEY_M).astype(int).tolist())
+
+    def standing(self, names: Iterable[str]) -> tuple:
+        """Where the named obstacles stand (to ``PLAN_KEY_M``), as last placed."""
+        return tuple((n, *np.round(self.placed[n] / PLAN_KEY_M).astype(int).tolist()) for n in sorted(names)
+                     if n in self.placed)
 
     def executed(self, positions: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The poses the arm goes to for these grasps: themselves (``Delivery`` snaps them to the gripper)."""
@@ -181,18 +189,24 @@ class Delivery:
         """The poses (Kx3, Kx3x3, world) the arm will actually go to for these grasps (``snap_poses``)."""
         return snap_poses(positions, rotations, self.gripper, self.base, self.table_top, self.square_to)
 
-    def refused(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Grasps (position, approach) refused for this object while it, its goal and the obstacles stood where
-        they stand now, kept across frames: ``score_object`` does not plan one like them again (it spends its
-        planning on new candidates; only a refusal is carried over, never a grasp let through)."""
-        key = (self.name, *np.round(np.concatenate([self.centre, self.goal]) / PLAN_KEY_M).astype(int).tolist(),
-               self.reach.layout)
+    def _refusals(self) -> list[tuple[np.ndarray, np.ndarray, tuple]]:
+        """This object's refused grasps while it and its goal stand where they stand now (to ``PLAN_KEY_M``)."""
+        where = np.round(np.concatenate([self.centre, self.goal]) / PLAN_KEY_M).astype(int).tolist()
+        situation = (self.name, *where)
         refusals = self.reach.refusals
-        if key not in refusals and len(refusals) > PLAN_CACHE:
+        if situation not in refusals and len(refusals) > PLAN_CACHE:
             refusals.clear()
-        kept = refusals.setdefault(key, [])
+        kept = refusals.setdefault(situation, [])
         del kept[:-REFUSALS_KEPT]
         return kept
+
+    def refused(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Grasps (position, approach) refused for this object while it and its goal stood where they stand now
+        and the objects that were in the arm's way still stand where they stood (IK and the table refuse the same
+        grasp wherever the others stand), kept across frames: ``score_object`` does not plan one like them again
+        (it spends its planning on new candidates; only a refusal is carried over, never a grasp let through)."""
+        return [(at, approach) for at, approach, blockers in self._refusals()
+                if self.reach.standing(name for name, *_ in blockers) == blockers]
 
     def reachable(self, position: Sequence[float], rotation: np.ndarray) -> bool:
         """Whether the arm's own planner (``world.plan``, the one the executing arm runs, same seeds) plans this
@@ -203,29 +217,46 @@ class Delivery:
     def planned(self, position: Sequence[float], rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """The grasp to publish for this candidate if the planner plans it (see ``reachable``), else None.
         Answers are kept per executed pose, object and goal (to ``PLAN_KEY_M`` and ``PLAN_KEY_ROT`` in each
-        rotation entry), across frames: an object at rest keeps asking about nearly the same grasps. A kept
-        answer returns the very grasp that was planned, not the candidate near it, so that what the arm is sent
-        is what the planner accepted."""
+        rotation entry), across frames: a grasp let through for as long as the configurations the planner checked
+        for contact (``world.plan.checked``) stay clear of the objects where they now stand, a refusal for as long
+        as the objects that were in the arm's way stay where they stood (``MotionAbort.blockers``). An object at
+        rest keeps asking about nearly the same grasps, and the layout changes with every pick and place. A
+        kept answer returns the very grasp that was planned, not the candidate near it, so that what the arm is
+        sent is what the planner accepted."""
         positions, rotations = self.executed(np.asarray([position], dtype=float), np.asarray(rotation, dtype=float)[None])
         pos, rot = positions[0], rotations[0]
-        key = tuple(np.round(np.concatenate([pos, self.centre, self.goal]) / PLAN_KEY_M).astype(int).tolist()) + tuple(
-            np.round(rot.ravel() / PLAN_KEY_ROT).astype(int).tolist()) + (self.name, self.reach.layout)
+        anywhere = tuple(np.round(np.concatenate([pos, self.centre, self.goal]) / PLAN_KEY_M).astype(int).tolist()
+                         ) + tuple(np.round(rot.ravel() / PLAN_KEY_ROT).astype(int).tolist()) + (self.name,)
+        blockers = self.reach.unplannable.get(anywhere)
+        if blockers is not None and self.reach.standing(name for name, *_ in blockers) == blockers:
+            return None
         cache = self.reach.plans
-        if key in cache:
-            return cache[key]
+        kept = cache.get(anywhere)
+        if kept is not None:
+            chosen, configurations, layout = kept
+            if layout == self.reach.layout or not any(
+                    self.reach.ik.contact(self.reach.robot, q, self.name) for q in configurations):
+                cache[anywhere] = (chosen, configurations, self.reach.layout)
+                return chosen
+            del cache[anywhere]
         self.checks += 1
         self.reach.plans_made += 1
         grasp = Pose(position=tuple(float(v) for v in pos), orientation=frame_quat(rot[:, 0], rot[:, 1], rot[:, 2]))  # type: ignore[arg-type]
         site = Site(tuple(float(v) for v in self.reach.ik.bases[self.reach.robot][0]),  # type: ignore[arg-type]
                     (float(self.goal[0]), float(self.goal[1])), float(self.goal[2]))
         try:
-            plan_pick_place(self.reach.ik, self.reach.robot, grasp, pos - self.centre, site, self.reach.seeds, self.name,
-                            margin=PLAN_MARGIN)
-            chosen: tuple[np.ndarray, np.ndarray] | None = (
-                np.asarray(position, dtype=float).copy(), np.asarray(rotation, dtype=float).copy())
-        except MotionAbort:
-            chosen = None
+            grasping, placing = plan_pick_place(self.reach.ik, self.reach.robot, grasp, pos - self.centre, site,
+                                                self.reach.seeds, self.name, margin=PLAN_MARGIN)
+        except MotionAbort as exc:
+            unplannable = self.reach.unplannable
+            if len(unplannable) > PLAN_CACHE:
+                unplannable.clear()
+            unplannable[anywhere] = self.reach.standing(exc.blockers)
+            self._refusals().append((np.asarray(position, dtype=float).copy(),
+                                     np.asarray(rotation, dtype=float)[:, 2].copy(), unplannable[anywhere]))
+            return None
         if len(cache) > PLAN_CACHE:
             cache.clear()
-        cache[key] = chosen
+        chosen = (np.asarray(position, dtype=float).copy(), np.asarray(rotation, dtype=float).copy())
+        cache[anywhere] = (chosen, checked(grasping, placing), self.reach.layout)
         return chosen

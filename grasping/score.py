@@ -141,7 +141,7 @@ def score_object(
 
     best: int | None = None
     any_reachable = reach is None
-    refused = reach.refused() if reach is not None else []
+    refused = list(reach.refused()) if reach is not None else []  # this frame's refusals are added to a copy
     known = _like_any(pos_w, rot_w[:, :, 2], refused)
     checks = 0
     cloud_w = cloud.points @ rb.T + tb

@@ -280,3 +280,51 @@ def test_a_goal_beyond_the_wrists_reach_costs_no_planning(solvers) -> None:
         rot = quat_to_matrix(grasp.orientation)
         assert bool(d.within_reach(np.asarray([grasp.position]), rot[None])[0]) is expect, robot
         assert d.reachable(grasp.position, rot) is expect, robot
+
+
+
+def test_kept_answers_follow_the_objects_in_the_arms_way(solvers) -> None:
+    """A grasp module keeps planner answers across frames: a grasp let through while the configurations checked
+    for contact stay clear, a refusal while the objects that were in the arm's way stay put, a refusal by IK or
+    the table wherever the others stand. Each answer must be the one a planner with nothing kept gives, and an
+    object moving out of the way changes no answer it had no part in."""
+    scene, _, module_ik = solvers
+    poses = {n: p.getBasePositionAndOrientation(b, physicsClientId=scene.client) for n, b in scene.objects.items()}
+    team = SCENARIO.robot("pr2")
+    pos, orn, grasp, goal = _case(scene, "pr2", "cup")
+    far_goal = _case(scene, "pr2", "cup", goal=(0.0, 0.40))[3]
+    rot = quat_to_matrix(grasp.orientation)
+    kept = Reachability(module_ik, "pr2")
+
+    def answers(layout: dict) -> tuple[bool, bool, bool, int]:
+        """(kept answer, afresh answer, kept answer for the far goal, plans the kept one made)."""
+        kept.place_obstacles(layout)
+        before = kept.plans_made
+        mine = Delivery(kept, team.gripper, team.base, SCENARIO.world.table_top, pos, goal, orn, "cup")
+        afresh = Delivery(Reachability(module_ik, "pr2"), team.gripper, team.base, SCENARIO.world.table_top, pos, goal,
+                          orn, "cup")
+        far = Delivery(kept, team.gripper, team.base, SCENARIO.world.table_top, pos, far_goal, orn, "cup")
+        a, b = mine.planned(grasp.position, rot) is not None, afresh.planned(grasp.position, rot) is not None
+        return a, b, far.planned(grasp.position, rot) is not None, kept.plans_made - before
+
+    def moved(layout: dict, name: str, x: float, y: float) -> dict:
+        (_, _, z), o = layout[name]
+        return {**layout, name: ((x, y, z), o)}
+
+    try:
+        assert answers(poses)[:3] == (True, True, False)
+        elsewhere = moved(poses, "apple", -0.45, 0.30)  # far from pr2's reach for the cup
+        assert answers(elsewhere) == (True, True, False, 0)  # neither answer planned again
+        in_the_way = None
+        for angle in np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False):  # the sugar beside the cup's goal
+            trial = moved(elsewhere, "sugar", goal[0] + 0.075 * np.cos(angle), goal[1] + 0.075 * np.sin(angle))
+            kept_answer, afresh, _, _ = answers(trial)
+            assert kept_answer == afresh, angle
+            if not afresh:
+                in_the_way = trial
+                break
+        assert in_the_way is not None, "no spot beside the goal blocks the put-down"
+        assert answers(moved(in_the_way, "apple", -0.45, 0.20)) == (False, False, False, 0)  # the apple had no part
+        assert answers(moved(in_the_way, "sugar", *poses["sugar"][0][:2]))[:3] == (True, True, False)
+    finally:
+        module_ik.place_obstacles({n: ((px, py, pz + 1.0), o) for n, ((px, py, pz), o) in poses.items()})

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Collection, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import pybullet as p
@@ -59,6 +61,14 @@ def slerp(a: Sequence[float], b: Sequence[float], t: float) -> Q:
         q = (math.sin((1 - t) * th) * qa + math.sin(t * th) * qb) / math.sin(th)
     q /= np.linalg.norm(q)
     return tuple(float(v) for v in q)  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class Contact:
+    """What an arm configuration would hit: the table (wherever the objects stand), or the object ``name``."""
+
+    kind: Literal["table", "object"]
+    name: str | None = None
 
 
 class IKSolver:
@@ -171,17 +181,23 @@ class IKSolver:
     def collides(self, robot: str, q: Sequence[float], holding: str | None = None, objects: bool = True) -> bool:
         """Whether at joint configuration ``q`` any moving link beyond the shoulder penetrates the table, or (with
         ``objects``) the arm is more than ``OBSTACLE_DEPTH`` inside a placed object other than ``holding``."""
+        return self.contact(robot, q, holding, objects) is not None
+
+    def contact(
+        self, robot: str, q: Sequence[float], holding: str | None = None, objects: bool = True
+    ) -> Contact | None:
+        """What the arm at ``q`` would hit (see ``collides``): the table first, else the first such object."""
         body = self.bodies[robot]
         self._set(body, q)
         p.performCollisionDetection(physicsClientId=self.client)
         for c in p.getContactPoints(body, self.table, physicsClientId=self.client):
             if c[3] >= 2 and c[8] < -0.001:
-                return True
+                return Contact("table")
         for name, obstacle in self.obstacles.items() if objects else ():
             if name != holding and any(c[8] < -OBSTACLE_DEPTH for c in p.getClosestPoints(
                     body, obstacle, 0.0, physicsClientId=self.client)):
-                return True
-        return False
+                return Contact("object", name)
+        return None
 
     def path(
         self, robot: str, start: Pose, end: Pose, seed: Sequence[float], spacing: float = 0.01

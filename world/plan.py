@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from bus.messages import Pose
 from grasping.nominal import flipped, frame_quat, quat_to_matrix
-from world.ik import SEEDS, IKSolver
+from world.ik import SEEDS, Contact, IKSolver
 
 APPROACH = 0.10
 SIDE_APPROACH = 0.07
@@ -27,7 +27,17 @@ PLACE_GAP = 0.004
 
 
 class MotionAbort(Exception):
-    """A phase could not be planned or continued; carries the failure detail."""
+    """A phase could not be planned or continued; carries the failure detail, and the objects the arm would have
+    hit on some try (``blockers``): the answer holds for as long as they stand where they stand, whatever the
+    other objects do (IK and the table refused the other tries)."""
+
+    def __init__(self, detail: str, blockers: frozenset[str] = frozenset()) -> None:
+        super().__init__(detail)
+        self.blockers = blockers
+
+
+def _blockers(*hits: Contact | None) -> frozenset[str]:
+    return frozenset(h.name for h in hits if h is not None and h.name is not None)
 
 
 @dataclass(frozen=True)
@@ -53,6 +63,14 @@ class PlacePlan:
     up: list[np.ndarray]
     carry: list[np.ndarray]
     lower: list[np.ndarray]
+    spare: list[np.ndarray] = field(default_factory=list)  # the put-down with the object held higher and lower (margin)
+
+
+def checked(grasping: GraspPlan, placing: PlacePlan) -> list[np.ndarray]:
+    """The configurations of a plan whose contact the planner checked: while they are clear of the objects where
+    these now stand, the planner plans that pick-and-place again (IK and the table answer as before)."""
+    return [grasping.approach[-1], grasping.down[-1] if grasping.down else grasping.q_hover, placing.lower[-1],
+            *placing.spare]
 
 
 def pose(pos: Sequence[float], orn: Sequence[float]) -> Pose:
@@ -100,6 +118,7 @@ def plan_grasp(ik: IKSolver, robot: str, grasp: Pose, seed: Sequence[float], obj
     """The approach to ``grasp`` of object ``obj`` from IK seed ``seed``, either jaw flip; raises ``MotionAbort``."""
     side = sideways(quat_to_matrix(grasp.orientation))
     why = "IK unreachable: grasp"
+    blockers: frozenset[str] = frozenset()
     for orn in (grasp.orientation, flipped(grasp.orientation)):
         g = pose(grasp.position, orn)
         pre = offset(g, along=-pregrasp_distance(quat_to_matrix(g.orientation)))
@@ -117,11 +136,12 @@ def plan_grasp(ik: IKSolver, robot: str, grasp: Pose, seed: Sequence[float], obj
         approach = ik.path(robot, pre, g, down[-1] if down else q_hover, spacing=0.005)
         if approach is None:
             continue
-        if ik.collides(robot, approach[-1], obj) or ik.collides(robot, down[-1] if down else q_hover, obj):
-            why = "arm would hit the table or another object at the grasp"
+        hit = ik.contact(robot, approach[-1], obj) or ik.contact(robot, down[-1] if down else q_hover, obj)
+        if hit is not None:
+            why, blockers = "arm would hit the table or another object at the grasp", blockers | _blockers(hit)
             continue
         return GraspPlan(g, down, approach, q_hover)
-    raise MotionAbort(why)
+    raise MotionAbort(why, blockers)
 
 
 def plan_place(
@@ -138,23 +158,27 @@ def plan_place(
     lower = ik.path(robot, above, place, carry[-1], spacing=0.01)
     if lower is None:
         raise MotionAbort("IK unreachable: goal")
-    if ik.collides(robot, lower[-1], obj):
-        raise MotionAbort("arm would hit the table or another object at the goal")
+    hit = ik.contact(robot, lower[-1], obj)
+    if hit is not None:
+        raise MotionAbort("arm would hit the table or another object at the goal", _blockers(hit))
     return PlacePlan(up, carry, lower)
 
 
 def _room_at_goal(
     ik: IKSolver, robot: str, grasp: Pose, held_offset: np.ndarray, site: Site, placing: PlacePlan, obj: str | None,
-) -> None:
+) -> np.ndarray:
     """Check that the carry's end above the goal and the put-down are still reached, continuing the planned
-    ones, with the object held as ``held_offset`` says; raise ``MotionAbort`` if not."""
+    ones, with the object held as ``held_offset`` says; that put-down's configuration, else ``MotionAbort``."""
     _, above, place = place_poses(grasp, held_offset, site)
     for target, q in ((above, placing.carry[-1]), (place, placing.lower[-1])):
         sol = ik.solve(robot, target.position, target.orientation, [q], iters=12)
         if sol is None or float(np.max(np.abs(sol - q))) > 0.6:
             raise MotionAbort("IK unreachable: no room to spare at the goal")
-    if ik.collides(robot, sol, obj):
-        raise MotionAbort("arm would hit the table or another object at the goal, with no room to spare")
+    hit = ik.contact(robot, sol, obj)
+    if hit is not None:
+        raise MotionAbort("arm would hit the table or another object at the goal, with no room to spare",
+                          _blockers(hit))
+    return sol
 
 
 def plan_pick_place(
@@ -169,17 +193,19 @@ def plan_pick_place(
     reach the object's settling by half a millimetre decides, and a filter that offers such a grasp is
     contradicted by the arm."""
     why: MotionAbort | None = None
+    blockers: frozenset[str] = frozenset()
     for seed in seeds:
         try:
             g = plan_grasp(ik, robot, grasp, seed, obj)
         except MotionAbort as exc:
-            why = why or exc
+            why, blockers = why or exc, blockers | exc.blockers
             continue
         try:
             placing = plan_place(ik, robot, g.grasp, held_offset, site, g.approach[-1], obj)
             for dz in (margin, -margin) if margin > 0 else ():
-                _room_at_goal(ik, robot, g.grasp, held_offset + np.array([0.0, 0.0, dz]), site, placing, obj)
+                placing.spare.append(
+                    _room_at_goal(ik, robot, g.grasp, held_offset + np.array([0.0, 0.0, dz]), site, placing, obj))
             return g, placing
         except MotionAbort as exc:
-            why = exc
-    raise why or MotionAbort("IK unreachable: grasp")
+            why, blockers = exc, blockers | exc.blockers
+    raise MotionAbort(str(why) if why is not None else "IK unreachable: grasp", blockers)
