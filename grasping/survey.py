@@ -102,14 +102,11 @@ class Survey:
         return (float(lo[0]) + EDGE, float(hi[0]) - EDGE), (float(lo[1]) + EDGE, float(hi[1]) - EDGE)
 
     def _state(self) -> WorldState:
-        objects = {}
-        for name, body in self.scene.objects.items():
-            pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=self.client)
-            objects[name] = Pose(position=pos, orientation=orn)
+        objects = {name: Pose(position=pos, orientation=orn) for name, (pos, orn) in self.scene.object_poses().items()}
         effectors = {}
-        for name, r in self.scene.robots.items():
-            s = p.getLinkState(r.body, r.grasp_link, computeForwardKinematics=True, physicsClientId=self.client)
-            effectors[name] = EffectorState(pose=Pose(position=s[4], orientation=s[5]), busy=False)
+        for name in self.scene.robots:
+            pos, orn = self.scene.grasp_frame(name)
+            effectors[name] = EffectorState(pose=Pose(position=pos, orientation=orn), busy=False)
         return WorldState(seq=self.seq, sim_time=0.0, objects=objects, effectors=effectors)
 
     def _score(self, robot: str, only: Sequence[str] | None = None) -> dict[str, Verdict]:

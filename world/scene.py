@@ -72,6 +72,17 @@ class Scene:
     def object_spec(self, name: str) -> ObjectSpec:
         return self.scenario.objects[name]
 
+    def object_poses(self) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
+        """Each object's (position, orientation quaternion) as the simulation has it now."""
+        return {name: p.getBasePositionAndOrientation(body, physicsClientId=self.client)
+                for name, body in self.objects.items()}
+
+    def grasp_frame(self, robot: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The arm's grasp frame (position, orientation quaternion), from its joints as they are now."""
+        r = self.robots[robot]
+        s = p.getLinkState(r.body, r.grasp_link, computeForwardKinematics=True, physicsClientId=self.client)
+        return s[4], s[5]
+
 
 def yaw_quaternion(yaw_deg: float) -> tuple[float, float, float, float]:
     h = math.radians(yaw_deg) / 2.0

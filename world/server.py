@@ -285,9 +285,7 @@ class WorldServer:
         return held
 
     def _hand_near(self, robot: str, target: np.ndarray) -> bool:
-        r = self.scene.robots[robot]
-        hand = p.getLinkState(r.body, r.grasp_link, computeForwardKinematics=True, physicsClientId=self.scene.client)[4]
-        return float(np.linalg.norm(np.asarray(hand) - target)) < NEAR_TARGET
+        return float(np.linalg.norm(np.asarray(self.scene.grasp_frame(robot)[0]) - target)) < NEAR_TARGET
 
     def _finish(self, job: Job, result: MotionResult) -> None:
         if job.arm.parked:
@@ -299,17 +297,13 @@ class WorldServer:
         self._reply(job.command, result.outcome, result.detail, pose, self.sim_time - job.started)
 
     def state(self) -> WorldState:
-        cid = self.scene.client
-        objects = {}
-        for name, body in self.scene.objects.items():
-            pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
-            objects[name] = Pose(position=pos, orientation=orn)
+        objects = {name: Pose(position=pos, orientation=orn) for name, (pos, orn) in self.scene.object_poses().items()}
         effectors = {}
-        for name, robot in self.scene.robots.items():
-            s = p.getLinkState(robot.body, robot.grasp_link, computeForwardKinematics=True, physicsClientId=cid)
+        for name in self.scene.robots:
+            pos, orn = self.scene.grasp_frame(name)
             job = self.jobs.get(name)
             working_on = job.command.object if job is not None and not job.stopping else None
-            effectors[name] = EffectorState(pose=Pose(position=s[4], orientation=s[5]), busy=job is not None,
+            effectors[name] = EffectorState(pose=Pose(position=pos, orientation=orn), busy=job is not None,
                                             working_on=working_on)
         self.seq += 1
         return WorldState(
