@@ -32,7 +32,7 @@ from grasping.score import ScoringParams, score_object
 from perception.cloud import depth_to_points
 from perception.crops import Crop, ObjectCrops
 from perception.detect import detect_objects
-from scenarios.goals import lifted, rest_height
+from scenarios.goals import at_goal, lifted, rest_height
 from scenarios.schema import Scenario, load_scenario
 from world.ik import IKSolver
 
@@ -74,9 +74,10 @@ class GraspScorer:
 
     def __init__(
         self, scenario: Scenario, robot: str, reach: Reachability | None, seed: int = 0,
-        params: ScoringParams = ScoringParams(), complete: bool = True,
+        params: ScoringParams = ScoringParams(), complete: bool = True, skip_placed: bool = True,
     ) -> None:
         self.scenario = scenario
+        self.skip_placed = skip_placed  # objects at their goals score 0 unscored (``_placed``)
         self.robot = robot
         self.gripper = scenario.robot(robot).gripper
         self.reach = reach
@@ -155,6 +156,16 @@ class GraspScorer:
             if name in self.scenario.objects and lifted(self.scenario, name, pose.position[2])
         }
 
+    def _placed(self, world: WorldState | None) -> set[str]:
+        """Objects standing at their goals: nobody sets out for them, so they cost no scoring (score 0) until
+        they leave it, knocked off or tipped over."""
+        if world is None or not self.skip_placed:
+            return set()
+        return {
+            name for name, pose in world.objects.items()
+            if name in self.scenario.objects and at_goal(self.scenario, name, pose.position, pose.orientation)
+        }
+
     def score_frame(
         self, frame: Frame, world: WorldState | None = None, only: Sequence[str] | None = None
     ) -> GraspScores:
@@ -164,7 +175,7 @@ class GraspScorer:
         points, index = depth_to_points(frame.depth, h.view_matrix, h.proj_matrix, h.near, h.far)
         detections = detect_objects(points, index, frame.seg, h.labels)
         crops = self.crops.update(points, index, frame.seg, detections, h.base.position, h.base.orientation)
-        held = self._held(world)
+        held, placed = self._held(world), self._placed(world)
         if self.reach is not None and world is not None:
             # an object in a hand, or one an arm has set out for, stands at its goal: a put-down planned now must
             # not meet it there later
@@ -173,6 +184,9 @@ class GraspScorer:
                                         if n in self.scenario.objects}, carried_at_goal=True, working_on=working)
         objects: dict[str, ObjectGrasp] = {}
         for name in self.scenario.objects if only is None else only:
+            if name in placed:
+                objects[name] = ObjectGrasp(object=name, score=0.0)
+                continue
             crop = crops.get(name)
             seen = len(crop.points) if crop is not None else 0
             centre = crop.to_world(crop.centre[None])[0] if crop is not None else None

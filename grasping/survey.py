@@ -111,7 +111,8 @@ class Survey:
 
     def _score(self, robot: str, only: Sequence[str] | None = None) -> dict[str, Verdict]:
         self.seq += 1
-        scorer = GraspScorer(self.scenario, robot, Reachability(self.ik, robot), seed=self.seed)
+        # wherever the object stands, its goal included: the question is what the robot would score there
+        scorer = GraspScorer(self.scenario, robot, Reachability(self.ik, robot), seed=self.seed, skip_placed=False)
         header, depth, seg = render_head_camera(self.scene, robot, self.seq, 0.0)
         if robot in self.noise:
             depth = self.noise[robot].apply(depth, header.far)

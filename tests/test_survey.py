@@ -9,6 +9,7 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
+import pybullet as p
 import pytest
 
 from grasping.survey import Survey, format_scores, grid
@@ -69,3 +70,31 @@ def test_the_table_names_every_object_and_why_a_zero_is_zero(survey: Survey) -> 
     rows = {line.split()[0]: line for line in text.splitlines() if line.split()}
     assert set(SCENARIO.objects) <= set(rows)
     assert "0 (0, no grasp)" in rows["sandwich"] and "unreachable" in rows["cup"]
+
+
+@pytest.mark.timeout(60)
+def test_an_object_at_its_goal_is_not_scored_by_a_grasp_module(survey: Survey) -> None:
+    """Nobody sets out for an object standing at its goal, so a grasp module spends no scoring on it (score 0, no
+    grasp); the survey, asking what a robot would score wherever an object stands, scores it there."""
+    from grasping.filters import Reachability
+    from grasping.module import Frame, GraspScorer
+    from scenarios.goals import rest_height
+    from world.camera import render_head_camera
+    from world.scene import yaw_quaternion
+
+    spec, body = SCENARIO.objects["cup"], survey.scene.objects["cup"]
+    surveyed = survey.score_map("cup", [spec.goal[0]], [spec.goal[1]])
+    robot = max(surveyed, key=lambda r: surveyed[r][0, 0])
+    assert surveyed[robot][0, 0] > 50, surveyed
+    z = rest_height(SCENARIO, "cup")
+    try:
+        p.resetBasePositionAndOrientation(body, (*spec.goal, z), yaw_quaternion(spec.start_yaw),
+                                          physicsClientId=survey.client)
+        header, depth, seg = render_head_camera(survey.scene, robot, 1, 0.0)
+        scorer = GraspScorer(SCENARIO, robot, Reachability(survey.ik, robot))
+        scores = scorer.score_frame(Frame(header, depth, seg), survey._state()).objects
+        assert scores["cup"].score == 0 and scores["cup"].grasp is None, scores["cup"]
+        assert any(g.score > 50 for g in scores.values()), scores  # the others are scored as ever
+    finally:
+        p.resetBasePositionAndOrientation(body, (*spec.start, z), yaw_quaternion(spec.start_yaw),
+                                          physicsClientId=survey.client)
