@@ -182,7 +182,7 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
         world = children.start(
             "world", ["world", scen, *common, "--speed", str(opts.speed), "--seed", str(opts.seed)], out_dir / "world.log"
         )
-        # grasp modules and robots boot while the world does (each waits for the world's first state itself)
+        await _wait_for(world_up, world, "world server", out_dir / "world.log")
         robot_names = [t.name for t in scenario.teammates]
         if opts.grasping:
             for name in robot_names:
@@ -191,7 +191,6 @@ async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts:
         member_args = {name: ["robot", name, scen, *common, "--metric", metric, "--seed", str(opts.seed)]
                        for name in robot_names}
         members = [children.start(name, member_args[name], out_dir / f"{name}.log") for name in robot_names]
-        await _wait_for(world_up, world, "world server", out_dir / "world.log")
         for h in scenario.humans:
             play = h.name in opts.interactive
             args = ["human", h.name, scen, *common, "--seed", str(opts.seed), *(["--interactive"] if play else [])]
