@@ -49,6 +49,7 @@ WORLD_WAIT = 30.0
 ROBOTS_WAIT = 60.0
 LIVELINESS_GRACE = 0.5
 WORLD_SILENT = 15.0
+ROBOT_ON_PATIENCE_S = 60.0  # simulated s a scripted step waits for a robot to set out for its object (after_robot)
 COMMAND_MARGIN = 60.0
 IDLE_POLL_S = 0.25
 # How long a person's hand waits at an object for a stopping robot to let go of it (simulated seconds).
@@ -352,6 +353,14 @@ class Human:
         while self.sim_time < end:
             await self.wait_change(WORLD_SILENT)
 
+    async def robot_on(self, obj: str, patience: float = ROBOT_ON_PATIENCE_S) -> None:
+        """Wait until a robot's arm is seen setting out for ``obj`` (the world's effector state), or ``patience``
+        simulated seconds: a scripted conflict that does not hang on which process booted first."""
+        end = self.sim_time + patience
+        while self.sim_time < end and not (
+                self.state is not None and any(e.working_on == obj for e in self.state.effectors.values())):
+            await self.wait_change(WORLD_SILENT)
+
     async def wait_change(self, timeout: float) -> None:
         self.changed.clear()
         try:
@@ -451,6 +460,8 @@ class Human:
             if choice is None:
                 await self.wait_change(IDLE_POLL_S * 4)
                 continue
+            if choice.script is not None and choice.script.after_robot:
+                await self.robot_on(choice.object)
             if choice.wait_s > 0:
                 await self.sim_sleep(choice.wait_s)
                 again = choose(self.tree, self.policy, self.taken, self.rng, self.step)

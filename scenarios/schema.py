@@ -145,11 +145,13 @@ class TeammateSpec(Strict):
 
 
 class HumanStep(Strict):
-    """One scripted step of a person: reach for ``object`` next (after ``wait_s`` simulated seconds), and how to
-    answer if a robot asks about it."""
+    """One scripted step of a person: reach for ``object`` next (after ``wait_s`` simulated seconds; with
+    ``after_robot``, counted from when a robot's arm is seen setting out for it), and how to answer if a robot
+    asks about it."""
 
     object: str
     wait_s: Annotated[float, Field(ge=0, le=600, allow_inf_nan=False)] = 0.0
+    after_robot: bool = False
     answer: Literal["continue", "concede"] | None = None
 
 

@@ -112,7 +112,8 @@ def test_case_b_person_already_active_robot_concedes_at_once(tmp_path: Path) -> 
 
 
 def _case_c(tmp_path: Path, answer: str) -> tuple[list[dict], dict]:
-    path = _scenario(tmp_path, {"script": [{"object": "cup", "wait_s": 0.3, "answer": answer}], "reach_speed": 0.6})
+    path = _scenario(tmp_path, {"script": [{"object": "cup", "after_robot": True, "wait_s": 0.1, "answer": answer}],
+                                "reach_speed": 0.6})
     events, summary = _run(tmp_path, path)
     questions = _questions(events)
     assert [(q["agent"], q["node"]) for q in questions] == [("baxter", "PLACE-cup")], questions
