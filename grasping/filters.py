@@ -92,6 +92,10 @@ class Reachability:
         return tuple((n, *np.round(self.placed[n] / PLAN_KEY_M).astype(int).tolist()) for n in sorted(names)
                      if n in self.placed)
 
+    def still_standing(self, where: tuple) -> bool:
+        """Whether the obstacles of ``where`` (a ``standing`` answer) still stand there."""
+        return self.standing(name for name, *_ in where) == where
+
     def executed(self, positions: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The poses the arm goes to for these grasps: themselves (``Delivery`` snaps them to the gripper)."""
         return np.asarray(positions, dtype=float), np.asarray(rotations, dtype=float)
@@ -205,8 +209,7 @@ class Delivery:
         and the objects that were in the arm's way still stand where they stood (IK and the table refuse the same
         grasp wherever the others stand), kept across frames: ``score_object`` does not plan one like them again
         (it spends its planning on new candidates; only a refusal is carried over, never a grasp let through)."""
-        return [(at, approach) for at, approach, blockers in self._refusals()
-                if self.reach.standing(name for name, *_ in blockers) == blockers]
+        return [(at, approach) for at, approach, blockers in self._refusals() if self.reach.still_standing(blockers)]
 
     def reachable(self, position: Sequence[float], rotation: np.ndarray) -> bool:
         """Whether the arm's own planner (``world.plan``, the one the executing arm runs, same seeds) plans this
@@ -228,7 +231,7 @@ class Delivery:
         anywhere = tuple(np.round(np.concatenate([pos, self.centre, self.goal]) / PLAN_KEY_M).astype(int).tolist()
                          ) + tuple(np.round(rot.ravel() / PLAN_KEY_ROT).astype(int).tolist()) + (self.name,)
         blockers = self.reach.unplannable.get(anywhere)
-        if blockers is not None and self.reach.standing(name for name, *_ in blockers) == blockers:
+        if blockers is not None and self.reach.still_standing(blockers):
             return None
         cache = self.reach.plans
         kept = cache.get(anywhere)
