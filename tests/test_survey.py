@@ -98,3 +98,52 @@ def test_an_object_at_its_goal_is_not_scored_by_a_grasp_module(survey: Survey) -
     finally:
         p.resetBasePositionAndOrientation(body, (*spec.start, z), yaw_quaternion(spec.start_yaw),
                                           physicsClientId=survey.client)
+
+
+def _parked_hand(obj: str) -> tuple[float, float, float]:
+    """Where baxter's hand waits after putting ``obj`` down: its top-down grasp height at the goal, risen by
+    the world's retreat (``world.motion``)."""
+    from grasping.nominal import nominal_grasp
+    from scenarios.goals import rest_height
+    from world.motion import RETREAT
+
+    spec = SCENARIO.objects[obj]
+    baxter = next(t for t in SCENARIO.teammates if t.name == "baxter")
+    at = (*spec.goal, rest_height(SCENARIO, obj))
+    grasp = nominal_grasp(at, (0.0, 0.0, 0.0, 1.0), spec, baxter.gripper, baxter.base, SCENARIO.world.table_top)
+    return grasp.position[0], grasp.position[1], grasp.position[2] + RETREAT
+
+
+@pytest.mark.timeout(60)
+def test_baxter_sees_the_burger_half_hidden_so_the_grasp_score_sends_it_to_pr2(survey: Survey) -> None:
+    """paper-2's story: pr2 sees the burger whole and grasps it well; baxter sees it half hidden behind the teapot
+    and scores it low but not zero. From baxter's hand above the apple's goal (where it chooses the burger's
+    allocation) the burger is nearer than the teapot, so by distance baxter takes the burger and with the grasp
+    score the teapot, leaving the burger to pr2, which can take neither the teapot nor the sugar."""
+    from agents.metric import activation_potential, distance_metric
+
+    scores = survey.scores()
+    pr2, baxter = scores["pr2"], scores["baxter"]
+    assert pr2["burger"].score > 85 and pr2["teapot"].score == 0 and pr2["sugar"].score == 0
+    assert SCENARIO.metric.min_grasp_score <= baxter["burger"].score <= 60
+    assert baxter["teapot"].score > 85 and baxter["sugar"].score > 85
+    hand = _parked_hand("apple")
+    where = survey.scene.object_poses()
+
+    def potential(obj: str, mode: str) -> float:
+        weights = SCENARIO.metric.model_copy(update={"mode": mode})
+        return activation_potential(distance_metric(hand, where[obj][0]), baxter[obj].score, weights)
+
+    for mode, first in (("distance", "burger"), ("distance-and-grasp", "teapot")):
+        best = max(("burger", "teapot", "sugar"), key=lambda obj: potential(obj, mode))
+        assert best == first, (mode, {obj: potential(obj, mode) for obj in ("burger", "teapot", "sugar")})
+
+
+@pytest.mark.timeout(60)
+def test_with_the_teapot_out_of_the_way_baxter_scores_the_burger_as_high_as_pr2() -> None:
+    """The low score is the view, not the burger: with the teapot at its goal baxter sees the burger whole."""
+    teapot = SCENARIO.objects["teapot"]
+    objects = {**SCENARIO.objects, "teapot": teapot.model_copy(update={"start": teapot.goal})}
+    with Survey(SCENARIO.model_copy(update={"objects": objects})) as moved:
+        scores = moved.scores()
+    assert scores["baxter"]["burger"].score > 85 and scores["pr2"]["burger"].score > 85
