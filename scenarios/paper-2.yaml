@@ -3,13 +3,14 @@
 # pr2 (sideways gripper) stands on the -y side facing +y, baxter (top-down) on the +y side facing -y.
 # The burger stands on pr2's side, with the teapot 10 cm behind it on the line to baxter's head camera (at about
 # (0.30, 0.70), 0.55 m above the table): baxter sees the burger half hidden and its best top-down grasp of what it
-# sees scores ~37; pr2 sees it whole and scores it ~95 (`hrteam scores paper-2`). The score is steep in the
-# teapot's place (1-2 cm across the line of sight takes it from 0 to ~60); with the grasp score baxter gives the
-# burger up while it scores it under ~69 (below), so the teapot may stand anywhere within ~1.5 cm of the line.
-# When baxter has placed the apple its hand waits above the apple's goal (park_s), from where the burger is
-# slightly nearer than the teapot (inverse distances 4.50 and 4.00): by distance baxter takes the burger; with the
-# grasp score the teapot (4.00 + 0.02 * 94 against 4.50 + 0.02 * 37), and pr2, whose filter zeroes the sugar and
-# the teapot (it cannot carry them to their goals), has been waiting since the cup for the burger.
+# sees scores ~37; pr2 sees it whole and scores it ~95 (`hrteam scores paper-2`). When baxter has placed the
+# apple its hand waits above the apple's goal (park_s), from where the burger is slightly nearer than the teapot
+# (inverse distances 4.4 and 4.0): by distance baxter takes the burger; with the grasp score the teapot
+# (4.0 + 0.02 * 94 against 4.4 + 0.02 * 37), and pr2, whose filter zeroes the sugar and the teapot (it cannot
+# carry them to their goals), has been waiting since the cup for the burger. Baxter gives the burger up while
+# it scores it under ~70. The score is steep in the teapot's place (1-2 cm across the line of sight takes it
+# from 0 to ~60); the teapot stands 1.5 cm off that line, and anywhere from 1.5 cm on the other side of it to
+# 3 cm on this side (5 mm steps) keeps baxter's score under 70.
 # The burger is 7.5 cm tall here (4.5 cm in the other scenarios): a level sideways panda hand keeps its grasp
 # centre at least 5 cm above the table, so pr2 scores a 4.5 cm burger at most 8 anywhere.
 # The burger's goal lies clear of the sandwich's, so that pr2's sideways hand can set it down beside it.
