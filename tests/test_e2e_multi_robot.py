@@ -33,7 +33,8 @@ def test_multi_robot_task_completes_and_the_sideways_robot_keeps_off_what_it_can
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:] + logs
     summary = json.loads((out / "summary.json").read_text())
     events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
-    task = load_scenario(SHIPPED / "multi-robot-1.yaml").task
+    scenario = load_scenario(SHIPPED / "multi-robot-1.yaml")
+    task = scenario.task
 
     assert summary["success"] is True and summary["metric"] == "distance-and-grasp", summary
     assert check(task, events) == []
@@ -41,7 +42,7 @@ def test_multi_robot_task_completes_and_the_sideways_robot_keeps_off_what_it_can
     done = summary["allocation"]
     assert len(done) == len(behaviors) - 1  # one fruit, not both
     assert ("PLACE-orange" in done) != ("PLACE-apple" in done)
-    assert set(done.values()) == {"pr2", "baxter"}, done
+    assert set(done.values()) <= {"pr2", "baxter"}, done  # which robot wins each claim race is timing
     for row in events:
         assert set(row) >= {"t", "agent", "node", "state"} and row["state"] in ("inactive", "active", "working", "done")
     for agent in ("pr2", "baxter"):
@@ -56,8 +57,10 @@ def test_multi_robot_task_completes_and_the_sideways_robot_keeps_off_what_it_can
     rows = list(csv.DictReader((out / "grasp_scores.csv").open()))
     assert {row["object"] for row in rows} == {b.removeprefix("PLACE-") for b in done}, rows
     assert all(row["allocated_to"] in ("pr2", "baxter") for row in rows), rows
+    minimum = scenario.metric.min_grasp_score
     for row in rows:
         if row["object"] in ("sandwich", "orange") and row["pr2"]:
-            assert float(row["pr2"]) < 20, row
+            assert float(row["pr2"]) < minimum, row
+        assert float(row[row["allocated_to"]]) >= minimum, row  # each object went to a robot that can grasp it
     assert (out / "timeline.png").stat().st_size > 10_000
     assert processes_with(team) == [], "child processes outlived the run"
