@@ -12,7 +12,7 @@ from pathlib import Path
 import pybullet as p
 import pytest
 
-from grasping.survey import Survey, format_scores, grid
+from grasping.survey import Survey, Verdict, format_scores, grid
 from scenarios.schema import load_scenario, resolve
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -25,14 +25,20 @@ def survey() -> Iterator[Survey]:
         yield s
 
 
+@pytest.fixture(scope="module")
+def start_scores(survey: Survey) -> dict[str, dict[str, Verdict]]:
+    """What each robot scores with every object where paper-2 starts it (one scoring for the tests that read it)."""
+    return survey.scores()
+
+
 @pytest.mark.timeout(60)
-def test_scores_say_who_can_grasp_what_and_why_not(survey: Survey) -> None:
+def test_scores_say_who_can_grasp_what_and_why_not(start_scores: dict[str, dict[str, Verdict]]) -> None:
     """Where paper-2's objects start: the sideways pr2 finds no grasp of the sandwich (too wide for its jaws every
     way it can close), both robots perceive a good grasp of the cup, but baxter's planner reaches none."""
-    scores = survey.scores()
-    assert scores["pr2"]["sandwich"].score == 0 and scores["pr2"]["sandwich"].why == "no grasp"
-    assert scores["pr2"]["cup"].score > 50
-    cup = scores["baxter"]["cup"]
+    pr2, baxter = start_scores["pr2"], start_scores["baxter"]
+    assert pr2["sandwich"].score == 0 and pr2["sandwich"].why == "no grasp"
+    assert pr2["cup"].score > 50
+    cup = baxter["cup"]
     assert cup.score == 0 and cup.raw_score > 50 and cup.why == "unreachable"
 
 
@@ -65,8 +71,8 @@ def test_the_command_rejects_an_unknown_object_in_one_line() -> None:
     assert "--object 'pizza': not in paper-2" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_the_table_names_every_object_and_why_a_zero_is_zero(survey: Survey) -> None:
-    text = format_scores(SCENARIO, survey.scores())
+def test_the_table_names_every_object_and_why_a_zero_is_zero(start_scores: dict[str, dict[str, Verdict]]) -> None:
+    text = format_scores(SCENARIO, start_scores)
     rows = {line.split()[0]: line for line in text.splitlines() if line.split()}
     assert set(SCENARIO.objects) <= set(rows)
     assert "0 (0, no grasp)" in rows["sandwich"] and "unreachable" in rows["cup"]
@@ -115,15 +121,16 @@ def _parked_hand(obj: str) -> tuple[float, float, float]:
 
 
 @pytest.mark.timeout(60)
-def test_baxter_sees_the_burger_half_hidden_so_the_grasp_score_sends_it_to_pr2(survey: Survey) -> None:
+def test_baxter_sees_the_burger_half_hidden_so_the_grasp_score_sends_it_to_pr2(
+    survey: Survey, start_scores: dict[str, dict[str, Verdict]]
+) -> None:
     """paper-2's story: pr2 sees the burger whole and grasps it well; baxter sees it half hidden behind the teapot
     and scores it low but not zero. From baxter's hand above the apple's goal (where it chooses the burger's
     allocation) the burger is nearer than the teapot, so by distance baxter takes the burger and with the grasp
     score the teapot, leaving the burger to pr2, which can take neither the teapot nor the sugar."""
     from agents.metric import activation_potential, distance_metric
 
-    scores = survey.scores()
-    pr2, baxter = scores["pr2"], scores["baxter"]
+    pr2, baxter = start_scores["pr2"], start_scores["baxter"]
     assert pr2["burger"].score > 85 and pr2["teapot"].score == 0 and pr2["sugar"].score == 0
     assert SCENARIO.metric.min_grasp_score <= baxter["burger"].score <= 60
     assert baxter["teapot"].score > 85 and baxter["sugar"].score > 85
