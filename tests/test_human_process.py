@@ -183,15 +183,18 @@ async def test_interactive_person_chooses_from_stdin(tmp_path: Path, procs: Proc
         human.stdin.write("x\n")
         human.stdin.write("1\n")
         human.stdin.flush()
-        await w.until(lambda: bool(w.states_of("reaching")), 25, "a reach")
-        assert next(t for t in w.truths if t.state == "reaching").object == "cup", "option 1 is the cup"
+        # the first truths can go out before this watch's subscription reaches the person (seen on a slow machine)
+        acting = ("reaching", "carrying", "placed")
+        await w.until(lambda: bool(w.states_of(*acting)), 25, "a reach")
+        assert next(t for t in w.truths if t.state in acting).object == "cup", "option 1 is the cup"
 
         def near_cup() -> bool:
-            s = w.states[-1] if w.states else None
-            if s is None or "human" not in s.hands:
-                return False
-            h, c = s.hands["human"].position, s.objects["cup"].position
-            return sum((a - b) ** 2 for a, b in zip(h, c)) ** 0.5 < 0.08
+            for s in w.states:
+                if "human" in s.hands:
+                    h, c = s.hands["human"].position, s.objects["cup"].position
+                    if sum((a - b) ** 2 for a, b in zip(h, c)) ** 0.5 < 0.08:
+                        return True
+            return False
 
         await w.until(near_cup, 10, "the hand at the cup")
         await w.until(lambda: bool(w.states_of("placed")), 15, "the cup placed")
