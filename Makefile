@@ -1,7 +1,7 @@
 VENV ?= .venv
 STAMP := $(VENV)/.hrteam-installed
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo lint test bench clean
 
 $(STAMP): pyproject.toml .ci/setup
 	VENV=$(VENV) bash .ci/setup
@@ -11,6 +11,10 @@ setup: $(STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/hrteam run
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest

@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 import zenoh
 from access_outsider import STATUS_CLOCK
-from conftest import Procs, processes_with
+from tests.conftest import Procs, processes_with
 
 from agents.invariants import check
 from bus.config import BusConfig, free_port

@@ -20,7 +20,7 @@ import pytest
 import yaml
 
 from agents.invariants import check, working_intervals
-from conftest import processes_with
+from tests.conftest import processes_with
 from scenarios.schema import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from agents.invariants import check, working_intervals
-from conftest import processes_with
+from tests.conftest import processes_with
 from scenarios.schema import SHIPPED, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent

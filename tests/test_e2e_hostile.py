@@ -23,7 +23,7 @@ import zenoh
 from agents.invariants import check
 from bus.config import BusConfig, free_port
 from bus.session import MAX_PAYLOAD, Bus
-from conftest import processes_with
+from tests.conftest import processes_with
 from scenarios.schema import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -12,7 +12,7 @@ import uuid
 from pathlib import Path
 
 import pytest
-from conftest import processes_with
+from tests.conftest import processes_with
 
 from agents.invariants import check, working_intervals
 from scenarios.schema import SHIPPED, load_scenario

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from conftest import processes_with
+from tests.conftest import processes_with
 from netns import Network, NetnsError, unavailable
 from tcp_relay import Relay
 

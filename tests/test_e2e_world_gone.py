@@ -16,7 +16,7 @@ from bus.config import BusConfig, loopback_endpoint
 from bus.lifecycle import EXIT_WORLD_GONE, WORLD_GRACE_S
 from bus.messages import PeerStatus
 from bus.session import Bus
-from conftest import Procs, processes_with
+from tests.conftest import Procs, processes_with
 
 SCENARIO = "human-robot"
 

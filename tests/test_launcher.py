@@ -12,7 +12,7 @@ import uuid
 from pathlib import Path
 
 import pytest
-from conftest import processes_with
+from tests.conftest import processes_with
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -13,7 +13,7 @@ import pytest
 
 from agents.invariants import check
 from agents.soak import Episode, SoakReport, injected_counts, percentile
-from conftest import processes_with
+from tests.conftest import processes_with
 from scenarios.schema import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
