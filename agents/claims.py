@@ -6,8 +6,10 @@ resent or duplicated claim gets the same answer) and denies when it is working o
 done, works on or has done a behavior ``X`` conflicts with (another alternative of an OR), or holds an
 open claim on ``X`` or a conflicting behavior with an *earlier* stamp. Otherwise it grants — and if it
 holds a *later* claim on ``X`` or a conflicting behavior, that claim of its own is lost. The claimant
-wins once every peer has granted; it loses on the first denial and backs off (releases, lowers the
-behavior's activation and picks another) instead of queueing as Ricart–Agrawala would.
+wins once every peer has granted; it loses on the first denial and backs off (lowers the behavior's
+activation and picks another) instead of queueing as Ricart–Agrawala would. Nothing is released: an
+answer depends only on the answerer's own tree and open claims, never on the claims it has seen from
+others, so a lost claim leaves nothing at its peers to undo (no book of peers' claims is kept).
 
 Safety: two teammates never both win claims on conflicting behaviors (the same behavior, or two
 alternatives of one OR). Suppose claims ``C1`` by A and ``C2`` by B (A != B) both win, with stamp
@@ -29,14 +31,14 @@ Every case contradicts, so at most one wins. Resends and duplicated, delayed or 
 cannot change this: the answer to one (behavior, stamp) never changes, replies to a claim that is no
 longer open (another clock) are ignored, and outcomes only move from pending to won or lost, once.
 
-Liveliness: a teammate whose liveliness goes away is no longer waited for (``peer_left``) and its
-claims, and the answers given to them, are forgotten. This trades a guarantee for progress: if it was in fact still running (a network
-partition, not a crash) the two sides can no longer exclude each other, and anything it did without
-telling anyone is unknown to the rest. So a claim completed by ``peer_left`` was won without that
-teammate's answer: start the behavior only if the tree (which has the lost teammate's last status)
-still has it eligible. The peers passed to ``open_claim`` are the only ones asked: a teammate not yet
-seen alive (still starting up) that is left out can win the same behavior, so list every teammate
-that has not been seen to leave.
+Liveliness: a teammate whose liveliness goes away is no longer waited for (``peer_left``) and the
+answers given to its claims are forgotten. This trades a guarantee for progress: if it was in fact
+still running (a network partition, not a crash) the two sides can no longer exclude each other, and
+anything it did without telling anyone is unknown to the rest. So a claim completed by ``peer_left``
+was won without that teammate's answer: start the behavior only if the tree (which has the lost
+teammate's last status) still has it eligible. The peers passed to ``open_claim`` are the only ones
+asked: a teammate not yet seen alive (still starting up) that is left out can win the same behavior,
+so list every teammate that has not been seen to leave.
 
 Liveness: among concurrent conflicting claims the earliest is denied only for real progress (someone
 works on or has done a conflicting behavior), so some teammate advances; losers back off and retry.
@@ -107,16 +109,15 @@ class _Answered:
 
 
 class ClaimBook:
-    """My side of the claim rule: my open claims and their replies, my cached answers to peers' claims,
-    and the peers' claims I have seen. Pure bookkeeping: the caller sends and receives the messages."""
+    """My side of the claim rule: my open claims and their replies, and my cached answers to peers' claims.
+    Pure bookkeeping: the caller sends and receives the messages."""
 
-    __slots__ = ("me", "_open", "_answers", "_peer_claims")
+    __slots__ = ("me", "_open", "_answers")
 
     def __init__(self, me: str) -> None:
         self.me = me
         self._open: dict[str, _OpenClaim] = {}
         self._answers: dict[tuple[str, Stamp], _Answered] = {}
-        self._peer_claims: dict[str, dict[str, Stamp]] = {}
 
     # ------------------------------------------------------------------ my claims
     def open_claim(self, node: str, clock: int, peers: Iterable[str]) -> Stamp:
@@ -131,7 +132,8 @@ class ClaimBook:
         return stamp
 
     def on_reply(self, sender: str, node: str, claim_clock: int, granted: bool) -> None:
-        """A peer's answer to my claim on ``node`` stamped ``claim_clock``; stale, unknown and duplicate replies are harmless."""
+        """A peer's answer to my claim on ``node`` stamped ``claim_clock``; stale, unknown and duplicate replies are
+        harmless."""
         claim = self._open.get(node)
         if claim is None or claim.stamp.clock != claim_clock or sender not in claim.peers:
             return
@@ -177,41 +179,13 @@ class ClaimBook:
 
     # ------------------------------------------------------------------ teammates
     def peer_left(self, agent: str) -> None:
-        """``agent``'s liveliness went away: stop waiting for it and forget the claims it made and my answers to
-        them (a restarted teammate counts its clock from 0 again: its new claims must not meet old answers)."""
+        """``agent``'s liveliness went away: stop waiting for it and forget my answers to its claims (a restarted
+        teammate counts its clock from 0 again: its new claims must not meet old answers)."""
         self._answers = {k: a for k, a in self._answers.items() if k[1].agent != agent}
         for claim in self._open.values():
             claim.waiting.discard(agent)
             if claim.outcome == "pending" and not claim.waiting:
                 claim.outcome = "won"
-        for node in list(self._peer_claims):
-            seen = self._peer_claims[node]
-            seen.pop(agent, None)
-            if not seen:
-                del self._peer_claims[node]
-
-    def note_peer_claim(self, node: str, stamp: Stamp) -> None:
-        """Record a claim seen from a peer (the latest per peer and node is kept)."""
-        seen = self._peer_claims.setdefault(node, {})
-        old = seen.get(stamp.agent)
-        if old is None or old < stamp:
-            seen[stamp.agent] = stamp
-
-    def forget_peer_claim(self, node: str, agent: str, claim_clock: int | None = None) -> None:
-        """A peer released its claim on ``node`` stamped ``claim_clock`` (a late or replayed release of an older
-        claim leaves a newer one in place; None releases whatever is held)."""
-        seen = self._peer_claims.get(node)
-        if seen is not None:
-            held = seen.get(agent)
-            if held is not None and claim_clock is not None and held.clock > claim_clock:
-                return
-            seen.pop(agent, None)
-            if not seen:
-                del self._peer_claims[node]
-
-    def peer_claims(self, node: str) -> dict[str, Stamp]:
-        """The peers' claims seen on ``node`` and not released, by agent."""
-        return dict(self._peer_claims.get(node, {}))
 
     # ------------------------------------------------------------------ answering
     def answer(
@@ -223,7 +197,8 @@ class ClaimBook:
         working_on: Callable[[str], bool],
         conflicts: Callable[[str], Iterable[str]],
     ) -> Answer:
-        """My answer (granted, reason) to a peer's claim ``stamp`` on ``node``; the same claim always gets the same answer.
+        """My answer (granted, reason) to a peer's claim ``stamp`` on ``node``; the same claim always gets the same
+        answer.
 
         ``done(n)``: ``n`` is done in my tree; ``working_on(n)``: I work on ``n``; ``conflicts(n)``: the
         behaviors starting ``n`` excludes. The caller must already have observed ``stamp.clock``.

@@ -39,7 +39,7 @@ from scenarios.schema import TaskNode  # noqa: E402
 TEAMS = (2, 4, 8, 16)
 WORK_S = 0.02
 LINGER_S = 0.5
-KINDS = ("claim", "reply", "release", "status", "event")
+KINDS = ("claim", "reply", "status", "event")
 
 
 def make_task(groups: int, width: int) -> TaskNode:
@@ -80,7 +80,7 @@ async def robot(a: argparse.Namespace) -> None:
         peers = PeerProtocol(a.name, tree, {f"r{i}" for i in range(a.n)}, bus, timing)
         peers.connect()
         rng = np.random.default_rng(1000 + a.index)
-        potentials = dict(zip(tree.behaviors, rng.uniform(0.1, 1.0, len(tree.behaviors)).tolist()))
+        potentials = dict(zip(tree.behaviors, rng.uniform(0.1, 1.0, len(tree.behaviors)).tolist(), strict=True))
         await peers.join()
         print("ready", flush=True)
         start = float(await loop.run_in_executor(None, sys.stdin.readline))
@@ -264,7 +264,7 @@ async def main(a: argparse.Namespace) -> None:
               f"{r['cpu_exit']:8.2f} {r['router_cpu']:6.2f} {r['all_know']:8.2f} {r['cycles']:8.0f}")
     print(f"  to do: behaviors a complete run performs (one per OR); x ideal: makespan over groups x ceil(width / "
           f"robots) x {a.work * 1000:.0f} ms; msgs/dec: what one robot published from the start until its tree was "
-          f"complete, per decision (behaviors it did + claims it lost), median over robots; the five kind columns: "
+          f"complete, per decision (behaviors it did + claims it lost), median over robots; the four kind columns: "
           f"the same, summed over the team, per decision; lost: claims lost, whole team; won/lost ms: claim "
           f"resolution times; cpu task/exit: CPU s per robot process (median) during the task and in all at exit; "
           f"router: the router's CPU s during the task; all know: s until the last robot's tree was complete; "

@@ -113,7 +113,7 @@ class Keys:
     def answers(self) -> str:
         return f"{self.prefix}/dialog/answer/*"
 
-    # teammate <-> teammate: node status, claims, claim replies, releases
+    # teammate <-> teammate: node status, claims, claim replies
     def status(self, agent: str) -> str:
         _check(agent)
         return f"{self.prefix}/peer/status/{agent}"
@@ -139,13 +139,6 @@ class Keys:
     def claim_replies_from(self, sender: str) -> str:
         _check(sender)
         return f"{self.prefix}/peer/reply/*/{sender}"
-
-    def release(self, agent: str) -> str:
-        _check(agent)
-        return f"{self.prefix}/peer/release/{agent}"
-
-    def releases(self) -> str:
-        return f"{self.prefix}/peer/release/*"
 
     # teammate -> recorder: every node state change
     def event(self, agent: str) -> str:

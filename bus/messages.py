@@ -134,15 +134,6 @@ class ClaimReply(Message):
     reason: Literal["free", "working", "done", "earlier-claim", "excluded"]
 
 
-class Release(Message):
-    """The claimant gives ``node`` up (lost its claim, or its work failed); peers may claim it again."""
-
-    agent: Name
-    node: Name
-    clock: Clock
-    claim_clock: Clock
-
-
 class ArmStop(Message):
     """Stop ``robot``'s current command where it is (a human turned out to want the same object)."""
 

@@ -233,10 +233,10 @@ def grants(member: Member, keys: Keys) -> Grants:
     alive = (k.alive_all(),)
     if member.role == "robot":
         return Grants(
-            writes=(k.status(me), k.claim(me), k.claim_replies_from(me), k.release(me), k.event(me), k.intent(me),
+            writes=(k.status(me), k.claim(me), k.claim_replies_from(me), k.event(me), k.intent(me),
                     k.world_command(me), k.world_stop(me), k.questions(), k.answer(me)),
             reads=(k.world_state(), k.world_reply(me), k.grasp_scores(me), k.answer(me), k.claims(),
-                   k.claim_replies_to(me), k.releases(), k.statuses(), *alive),
+                   k.claim_replies_to(me), k.statuses(), *alive),
             token=k.alive(me))
     if member.role == "human":
         return Grants(

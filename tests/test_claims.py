@@ -26,7 +26,6 @@ class Mate:
 
     def answer(self, node: str, stamp: Stamp) -> tuple[bool, str]:
         self.clock.observe(stamp.clock)
-        self.book.note_peer_claim(node, stamp)
         return self.book.answer(
             node,
             stamp,
@@ -35,7 +34,7 @@ class Mate:
             conflicts=self.tree.conflicting,
         )
 
-    def hear(self, sender: "Mate", node: str, stamp: Stamp) -> None:
+    def hear(self, sender: Mate, node: str, stamp: Stamp) -> None:
         granted, _ = sender.answer(node, stamp)
         self.book.on_reply(sender.name, node, stamp.clock, granted)
 
@@ -277,15 +276,12 @@ def test_lamport_causality_a_claim_after_an_answer_is_later() -> None:
 
 
 # ---------------------------------------------------------------------- teammates
-def test_peer_left_stops_waiting_and_forgets_its_claims() -> None:
+def test_peer_left_stops_waiting() -> None:
     book = ClaimBook("r1")
     book.open_claim("PLACE-cup", 3, ["r2", "r3"])
     book.on_reply("r2", "PLACE-cup", 3, True)
-    book.note_peer_claim("PLACE-tea", Stamp(2, "r3"))
-    book.note_peer_claim("PLACE-tea", Stamp(1, "r2"))
     book.peer_left("r3")
     assert book.outcome("PLACE-cup") == "won"
-    assert book.peer_claims("PLACE-tea") == {"r2": Stamp(1, "r2")}
     book.open_claim("PLACE-tea", 4, ["r3"])
     book.peer_left("r3")
     assert book.outcome("PLACE-tea") == "won"
@@ -303,30 +299,9 @@ def test_a_restarted_peer_reusing_an_old_stamp_gets_a_fresh_answer() -> None:
     assert book.answer("PLACE-cup", Stamp(1, "r2"), **ask) == (False, "working")
 
 
-def test_a_late_release_of_an_older_claim_keeps_the_newer_one() -> None:
-    book = ClaimBook("r1")
-    book.note_peer_claim("PLACE-cup", Stamp(3, "r2"))
-    book.note_peer_claim("PLACE-cup", Stamp(9, "r2"))
-    book.forget_peer_claim("PLACE-cup", "r2", claim_clock=3)
-    assert book.peer_claims("PLACE-cup") == {"r2": Stamp(9, "r2")}
-    book.forget_peer_claim("PLACE-cup", "r2", claim_clock=9)
-    assert book.peer_claims("PLACE-cup") == {}
-
-
 def test_peer_left_does_not_undo_a_loss() -> None:
     book = ClaimBook("r1")
     book.open_claim("PLACE-cup", 3, ["r2", "r3"])
     book.on_reply("r2", "PLACE-cup", 3, False)
     book.peer_left("r3")
     assert book.outcome("PLACE-cup") == "lost"
-
-
-def test_peer_claim_bookkeeping() -> None:
-    book = ClaimBook("r1")
-    book.note_peer_claim("PLACE-cup", Stamp(5, "r2"))
-    book.note_peer_claim("PLACE-cup", Stamp(3, "r2"))
-    assert book.peer_claims("PLACE-cup") == {"r2": Stamp(5, "r2")}, "the latest claim per peer"
-    book.forget_peer_claim("PLACE-cup", "r2")
-    assert book.peer_claims("PLACE-cup") == {}
-    book.forget_peer_claim("PLACE-cup", "r2")
-    assert book.open_claims() == {}

@@ -36,7 +36,7 @@ def layout_keys(bus: Bus, robots: list[str]) -> list[str]:
     keys = [k.world_state(), k.questions().replace("*", "human"), k.answers().replace("*", "pr2")]
     for r in robots:
         keys += [k.world_command(r), k.world_reply(r), k.world_stop(r), k.camera(r), k.grasp_scores(r), k.status(r),
-                 k.claim(r), k.release(r), k.event(r), k.intent(r), k.answer(r)]
+                 k.claim(r), k.event(r), k.intent(r), k.answer(r)]
         keys += [k.claim_replies_to(r).replace("*", other) for other in robots if other != r]
     return keys
 

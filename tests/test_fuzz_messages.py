@@ -57,7 +57,6 @@ from bus.messages import (
     PickPlaceResult,
     Pose,
     Question,
-    Release,
     WorldState,
     decode_frame,
     encode_frame,
@@ -117,7 +116,6 @@ SAMPLES: dict[type[Message], Message] = {
     ),
     Claim: Claim(agent="pr2", node="PLACE-cup", clock=8),
     ClaimReply: ClaimReply(agent="baxter", to="pr2", node="PLACE-cup", clock=9, claim_clock=8, granted=False, reason="earlier-claim"),
-    Release: Release(agent="pr2", node="PLACE-cup", clock=10, claim_clock=8),
     ArmStop: ArmStop(robot="pr2", request_id="pr2-1"),
     HandCommand: HandCommand(
         request_id="human-1", human="human", action="move", path=[(0.8, 0.0, 0.75), (0.5, 0.1, 0.7)], duration=1.2,
@@ -469,7 +467,7 @@ class Wire:
     """Stands in for Zenoh under an unopened Bus: records what the teammate puts, by key."""
 
     MODELS = {
-        "peer/claim": Claim, "peer/reply": ClaimReply, "peer/release": Release, "peer/status": PeerStatus,
+        "peer/claim": Claim, "peer/reply": ClaimReply, "peer/status": PeerStatus,
         "event": NodeEvent, "intent": IntentEvent, "world/command": PickPlace, "world/stop": ArmStop,
         "dialog/question": Question, "dialog/answer": DialogAnswer, "world/reply": PickPlaceResult,
         "world/hand_reply": HandResult,
@@ -526,7 +524,6 @@ PEER_MESSAGES = st.one_of(
         "agent": AGENTS, "to": AGENTS, "node": NODE_NAMES, "clock": CLOCKS, "claim_clock": CLOCKS,
         "granted": st.booleans(), "reason": st.sampled_from(["free", "working", "done", "earlier-claim", "excluded"]),
     })),
-    st.tuples(st.just(Release), st.fixed_dictionaries({"agent": AGENTS, "node": NODE_NAMES, "clock": CLOCKS, "claim_clock": CLOCKS})),
     st.tuples(st.just(PeerStatus), STATUS),
     st.tuples(st.just("alive"), st.tuples(AGENTS, st.booleans())),
 )
@@ -561,12 +558,12 @@ def test_apply_status_takes_any_valid_status_and_a_duplicate_changes_nothing(doc
 @fuzz(80)
 @given(inbox=st.lists(PEER_MESSAGES, max_size=12), node=st.sampled_from(BEHAVIORS))
 def test_peer_protocol_takes_any_valid_traffic_and_its_own_messages_stay_valid(inbox: list, node: str) -> None:
-    """Whatever valid claims, replies, releases and statuses arrive, this teammate's next claim, replies and
+    """Whatever valid claims, replies and statuses arrive, this teammate's next claim, replies and
     statuses are still messages its peers accept (a forged clock must not push its own clock off the wire)."""
     bus = Bus(BusConfig(), "fuzz")
     wire = Wire(bus)
     peers = PeerProtocol("pr2", TaskTree.from_spec(TEAM.task), {"pr2", "baxter"}, bus)
-    handlers = {Claim: peers._on_claim, ClaimReply: peers._on_reply, Release: peers._on_release, PeerStatus: peers._on_status}
+    handlers = {Claim: peers._on_claim, ClaimReply: peers._on_reply, PeerStatus: peers._on_status}
     for kind, doc in inbox:
         if kind == "alive":
             peers._on_alive(*doc)
@@ -575,7 +572,7 @@ def test_peer_protocol_takes_any_valid_traffic_and_its_own_messages_stay_valid(i
         if msg is not None:
             handlers[kind](msg, "hrteam/fuzz/peer")
     peers.emit_changes()
-    peers._publish_status(peers._all_reports(), full=True)
+    peers.publish_full_status()
     peers._on_alive("baxter", False)
     asyncio.run(asyncio.wait_for(peers.claim(node), 5.0))
     peers.finish(node, placed=False)

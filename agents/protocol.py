@@ -1,0 +1,303 @@
+"""One teammate's side of the peer protocol as a pure state machine: messages and the current time in, messages
+to send out. No bus, no event loop, no clock read: ``agents.peer`` binds it to Zenoh, the wall clock and the
+resend and status timers; the property tests drive many of them over a simulated network.
+
+Rules (what ``PeerNode`` does with each input):
+
+* A message is taken in only from a teammate other than me, about a behavior of the tree, with a clock within
+  ``CLOCK_HORIZON``; its clock is observed before it is handled, and its sender counts as *heard*. Anything
+  else is dropped and changes nothing.
+* Claim ``(node, clock)`` from A: answered by ``ClaimBook.answer`` against my tree (the answer is cached per
+  claim, so a resent or duplicated claim gets the same one), as a ``ClaimReply`` to A.
+* ClaimReply to me: a denial remembers whom the claim was lost to (for the event's detail); the reply goes to
+  ``ClaimBook.on_reply``, which ignores stale, duplicate and unknown replies.
+* PeerStatus from A, unless older (by its clock) than the last status taken from A: folded into my tree by
+  ``apply_status`` (A's done and working nodes, and A's releases).
+* Liveliness: a teammate seen alive is asked on every claim from then on, and the next status delta covers the
+  whole tree (it may have missed earlier ones). A teammate gone is no longer waited for (``peer_left``), its
+  last status order is forgotten (a restart counts its clock from 0 again), and its unfinished work returns to
+  the team. People's liveliness is only tracked, for ``waiting_for``.
+* My claim on ``node``: a ``Claim`` stamped with a fresh tick, asked of ``claim_peers`` (every teammate alive,
+  and every one heard from whose liveliness has not arrived yet); resent while pending when the adapter's
+  timer says so. Settled once not pending: won and still eligible in my tree, the node is marked working by me
+  before the claim is closed; otherwise it counts as lost, its activation is lowered for ``lower_cycles``
+  update cycles and it is deactivated, so the update loop picks another.
+* Finishing: done for the whole team, or given back (working cleared, activation lowered); either way my status
+  tells the team.
+* Every change of a behavior's state in my tree (``emit_changes``) goes out as a ``NodeEvent`` (to the recorder)
+  and, for the team, as a status delta; a full status goes out when the adapter's heartbeat says so.
+
+Safety: two teammates never both work on conflicting behaviors while both are alive, by the claim rule whose
+argument is in ``agents.claims``. It needs of this module exactly what it does: every received claim's clock
+observed before the answer (``_known`` then ``observe``), an answer computed by ``ClaimBook.answer`` and never
+changed, a claim's node marked working before its claim is closed (``settle_claim``), and every teammate that
+may hold my grant asked (``claim_peers``). A claim completed because a teammate left is started only if my tree
+still has the behavior eligible (the same check as any win).
+
+Releases: the answer to a claim depends only on the answerer's own tree and open claims, never on the claims
+it has seen from others, and a lost claim leaves nothing behind at its peers (a grant holds nothing; the later
+claims it made lose are lost for good). So nothing needs telling that a claim was given up, and work given
+back reaches the team in my status. The former ``Release`` message and the peers' claim book it fed were
+read by nothing the rule needs (the book only by tests; a failed work's release even carried clock 0, which
+the book ignored), and were removed.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+from agents.claims import ClaimBook, ClaimOutcome, LamportClock, Stamp
+from agents.tree import TaskTree
+from bus.messages import MAX_CLOCK, Claim, ClaimReply, NodeEvent, NodeReport, PeerStatus
+
+__all__ = ["CLOCK_HORIZON", "Moment", "Outbound", "PeerNode", "apply_status"]
+
+log = logging.getLogger("hrteam.peer")
+# No honest teammate's clock gets anywhere near this (it ticks once per message); a message past it is forged, and
+# observing it would leave this teammate too little room to stamp its own messages within MAX_CLOCK.
+CLOCK_HORIZON = MAX_CLOCK // 2
+
+# What a PeerNode asks to send; the adapter maps each to its key: a Claim to this teammate's claim key, a
+# ClaimReply to the claimant's reply key (``to``), a PeerStatus to its status key, a NodeEvent to its event key.
+Outbound = Claim | ClaimReply | PeerStatus | NodeEvent
+Inbound = Claim | ClaimReply | PeerStatus
+
+
+@dataclass(frozen=True, slots=True)
+class Moment:
+    """The current time as the adapter read it, for the events: wall clock (s since the epoch) and simulated (s)."""
+
+    wall_time: float
+    sim_time: float
+
+
+def apply_status(tree: TaskTree, msg: PeerStatus) -> None:
+    """Fold a teammate's reported node states into ``tree``: its done and working nodes, and releases."""
+    peer = msg.agent
+    for node, doer in msg.done_by.items():
+        b = tree.behaviors.get(node)
+        if b is not None and not b.done:
+            tree.set_done(node, doer)
+    for r in msg.nodes:
+        b = tree.behaviors.get(r.node)
+        if b is None or b.done:
+            continue
+        if r.state == "done":
+            tree.set_done(r.node, peer)
+        elif r.state == "working" and b.working_by is None:
+            tree.set_working(r.node, peer)
+        elif r.state != "working" and b.working_by == peer:
+            tree.clear_working(r.node, peer)
+
+
+class PeerNode:
+    """This teammate in the peer protocol: keeps ``tree`` in step with the team's messages and decides, by claims,
+    whether this teammate may work. Every method returns at once; what to send piles up until ``take_outbound``."""
+
+    def __init__(
+        self,
+        me: str,
+        tree: TaskTree,
+        teammates: set[str],
+        people: frozenset[str] = frozenset(),
+        lower_cycles: int = 20,
+    ) -> None:
+        self.me = me
+        self.people = people
+        self.people_alive: set[str] = set()
+        self.tree = tree
+        self.teammates = teammates - {me}
+        self.lower_cycles = lower_cycles
+        self.clock = LamportClock()
+        self.claims = ClaimBook(me)
+        self.alive: set[str] = set()
+        self.heard: set[str] = set()
+        self.claims_lost = 0
+        self._outbox: list[Outbound] = []
+        self._reported: dict[str, str] = {}
+        self._changed: set[str] = set()
+        self._last_status: dict[str, int] = {}
+        self._lost_to: dict[str, str] = {}
+
+    def take_outbound(self) -> list[Outbound]:
+        """The messages to send since the last call, in order; the adapter publishes every one."""
+        out, self._outbox = self._outbox, []
+        return out
+
+    # ------------------------------------------------------------------ who is there
+    def waiting_for(self) -> set[str]:
+        """Teammates and people not yet seen alive (a team starts together, within a bounded wait)."""
+        return (self.teammates - self.alive) | (self.people - self.people_alive)
+
+    def claim_peers(self) -> set[str]:
+        """Whom a claim must ask: every teammate seen alive, and every one heard from whose token has not yet
+        arrived (it may already hold a grant from this teammate, so leaving it out could let both win)."""
+        return self.alive | self.heard
+
+    def on_alive(self, agent: str, alive: bool) -> bool:
+        """``agent``'s liveliness came or went; True when it changed this teammate's view of the team."""
+        if agent in self.people:
+            (self.people_alive.add if alive else self.people_alive.discard)(agent)
+            return False
+        if agent not in self.teammates:
+            return False
+        if alive:
+            self.alive.add(agent)
+            self._changed.update(self.tree.behaviors)
+            return True
+        self.alive.discard(agent)
+        self.heard.discard(agent)
+        self.claims.peer_left(agent)
+        self._last_status.pop(agent, None)
+        for name, b in self.tree.behaviors.items():
+            if b.working_by == agent and not b.done:
+                log.warning("%s left while working on %s; it returns to the team", agent, name)
+                self.tree.clear_working(name, agent)
+        return True
+
+    # ------------------------------------------------------------------ inbound
+    def receive(self, msg: Inbound) -> bool:
+        """Take in a teammate's message; True when it was taken in (False: dropped, nothing changed)."""
+        if isinstance(msg, Claim):
+            return self.on_claim(msg)
+        if isinstance(msg, ClaimReply):
+            return self.on_reply(msg)
+        return self.on_status(msg)
+
+    def _known(self, agent: str, node: str | None = None, clock: int = 0) -> bool:
+        known = (
+            agent != self.me and agent in self.teammates and (node is None or node in self.tree.behaviors)
+            and clock <= CLOCK_HORIZON
+        )
+        if known:
+            self.heard.add(agent)
+        return known
+
+    def on_claim(self, msg: Claim) -> bool:
+        if not self._known(msg.agent, msg.node, msg.clock):
+            return False
+        self.clock.observe(msg.clock)
+        granted, reason = self.claims.answer(
+            msg.node,
+            Stamp(msg.clock, msg.agent),
+            done=lambda n: self.tree.behaviors[n].done,
+            working_on=lambda n: self.tree.behaviors[n].working_by == self.me,
+            conflicts=self.tree.conflicting,
+        )
+        self._outbox.append(ClaimReply(
+            agent=self.me,
+            to=msg.agent,
+            node=msg.node,
+            clock=self.clock.tick(),
+            claim_clock=msg.clock,
+            granted=granted,
+            reason=reason,
+        ))
+        return True
+
+    def on_reply(self, msg: ClaimReply) -> bool:
+        if msg.to != self.me or not self._known(msg.agent, msg.node, msg.clock):
+            return False
+        self.clock.observe(msg.clock)
+        if not msg.granted:
+            self._lost_to.setdefault(msg.node, f"{msg.agent} ({msg.reason})")
+        self.claims.on_reply(msg.agent, msg.node, msg.claim_clock, msg.granted)
+        return True
+
+    def on_status(self, msg: PeerStatus) -> bool:
+        peer = msg.agent
+        if not self._known(peer, clock=msg.clock) or msg.clock < self._last_status.get(peer, -1):
+            return False
+        self._last_status[peer] = msg.clock
+        self.clock.observe(msg.clock)
+        apply_status(self.tree, msg)
+        return True
+
+    # ------------------------------------------------------------------ outbound
+    def emit_changes(self, at: Moment, detail: dict[str, str] | None = None) -> None:
+        """A NodeEvent for every behavior whose state in this tree changed since last told, then a status delta."""
+        for name, b in self.tree.behaviors.items():
+            state = self.tree.state_of(name, self.me)
+            if self._reported.get(name) == state:
+                continue
+            self._reported[name] = state
+            self._changed.add(name)
+            self._outbox.append(NodeEvent(
+                agent=self.me,
+                node=name,
+                state=state,
+                wall_time=at.wall_time,
+                sim_time=at.sim_time,
+                by=b.done_by if state == "done" else None,
+                detail=(detail or {}).get(name, ""),
+            ))
+        if self._changed:
+            reports = [self._report(n) for n in sorted(self._changed)]
+            self._changed.clear()
+            self._status(reports, full=False)
+
+    def full_status(self) -> None:
+        """Every behavior's state in one status (the heartbeat, and the last word on leaving)."""
+        self._status([self._report(n) for n in self.tree.behaviors], full=True)
+
+    def _report(self, name: str) -> NodeReport:
+        b = self.tree.behaviors[name]
+        return NodeReport(
+            node=name,
+            state=self.tree.state_of(name, self.me),
+            activation_level=float(b.activation_level),
+            activation_potential=float(b.activation_potential),
+        )
+
+    def _status(self, nodes: list[NodeReport], full: bool) -> None:
+        done_by = {n: b.done_by for n, b in self.tree.behaviors.items() if b.done and b.done_by}
+        self._outbox.append(PeerStatus(agent=self.me, clock=self.clock.tick(), full=full, nodes=nodes, done_by=done_by))
+
+    # ------------------------------------------------------------------ the claim
+    def open_claim(self, node: str, at: Moment) -> None:
+        """Claim ``node`` from ``claim_peers``: the Claim, then the changes so far."""
+        stamp = self.claims.open_claim(node, self.clock.tick(), self.claim_peers())
+        self._outbox.append(Claim(agent=self.me, node=node, clock=stamp.clock))
+        self.emit_changes(at)
+
+    def outcome(self, node: str) -> ClaimOutcome | None:
+        """pending, won or lost for my open claim on ``node``; None when I hold none."""
+        return self.claims.outcome(node)
+
+    def resend_claim(self, node: str) -> bool:
+        """The adapter's resend timer fired: the same Claim again while it is pending; True if resent."""
+        stamp = self.claims.stamp(node)
+        if stamp is None or self.claims.outcome(node) != "pending":
+            return False
+        log.info("%s: resending claim on %s to %s", self.me, node, sorted(self.claims.missing(node)))
+        self._outbox.append(Claim(agent=self.me, node=node, clock=stamp.clock))
+        return True
+
+    def settle_claim(self, node: str, at: Moment) -> bool:
+        """Act on my claim's outcome (no longer pending); True if this teammate won and now works on ``node``."""
+        outcome = self.claims.outcome(node)
+        if outcome == "pending":
+            raise ValueError(f"the claim on {node} is still pending")
+        if outcome == "won" and self.tree.is_eligible(node):
+            self.tree.set_working(node, self.me)
+            self.claims.close_claim(node)
+            self._lost_to.pop(node, None)
+            self.emit_changes(at, {node: "claim won"})
+            return True
+        self.claims.close_claim(node)
+        self.claims_lost += 1
+        self.tree.lower_activation(node, self.lower_cycles)
+        self.tree.behaviors[node].active = False
+        self.emit_changes(at, {node: f"claim-lost to {self._lost_to.pop(node, 'a peer')}"})
+        return False
+
+    def finish(self, node: str, placed: bool, at: Moment, lower_cycles: int | None = None, detail: str = "") -> None:
+        """End this teammate's work on ``node``: done for the whole team, or given back to it."""
+        if placed:
+            self.tree.set_done(node, self.me)
+            self.emit_changes(at, {node: "placed"})
+            return
+        self.tree.clear_working(node, self.me)
+        self.tree.lower_activation(node, lower_cycles or self.lower_cycles)
+        self.emit_changes(at, {node: f"failed: {detail}" if detail else "failed"})
