@@ -2,12 +2,13 @@
 
 (a) One teammate: every cycle's eligible frontier and selection match a naive reading of the rules,
     and repeatedly working on the selection completes the task within its constraints.
-(b) 2-5 teammates, each with its own TaskTree, ClaimBook and LamportClock, exchange Claim, Reply,
-    Release and status messages through an in-memory network that delays, duplicates, reorders and
-    loses them; unanswered claims are resent and status is re-broadcast. Checked on the ground truth:
-    no two conflicting behaviors (the same one, or OR alternatives) worked on at overlapping times,
+(b) 2-5 teammates, each the real protocol (``agents.protocol.PeerNode``) with its own TaskTree, exchange
+    its Claim, ClaimReply and PeerStatus messages through a seeded in-memory network that delays,
+    duplicates, reorders and loses them; the simulated shell resends pending claims and the full status on
+    ticks, as ``agents.peer`` does on the wall clock, and one teammate may crash. Checked on the ground
+    truth: no two conflicting behaviors (the same one, or OR alternatives) worked on at overlapping times,
     nothing done twice, THEN order, one OR alternative, and the task completes in every live tree.
-``test_broken_rules_are_caught`` runs the same simulation with deliberately broken rules and expects
+``test_broken_rules_are_caught`` runs the same simulation with parts of the claim rule broken and expects
 violations, so these properties are known to be able to fail.
 """
 
@@ -24,8 +25,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from agents.claims import ClaimBook, LamportClock, Stamp
+from agents.claims import Answer, ClaimBook, LamportClock, Stamp
+from agents.protocol import Inbound, Moment, Outbound, PeerNode
 from agents.tree import AndNode, BehaviorNode, GoalNode, OrNode, TaskTree, ThenNode, TreeNode, place
+from bus.messages import ClaimReply, NodeEvent, PeerStatus
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -242,25 +245,33 @@ class _Parcel:
     at: int
     seq: int
     to: str = field(compare=False)
-    msg: tuple = field(compare=False)
+    msg: Inbound = field(compare=False)
 
 
 class Network:
-    """Delivers tuples between teammates after 1..max_delay ticks, maybe never, maybe twice, in any order."""
+    """Carries the real protocol's messages as the bus would, after 1..max_delay ticks, maybe never, maybe twice, in
+    any order: a Claim or a PeerStatus to every other teammate, a ClaimReply to its ``to``, a NodeEvent to no one
+    (it is the recorder's). The crashing teammate's statuses always arrive: what it did before it crashed is
+    then known to the rest, as the claim rule assumes of a teammate that left."""
 
-    def __init__(self, rng: random.Random, net: Net, reliable_status_from: str | None) -> None:
-        self.rng, self.net = rng, net
+    def __init__(self, rng: random.Random, net: Net, team: list[str], reliable_status_from: str | None) -> None:
+        self.rng, self.net, self.team = rng, net, team
         self.queue: list[_Parcel] = []
         self.seq = itertools.count()
         self.reliable_status_from = reliable_status_from
 
-    def send(self, now: int, to: str, msg: tuple) -> None:
-        reliable = msg[0] == "status" and msg[1] == self.reliable_status_from
-        if not reliable and self.rng.random() < self.net.loss:
-            return
-        copies = 2 if self.rng.random() < self.net.duplicate else 1
-        for _ in range(copies):
-            heapq.heappush(self.queue, _Parcel(now + self.rng.randint(1, self.net.max_delay), next(self.seq), to, msg))
+    def send(self, now: int, sender: str, outbound: list[Outbound]) -> None:
+        for msg in outbound:
+            if isinstance(msg, NodeEvent):
+                continue
+            to = [msg.to] if isinstance(msg, ClaimReply) else [p for p in self.team if p != sender]
+            reliable = isinstance(msg, PeerStatus) and sender == self.reliable_status_from
+            for p in to:
+                if not reliable and self.rng.random() < self.net.loss:
+                    continue
+                for _ in range(2 if self.rng.random() < self.net.duplicate else 1):
+                    at = now + self.rng.randint(1, self.net.max_delay)
+                    heapq.heappush(self.queue, _Parcel(at, next(self.seq), p, msg))
 
     def due(self, now: int) -> list[_Parcel]:
         out = []
@@ -283,26 +294,55 @@ class Rules:
 class AlwaysGrant(ClaimBook):
     """A broken claim rule: grants every claim."""
 
-    def answer(self, node, stamp, *, done, working_on, conflicts):  # type: ignore[override]
+    def answer(self, node: str, stamp: Stamp, *, done: Callable[[str], bool], working_on: Callable[[str], bool],
+               conflicts: Callable[[str], Iterable[str]]) -> Answer:
         return True, "free"
 
 
 class NeverYields(ClaimBook):
     """A broken claim rule: granting an earlier claim does not lose my later one."""
 
-    def _yield_to(self, node, stamp, conflicts):  # type: ignore[override]
+    def _yield_to(self, node: str, stamp: Stamp, conflicts: Callable[[str], Iterable[str]]) -> None:
         return None
 
 
-class Teammate:
-    """One simulated robot process: update loop, claims with resend, work, status broadcast.
+class BlindToOr(ClaimBook):
+    """A broken claim rule: OR alternatives do not conflict, only the same behavior does."""
 
-    While every teammate is live it starts whatever claim it wins, without asking its own tree again,
-    so the claim rule alone is what keeps the team safe (its tree may be stale: a lost "free" status).
-    Once a teammate has left, a claim can be won without that teammate's answer and what it had done
-    is known only from its status, so like the real process it then starts a won behavior only if its
-    own tree still has it eligible.
-    """
+    def answer(self, node: str, stamp: Stamp, *, done: Callable[[str], bool], working_on: Callable[[str], bool],
+               conflicts: Callable[[str], Iterable[str]]) -> Answer:
+        return super().answer(node, stamp, done=done, working_on=working_on, conflicts=lambda n: [n])
+
+
+class Unobservant(LamportClock):
+    """A broken Lamport clock: received clocks are not taken in."""
+
+    __slots__ = ()
+
+    def observe(self, other: int) -> None:
+        return None
+
+
+def breaking(peer: PeerNode, rules: Rules) -> PeerNode:
+    """``peer`` with the parts of its claim rule that ``rules`` leaves out broken (none, for the real rule)."""
+    book: type[ClaimBook] = ClaimBook
+    if not rules.answer:
+        book = AlwaysGrant
+    elif not rules.yield_to_earlier:
+        book = NeverYields
+    elif not rules.or_conflicts:
+        book = BlindToOr
+    if book is not ClaimBook:
+        peer.claims = book(peer.me)
+    if not rules.observe:
+        peer.clock = Unobservant()
+    return peer
+
+
+class Teammate:
+    """One simulated robot process around the real ``PeerNode``, doing on ticks what ``RobotTeammate.run`` and
+    ``PeerProtocol`` do in wall time: the update loop, a claim resent every RESEND ticks while it is pending and
+    settled once it is not, work of a random length that sometimes fails, a full status every FULL_STATUS ticks."""
 
     RESEND = 4
     FULL_STATUS = 15
@@ -311,123 +351,68 @@ class Teammate:
                  rng: random.Random, net: Network, work: list[Work], max_work: int, fail: float) -> None:
         self.name = name
         self.tree = build(shape)
-        book = ClaimBook if rules.answer else AlwaysGrant
-        if not rules.yield_to_earlier:
-            book = NeverYields
-        self.book: ClaimBook = book(name)
-        self.clock = LamportClock()
-        self.peers = set(team) - {name}
+        self.peer = breaking(PeerNode(name, self.tree, set(team), lower_cycles=rng.randint(1, 8)), rules)
+        for mate in team:
+            self.peer.on_alive(mate, True)
         self.potentials = potentials
-        self.rules, self.rng, self.net, self.work = rules, rng, net, work
+        self.rng, self.net, self.work = rng, net, work
         self.max_work, self.fail = max_work, fail
         self.mode = "idle"
         self.node = ""
-        self.sent_at = 0
+        self.resend_at = 0
         self.until = 0
         self.current: Work | None = None
-        self.mine: dict[str, str] = {}
-        self.seen: dict[tuple[str, str], int] = {}
         self.alive = True
-        self.refused: list[str] = []
-        self.left: set[str] = set()
 
-    def broadcast(self, now: int, msg: tuple, to: Iterable[str] | None = None) -> None:
-        for p in sorted(self.peers if to is None else to):
-            self.net.send(now, p, msg)
+    def flush(self, now: int) -> None:
+        self.net.send(now, self.name, self.peer.take_outbound())
 
-    def status(self, now: int, node: str, state: str) -> None:
-        self.mine[node] = state
-        self.broadcast(now, ("status", self.name, node, self.clock.tick(), state))
+    def receive(self, now: int, msg: Inbound) -> None:
+        self.peer.receive(msg)
+        self.flush(now)
 
-    def receive(self, now: int, msg: tuple) -> None:
-        kind, sender, node, clock = msg[:4]
-        if sender not in self.peers:
-            return
-        if self.rules.observe:
-            self.clock.observe(clock)
-        if kind == "claim":
-            stamp = Stamp(clock, sender)
-            self.book.note_peer_claim(node, stamp)
-            conflicts = self.tree.conflicting if self.rules.or_conflicts else (lambda n: [])
-            granted, reason = self.book.answer(
-                node, stamp,
-                done=lambda n: self.tree.behaviors[n].done,
-                working_on=lambda n: self.tree.behaviors[n].working_by == self.name,
-                conflicts=conflicts,
-            )
-            self.net.send(now, sender, ("reply", self.name, node, self.clock.tick(), clock, granted))
-        elif kind == "reply":
-            self.book.on_reply(sender, node, msg[4], msg[5])
-        elif kind == "release":
-            self.book.forget_peer_claim(node, sender)
-        elif kind == "status":
-            if self.seen.get((sender, node), -1) >= clock:
-                return
-            self.seen[(sender, node)] = clock
-            state = msg[4]
-            if state == "done":
-                self.tree.set_done(node, sender)
-            elif state == "working":
-                self.tree.set_working(node, sender)
-            else:
-                self.tree.clear_working(node, sender)
-
-    def peer_left(self, agent: str) -> None:
-        self.peers.discard(agent)
-        self.left.add(agent)
-        self.book.peer_left(agent)
-        self.tree.clear_agent(agent)
+    def peer_left(self, now: int, agent: str) -> None:
+        self.peer.on_alive(agent, False)
+        self.flush(now)
 
     def step(self, now: int) -> None:
+        at = Moment(float(now), float(now))
         if now % self.FULL_STATUS == 0:
-            for node, state in self.mine.items():
-                self.broadcast(now, ("status", self.name, node, self.clock.tick(), state))
+            self.peer.full_status()
         if self.mode == "working":
-            if now >= self.until:
-                assert self.current is not None
-                self.current.end = now
-                if self.rng.random() < self.fail:
-                    self.tree.clear_working(self.node, self.name)
-                    self.tree.lower_activation(self.node, self.rng.randint(1, 6))
-                    self.status(now, self.node, "free")
-                else:
-                    self.current.done = True
-                    self.tree.set_done(self.node, self.name)
-                    self.status(now, self.node, "done")
-                self.mode, self.current = "idle", None
+            self._work(now, at)
+        elif self.mode == "claiming":
+            self._claim(now, at)
+        elif not self.tree.complete:
+            choice = self.tree.update(self.potentials)
+            self.peer.emit_changes(at)
+            if choice is not None:
+                self.peer.open_claim(choice, at)
+                self.mode, self.node, self.resend_at = "claiming", choice, now + self.RESEND
+        self.flush(now)
+
+    def _claim(self, now: int, at: Moment) -> None:
+        if self.peer.outcome(self.node) == "pending":
+            if now >= self.resend_at:
+                self.peer.resend_claim(self.node)
+                self.resend_at = now + self.RESEND
             return
-        if self.mode == "claiming":
-            outcome = self.book.outcome(self.node)
-            if outcome == "won" and self.left and not self.tree.is_eligible(self.node):
-                self.refused.append(self.node)
-                outcome = "lost"
-            if outcome == "won":
-                self.book.close_claim(self.node)
-                self.tree.set_working(self.node, self.name)
-                self.current = Work(self.name, self.node, now)
-                self.work.append(self.current)
-                self.status(now, self.node, "working")
-                self.mode, self.until = "working", now + self.rng.randint(1, self.max_work)
-            elif outcome == "lost":
-                stamp = self.book.stamp(self.node)
-                assert stamp is not None
-                self.book.close_claim(self.node)
-                self.broadcast(now, ("release", self.name, self.node, self.clock.tick(), stamp.clock))
-                self.tree.lower_activation(self.node, self.rng.randint(1, 8))
-                self.mode = "idle"
-            elif now - self.sent_at >= self.RESEND:
-                stamp = self.book.stamp(self.node)
-                assert stamp is not None
-                self.broadcast(now, ("claim", self.name, self.node, stamp.clock), to=self.book.missing(self.node) & self.peers)
-                self.sent_at = now
+        if self.peer.settle_claim(self.node, at):
+            self.current = Work(self.name, self.node, now)
+            self.work.append(self.current)
+            self.mode, self.until = "working", now + self.rng.randint(1, self.max_work)
+        else:
+            self.mode = "idle"
+
+    def _work(self, now: int, at: Moment) -> None:
+        if now < self.until:
             return
-        if self.tree.complete:
-            return
-        choice = self.tree.update(self.potentials)
-        if choice is not None:
-            stamp = self.book.open_claim(choice, self.clock.tick(), self.peers)
-            self.broadcast(now, ("claim", self.name, choice, stamp.clock))
-            self.mode, self.node, self.sent_at = "claiming", choice, now
+        assert self.current is not None
+        self.current.end = now
+        placed = self.rng.random() >= self.fail
+        self.current.done = placed
+        self.peer.finish(self.node, placed, at, lower_cycles=self.rng.randint(1, 6))
+        self.mode, self.current = "idle", None
 
 
 @dataclass
@@ -443,7 +428,7 @@ def simulate(shape: Shape, n: int, seed: int, net: Net, *, rules: Rules = Rules(
     names = [f"r{i}" for i in range(n)]
     probe = build(shape)
     crasher = rng.choice(names) if crash and n > 1 else None
-    network = Network(rng, net, crasher)
+    network = Network(rng, net, names, crasher)
     work: list[Work] = []
     team = {
         name: Teammate(name, shape, names, {b: rng.uniform(0.1, 10.0) for b in probe.behaviors}, rules, rng, network,
@@ -462,7 +447,7 @@ def simulate(shape: Shape, n: int, seed: int, net: Net, *, rules: Rules = Rules(
         if now == detect_at and crasher is not None:
             for m in team.values():
                 if m.alive:
-                    m.peer_left(crasher)
+                    m.peer_left(now, crasher)
         for parcel in network.due(now):
             if team[parcel.to].alive:
                 team[parcel.to].receive(now, parcel.msg)
@@ -490,7 +475,8 @@ nets = st.builds(
 @given(shape=shapes(), n=st.integers(2, 5), seed=st.integers(0, 2**32 - 1), net=nets,
        max_work=st.integers(1, 15), crash=st.booleans())
 @settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-def test_team_never_overlaps_and_completes(shape: Shape, n: int, seed: int, net: Net, max_work: int, crash: bool) -> None:
+def test_team_never_overlaps_and_completes(shape: Shape, n: int, seed: int, net: Net, max_work: int,
+                                           crash: bool) -> None:
     result = simulate(shape, n, seed, net, max_work=max_work, crash=crash)
     assert result.violations == [], result.violations[:5]
 
