@@ -117,7 +117,8 @@ def measure(n: int) -> dict:
 
 def main() -> None:
     print(f"claim resolution on loopback, {CLAIMS} sequential claims, via one router (ms)")
-    print(f"{'robots':>6} {'rtt1 med':>9} {'rtt1 p99':>9} {'rttN med':>9} {'rttN p99':>9} {'claim med':>10} {'claim p99':>10} {'p99 ratio':>10}")
+    print(f"{'robots':>6} {'rtt1 med':>9} {'rtt1 p99':>9} {'rttN med':>9} {'rttN p99':>9} {'claim med':>10} "
+          f"{'claim p99':>10} {'p99 ratio':>10}")
     for n in (2, 8):
         r = measure(n)
         ms = {k: [x * 1000 for x in v] for k, v in r.items()}

@@ -54,7 +54,9 @@ def task(n: int) -> TaskNode:
 
 async def teammate(a: argparse.Namespace) -> None:
     """One process of a cell: r0 claims ``a.claims`` behaviors and prints the timings; r1 answers until SIGTERM."""
-    asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, asyncio.current_task().cancel)
+    current = asyncio.current_task()
+    assert current is not None
+    asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, current.cancel)
     plan = FaultPlan(latency_ms=a.latency, jitter_ms=a.latency * JITTER, loss=a.loss, seed=a.seed)
     bus = Bus(BusConfig(mode="client", connect=(a.connect,)), a.team, faults=plan).open()
     try:
@@ -193,7 +195,7 @@ def part_b(configs: list[tuple[float, float]], runs: int) -> None:
             conflicts = [r.get("conflicts", 0) for r in results]
             print(f"{lat:6.0f}ms {loss:6.0%} {len(ok):>2}/{len(results):<2} {med(sim):>15} {med(wall):>16} "
                   f"{med(task_sim):>11} {med(task_wall):>12} "
-                  f"{med([a / b for a, b in zip(task_sim, task_wall)]):>9} {med(conflicts):>12} "
+                  f"{med([a / b for a, b in zip(task_sim, task_wall, strict=False)]):>9} {med(conflicts):>12} "
                   f"{med([r['bench_wall_s'] for r in results]):>11}", flush=True)
             for r in results:
                 if not r.get("success"):

@@ -63,7 +63,9 @@ def cpu_s() -> float:
 async def robot(a: argparse.Namespace) -> None:
     """One robot process: join, wait for the common start, run the decision loop to completion, print a JSON line."""
     loop = asyncio.get_running_loop()
-    loop.add_signal_handler(signal.SIGTERM, asyncio.current_task().cancel)
+    current = asyncio.current_task()
+    assert current is not None
+    loop.add_signal_handler(signal.SIGTERM, current.cancel)
     bus = Bus(BusConfig(mode="client", connect=(a.connect,)), a.team).open()
     kinds: Counter[str] = Counter()
     put = bus.put
@@ -101,7 +103,7 @@ async def robot(a: argparse.Namespace) -> None:
                 t_claim = time.perf_counter()
                 won = await peers.claim(choice)
                 (claims_won if won else claims_lost).append(time.perf_counter() - t_claim)
-            if won:
+            if choice is not None and won:
                 await asyncio.sleep(a.work)
                 peers.finish(choice, True)
                 performed.append(choice)
@@ -182,17 +184,22 @@ async def measure(
                  "--work", str(work), "--full-status", str(full_status)],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
             ))
-        for p in procs:
-            line = await loop.run_in_executor(None, p.stdout.readline)
+        pipes = [(p.stdin, p.stdout) for p in procs]
+        for p, (_, out) in zip(procs, pipes, strict=True):
+            assert out is not None
+            line = await loop.run_in_executor(None, out.readline)
             if line.strip() != "ready":
                 raise RuntimeError(f"a robot process did not start (exit {p.poll()})")
         startup = time.monotonic() - t0
         cpu0 = cpu_s()
         start = time.time() + 0.3
-        for p in procs:
-            p.stdin.write(f"{start}\n")
-            p.stdin.close()
-        outs = await asyncio.gather(*(loop.run_in_executor(None, p.stdout.read) for p in procs))
+        readers = []
+        for into, out in pipes:
+            assert into is not None and out is not None
+            into.write(f"{start}\n")
+            into.close()
+            readers.append(loop.run_in_executor(None, out.read))
+        outs = await asyncio.gather(*readers)
         router_cpu = cpu_s() - cpu0
         return [json.loads(out.strip().splitlines()[-1]) for out in outs], router_cpu, startup
     finally:

@@ -243,8 +243,7 @@ def test_resent_earlier_claim_still_preempts_a_later_claim_of_mine() -> None:
     r1 = team("r1")["r1"]
     s = Stamp(1, "r2")
     assert r1.answer("PLACE-cup", s) == (True, "free")
-    r1.claim("PLACE-cup", ["r2"])
-    assert r1.book.stamp("PLACE-cup") > s
+    assert r1.claim("PLACE-cup", ["r2"]) > s
     assert r1.answer("PLACE-cup", s) == (True, "free")
     assert r1.book.outcome("PLACE-cup") == "lost"
 
@@ -292,11 +291,15 @@ def test_a_restarted_peer_reusing_an_old_stamp_gets_a_fresh_answer() -> None:
     must be judged anew (r1 now works on the cup), not answered from the cache."""
     book = ClaimBook("r1")
     working: set[str] = set()
-    ask = dict(done=lambda n: False, working_on=lambda n: n in working, conflicts=lambda n: [n])
-    assert book.answer("PLACE-cup", Stamp(1, "r2"), **ask) == (True, "free")
+
+    def ask() -> tuple[bool, str]:
+        return book.answer("PLACE-cup", Stamp(1, "r2"), done=lambda n: False, working_on=lambda n: n in working,
+                           conflicts=lambda n: [n])
+
+    assert ask() == (True, "free")
     book.peer_left("r2")
     working.add("PLACE-cup")
-    assert book.answer("PLACE-cup", Stamp(1, "r2"), **ask) == (False, "working")
+    assert ask() == (False, "working")
 
 
 def test_peer_left_does_not_undo_a_loss() -> None:

@@ -102,7 +102,7 @@ def ref_eligible(tree: TaskTree, lowered: Iterable[str]) -> list[str]:
         if any(n.name in lowered for n in chain):
             continue
         ok = True
-        for parent, child in zip(chain, chain[1:]):
+        for parent, child in itertools.pairwise(chain):
             assert isinstance(parent, GoalNode)
             i = parent.children.index(child)
             if isinstance(parent, ThenNode) and not all(ref_done(c, lambda x: x.done) for c in parent.children[:i]):
@@ -126,61 +126,71 @@ class Work:
 
 def violations(tree: TaskTree, work: list[Work]) -> list[str]:
     """Everything wrong with an execution, judged on the ground truth of who worked when."""
-    found: list[str] = []
-    done_at: dict[str, float] = {}
-    for w in work:
-        if w.done:
-            if w.node in done_at:
-                found.append(f"{w.node} done twice")
-            done_at[w.node] = min(done_at.get(w.node, math.inf), w.end)
-    for i, a in enumerate(work):
-        for b in work[i + 1 :]:
-            if a.start < b.end and b.start < a.end and tree.conflicts(a.node, b.node):
-                found.append(f"{a.agent} on {a.node} [{a.start},{a.end}) overlaps {b.agent} on {b.node} [{b.start},{b.end})")
-    for w in work:
-        for other in tree.conflicting(w.node):
-            if done_at.get(other, math.inf) <= w.start:
-                found.append(f"{w.agent} started {w.node} at {w.start} after its alternative {other} was done")
+    return Judgement(tree, work).found
 
-    def done_time(n: TreeNode) -> float:
+
+class Judgement:
+    """The checks of ``violations``: overlaps, doubles, THEN order and OR choice, on who worked when."""
+
+    def __init__(self, tree: TaskTree, work: list[Work]) -> None:
+        self.found: list[str] = []
+        self.done_at: dict[str, float] = {}
+        self.starts: dict[str, float] = {}
+        for w in work:
+            self.starts[w.node] = min(self.starts.get(w.node, math.inf), w.start)
+            if w.done:
+                if w.node in self.done_at:
+                    self.found.append(f"{w.node} done twice")
+                self.done_at[w.node] = min(self.done_at.get(w.node, math.inf), w.end)
+        self.overlaps(tree, work)
+        self.check(tree.root, True)
+
+    def overlaps(self, tree: TaskTree, work: list[Work]) -> None:
+        for i, a in enumerate(work):
+            for b in work[i + 1 :]:
+                if a.start < b.end and b.start < a.end and tree.conflicts(a.node, b.node):
+                    self.found.append(f"{a.agent} on {a.node} [{a.start},{a.end}) overlaps "
+                                      f"{b.agent} on {b.node} [{b.start},{b.end})")
+        for w in work:
+            for other in tree.conflicting(w.node):
+                if self.done_at.get(other, math.inf) <= w.start:
+                    self.found.append(f"{w.agent} started {w.node} at {w.start} after its alternative {other} was done")
+
+    def done_time(self, n: TreeNode) -> float:
         if isinstance(n, BehaviorNode):
-            return done_at.get(n.name, math.inf)
+            return self.done_at.get(n.name, math.inf)
         assert isinstance(n, GoalNode)
-        times = [done_time(c) for c in n.children]
+        times = [self.done_time(c) for c in n.children]
         return min(times) if isinstance(n, OrNode) else max(times)
 
-    starts: dict[str, float] = {}
-    for w in work:
-        starts[w.node] = min(starts.get(w.node, math.inf), w.start)
-
-    def check(n: TreeNode, required: bool) -> None:
+    def check(self, n: TreeNode, required: bool) -> None:
         if isinstance(n, BehaviorNode):
-            if required and n.name not in done_at:
-                found.append(f"{n.name} required but never done")
-            if not required and n.name in done_at:
-                found.append(f"{n.name} done but its OR alternative was not chosen")
+            if required and n.name not in self.done_at:
+                self.found.append(f"{n.name} required but never done")
+            if not required and n.name in self.done_at:
+                self.found.append(f"{n.name} done but its OR alternative was not chosen")
             return
         assert isinstance(n, GoalNode)
         if isinstance(n, ThenNode):
-            for j, child in enumerate(n.children):
-                first = min((starts.get(b.name, math.inf) for b in under(child)), default=math.inf)
-                for earlier in n.children[:j]:
-                    if done_time(earlier) > first:
-                        found.append(f"THEN {n.name}: {child.name} started at {first} before {earlier.name} was done")
+            self.then_order(n)
         if isinstance(n, OrNode):
-            chosen = [c for c in n.children if any(b.name in done_at for b in under(c))]
+            chosen = [c for c in n.children if any(b.name in self.done_at for b in under(c))]
             if len(chosen) > 1:
-                found.append(f"OR {n.name}: alternatives {[c.name for c in chosen]} all have done work")
+                self.found.append(f"OR {n.name}: alternatives {[c.name for c in chosen]} all have done work")
             if required and not chosen:
-                found.append(f"OR {n.name} required but no alternative done")
+                self.found.append(f"OR {n.name} required but no alternative done")
             for c in n.children:
-                check(c, required and bool(chosen) and c is chosen[0])
+                self.check(c, required and bool(chosen) and c is chosen[0])
         else:
             for c in n.children:
-                check(c, required)
+                self.check(c, required)
 
-    check(tree.root, True)
-    return found
+    def then_order(self, n: ThenNode) -> None:
+        for j, child in enumerate(n.children):
+            first = min((self.starts.get(b.name, math.inf) for b in under(child)), default=math.inf)
+            for earlier in n.children[:j]:
+                if self.done_time(earlier) > first:
+                    self.found.append(f"THEN {n.name}: {child.name} started at {first} before {earlier.name} was done")
 
 
 # ---------------------------------------------------------------------- (a) one teammate
