@@ -109,7 +109,7 @@ def _usage(signs_certificates: bool) -> x509.KeyUsage:
 
 
 def _validity(days: int) -> tuple[dt.datetime, dt.datetime]:
-    now = dt.datetime.now(dt.timezone.utc)
+    now = dt.datetime.now(dt.UTC)
     return now - dt.timedelta(hours=1), now + dt.timedelta(days=days)
 
 

@@ -24,7 +24,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bus.keys import Keys  # noqa: E402
 from bus.messages import ArmStop, Claim, NodeEvent, NodeReport, PeerStatus, PickPlace, Pose  # noqa: E402
 
-
 STATUS_CLOCK = 10**6
 
 

@@ -21,14 +21,14 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from access_outsider import STATUS_CLOCK
-from tests.conftest import Procs, processes_with
 
 from agents.invariants import check
 from bus.config import BusConfig, free_port
 from bus.keys import Keys
 from bus.security import MemberTls, issue, load_ca, make_ca, write_issued
 from scenarios.schema import load_scenario
+from tests.access_outsider import STATUS_CLOCK
+from tests.conftest import Procs, processes_with
 
 ROOT = Path(__file__).resolve().parent.parent
 # Objects both robots handle reliably: the test is about membership, not about grasping a tall teapot.

@@ -20,8 +20,8 @@ import pytest
 import yaml
 
 from agents.invariants import check, working_intervals
-from tests.conftest import processes_with
 from scenarios.schema import load_scenario
+from tests.conftest import processes_with
 
 ROOT = Path(__file__).resolve().parent.parent
 BASE = Path(__file__).resolve().parent / "scenarios" / "one-robot-one-person.yaml"

@@ -23,8 +23,8 @@ import zenoh
 from agents.invariants import check
 from bus.config import BusConfig, free_port
 from bus.session import MAX_PAYLOAD, Bus
-from tests.conftest import processes_with
 from scenarios.schema import load_scenario
+from tests.conftest import processes_with
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALL = Path(__file__).resolve().parent / "scenarios" / "two-robots-small.yaml"

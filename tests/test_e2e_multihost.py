@@ -20,13 +20,13 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from tests.conftest import processes_with
-from netns import Network, NetnsError, unavailable
-from tcp_relay import Relay
 
 from agents.invariants import check, completions, working_intervals
 from bus.config import free_port
 from scenarios.schema import load_scenario
+from tests.conftest import processes_with
+from tests.netns import NetnsError, Network, unavailable
+from tests.tcp_relay import Relay
 
 TESTS = Path(__file__).resolve().parent
 # A two-robot task over objects both robots handle reliably (THEN, AND and OR): the test is about the network.

@@ -64,7 +64,7 @@ from bus.messages import (
 )
 from bus.session import MAX_PAYLOAD, Bus
 from scenarios.schema import Scenario, load_scenario, resolve
-from doc_paths import at, paths, put
+from tests.doc_paths import at, paths, put
 
 if TYPE_CHECKING:
     from world.server import WorldServer
@@ -648,7 +648,7 @@ def test_robot_handlers_take_any_valid_world_grasps_results_and_answers(inbox: l
 @pytest.fixture(scope="module")
 def world_server() -> Iterator[tuple[WorldServer, Wire]]:
     """The human-robot world (both arms, the person's hand) served in-process, its bus a recording stand-in."""
-    from in_process import served_world
+    from tests.in_process import served_world
 
     with served_world(PEOPLE, "fuzz") as server:
         yield server, Wire(server.bus)

@@ -26,7 +26,7 @@ from hypothesis import strategies as st
 
 import cli
 from scenarios.schema import SHIPPED, Scenario, ScenarioError, load_scenario
-from doc_paths import at, paths
+from tests.doc_paths import at, paths
 
 pytestmark = pytest.mark.timeout(60)
 ROOT = Path(__file__).resolve().parent.parent

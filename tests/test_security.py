@@ -19,8 +19,17 @@ from cryptography import x509
 from bus.config import BusConfig, free_port
 from bus.keys import Keys
 from bus.security import (
-    MemberTls, access_control, common_name, grants, issue, load_ca, make_ca, make_team_certs, roster_of,
-    tls_endpoint, write_issued,
+    MemberTls,
+    access_control,
+    common_name,
+    grants,
+    issue,
+    load_ca,
+    make_ca,
+    make_team_certs,
+    roster_of,
+    tls_endpoint,
+    write_issued,
 )
 
 ROOT = Path(__file__).resolve().parent.parent

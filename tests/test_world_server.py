@@ -78,7 +78,7 @@ class Probe:
             self.changed.clear()
             try:
                 await asyncio.wait_for(self.changed.wait(), min(left, 0.5))
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 pass
 
     def reply(self, request_id: str) -> PickPlaceResult | None:
