@@ -90,7 +90,7 @@ def run_reach(
     changes = 0
     at_end = False
     got = None
-    for k, (t, h) in enumerate(zip(times, hand)):
+    for k, (t, h) in enumerate(zip(times, hand, strict=True)):
         est = tracker.observe(float(t), h, objects)
         got = est.object if est is not None else None
         if got != last:

@@ -17,6 +17,7 @@ import time
 import uuid
 import warnings
 from collections.abc import Callable
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
@@ -185,7 +186,7 @@ def test_team_across_three_hosts_over_slow_lossy_tcp(tmp_path: Path) -> None:
     assert {n: len(f) for n, f in completions(intervals).items()} == {n: 1 for n in done}, "a behavior done twice"
     for node in behaviors:
         spans = sorted((iv for iv in intervals if iv.node == node), key=lambda iv: iv.start)
-        for a, b in zip(spans, spans[1:]):
+        for a, b in pairwise(spans):
             assert a.agent == b.agent or b.start >= a.end, f"{node}: {a.agent} and {b.agent} worked it at once"
     for agent in ("pr2", "baxter"):
         final = {e["node"]: e["state"] for e in events if e["agent"] == agent}

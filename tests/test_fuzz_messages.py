@@ -848,7 +848,7 @@ def corrupt_labels(kind: str, labels: dict[str, str]) -> dict[str, str]:
     ids = sorted(labels)
     return {
         "keep": labels, "empty": {}, "spoon": {**labels, ids[0]: "spoon"},
-        "twice": {**labels, ids[1]: labels[ids[0]]}, "shifted": {i: labels[j] for i, j in zip(ids, ids[1:] + ids[:1])},
+        "twice": {**labels, ids[1]: labels[ids[0]]}, "shifted": {i: labels[j] for i, j in zip(ids, ids[1:] + ids[:1], strict=True)},
     }[kind]
 
 

@@ -329,7 +329,7 @@ def test_hrteam_validate_subprocess_on_fuzzed_files(scratch: Path) -> None:
                 proc.kill()
                 proc.wait()
     codes: dict[str, int] = {}
-    for f, proc, (out, err) in zip(files, procs, outputs):
+    for f, proc, (out, err) in zip(files, procs, outputs, strict=True):
         assert "Traceback" not in out + err, (f.name, err)
         assert proc.returncode in (0, 2), (f.name, proc.returncode, err)
         if proc.returncode == 2:

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 from collections.abc import AsyncIterator, Callable, Iterator
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
@@ -103,7 +104,7 @@ async def test_world_state_arrives_steadily(probe: Probe) -> None:
     assert len(window) >= 15, f"{len(window)} states in 2 s at 30 Hz (a loaded 2-core machine still gives half)"
     seqs = [s.seq for _, s in window]
     assert seqs == sorted(seqs)
-    gaps = [b[0] - a[0] for a, b in zip(window, window[1:])]
+    gaps = [b[0] - a[0] for a, b in pairwise(window)]
     assert max(gaps) < 0.5
     last = window[-1][1]
     assert set(last.objects) == set(SCENARIO.objects)
