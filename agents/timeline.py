@@ -18,7 +18,8 @@ TIME = "sim_time"
 
 
 def spans(events: Sequence[Mapping], agent: str, end: float) -> dict[str, list[tuple[float, float, str]]]:
-    """node -> [(start, duration, state)] for one teammate in simulated time, each state lasting until its next change."""
+    """node -> [(start, duration, state)] for one teammate in simulated time, each state lasting until its next
+    change."""
     rows: dict[str, list[tuple[float, float, str]]] = {}
     last: dict[str, tuple[float, str]] = {}
     for e in sorted((e for e in events if e["agent"] == agent and "state" in e), key=lambda e: e["t"]):

@@ -44,7 +44,8 @@ def _state(scene) -> WorldState:
     cid = scene.client
     objects = {n: Pose(position=pos, orientation=orn) for n, b in scene.objects.items()
                for pos, orn in [p.getBasePositionAndOrientation(b, physicsClientId=cid)]}
-    effectors = {n: EffectorState(pose=Pose(position=(0, 0, 1), orientation=(0, 0, 0, 1)), busy=False) for n in scene.robots}
+    home = Pose(position=(0, 0, 1), orientation=(0, 0, 0, 1))
+    effectors = {n: EffectorState(pose=home, busy=False) for n in scene.robots}
     return WorldState(seq=1, sim_time=0.0, objects=objects, effectors=effectors)
 
 
@@ -58,7 +59,9 @@ def main() -> None:
     parked = {n: (3.0 + 0.3 * i, 3.0, 0.1) for i, n in enumerate(scene.objects)}
     outcomes: dict[tuple[str, str], Counter] = {}
     frame_ms: list[float] = []
-    scorers = {t.name: GraspScorer(scenario, t.name, Reachability(module_ik, t.name), seed=1) for t in scenario.teammates}
+    scorers = {
+        t.name: GraspScorer(scenario, t.name, Reachability(module_ik, t.name), seed=1) for t in scenario.teammates
+    }
     t_start = time.perf_counter()
     for obj in OBJECTS:
         spec = scenario.objects[obj]
@@ -69,7 +72,9 @@ def main() -> None:
                 saved = p.saveState(physicsClientId=client)
                 for name, body in scene.objects.items():
                     where = (x, y, scene.table_top + half + 0.002) if name == obj else parked[name]
-                    p.resetBasePositionAndOrientation(body, where, p.getQuaternionFromEuler((0, 0, yaw)), physicsClientId=client)
+                    p.resetBasePositionAndOrientation(
+                        body, where, p.getQuaternionFromEuler((0, 0, yaw)), physicsClientId=client
+                    )
                 for r in scene.robots.values():
                     reset_arm(client, r, HOME)
                 for _ in range(60):
@@ -85,19 +90,23 @@ def main() -> None:
                 verdict = "scored" if g.score >= scenario.metric.min_grasp_score else "refused"
                 pos, orn = p.getBasePositionAndOrientation(scene.objects[obj], physicsClientId=client)
                 team = scenario.robot(robot)
-                grasp = g.grasp if g.grasp is not None else nominal_grasp(pos, orn, spec, team.gripper, team.base, scene.table_top)
+                grasp = g.grasp if g.grasp is not None else nominal_grasp(
+                    pos, orn, spec, team.gripper, team.base, scene.table_top
+                )
                 grasp = snap_to_gripper(grasp, team.gripper, team.base, scenario.world.table_top,
                                         box_orientation(spec, orn))
-                (result,) = run_to_end(scene, [ArmMotion(scene, world_ik, robot, obj, grasp, (*spec.goal, scene.table_top)).run()])
-                why = result.outcome if result.outcome == "placed" else result.detail.split(";")[0].split("(")[0].strip()
+                motion = ArmMotion(scene, world_ik, robot, obj, grasp, (*spec.goal, scene.table_top))
+                (result,) = run_to_end(scene, [motion.run()])
+                reason = result.detail.split(";")[0].split("(")[0].strip()
+                why = result.outcome if result.outcome == "placed" else reason
                 outcomes.setdefault((robot, verdict), Counter())[why] += 1
                 p.restoreState(saved, physicsClientId=client)
                 p.removeState(saved, physicsClientId=client)
     world_ik.close()
     module_ik.close()
     p.disconnect(client)
-    print(f"execution vs filtered score: {trials} random poses x {len(OBJECTS)} objects ({', '.join(OBJECTS)}) per robot, "
-          f"multi-robot-1 goals, {time.perf_counter() - t_start:.0f} s")
+    print(f"execution vs filtered score: {trials} random poses x {len(OBJECTS)} objects ({', '.join(OBJECTS)}) "
+          f"per robot, multi-robot-1 goals, {time.perf_counter() - t_start:.0f} s")
     for (robot, verdict), c in sorted(outcomes.items()):
         n = sum(c.values())
         print(f"  {robot:7s} {verdict:8s} {n:4d} trials: placed {c['placed'] / n:5.1%}  "

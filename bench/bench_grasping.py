@@ -60,7 +60,8 @@ def timing_vs_points(scenario: Scenario, table: float) -> None:
                 for k in parts:
                     parts[k].append(result.timings_ms[k])
         med = statistics.median(totals)
-        rate = statistics.median(hands) / ((statistics.median(parts["candidates"]) + statistics.median(parts["quality"])) / 1e3)
+        search_s = (statistics.median(parts["candidates"]) + statistics.median(parts["quality"])) / 1e3
+        rate = statistics.median(hands) / search_s
         base = base or med
         print(
             f"  {n:>7} {med:>9.1f} {statistics.median(parts['normals']):>8.1f} "

@@ -108,7 +108,9 @@ def run_reach(
     return at_end, got == want, delay, changes
 
 
-def false_intents_at_rest(params: IntentSpec, sigma: float, seconds: float, hz: float, rng: np.random.Generator) -> float:
+def false_intents_at_rest(
+    params: IntentSpec, sigma: float, seconds: float, hz: float, rng: np.random.Generator,
+) -> float:
     """Intent onsets per second for a resting hand observed with noise ``sigma`` among random layouts."""
     onsets = 0
     chunks = 20
@@ -138,7 +140,8 @@ def main() -> None:
     ap.add_argument("--rest-s", type=float, default=600.0, help="simulated seconds of a resting hand per noise level")
     args = ap.parse_args()
     print(f"intent recognition: {args.reaches} random reaches per noise level, {args.hz:g} Hz samples")
-    print(f"{'sigma':>7} {'acc@end':>8} {'acc+0.3s':>8} {'median delay':>14} {'p90 delay':>14} {'chg/reach':>9} {'false/s rest':>12} {'us/sample':>9}")
+    print(f"{'sigma':>7} {'acc@end':>8} {'acc+0.3s':>8} {'median delay':>14} {'p90 delay':>14} {'chg/reach':>9} "
+          f"{'false/s rest':>12} {'us/sample':>9}")
     for sigma in args.sigma:
         params = IntentSpec(observation_noise=max(sigma, 1e-4))
         rng = np.random.default_rng(args.seed)
@@ -168,7 +171,8 @@ def main() -> None:
             f"{statistics.mean(changes):9.2f} {rest:12.3f} {cost:9.1f}"
         )
     print("delay: reach start to the correct intent held until the reach ends (fraction of the reach's duration);")
-    print("chg/reach: estimate changes per trial (None->target is 1); false/s rest: intent onsets per second, hand at rest")
+    print("chg/reach: estimate changes per trial (None->target is 1); "
+          "false/s rest: intent onsets per second, hand at rest")
 
 
 if __name__ == "__main__":

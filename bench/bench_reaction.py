@@ -68,7 +68,8 @@ def main() -> None:
     args = ap.parse_args()
     runs = [once(seed, args.speed) for seed in range(1, args.runs + 1)]
     got = [r for r in runs if r]
-    print(f"robot reaction to a person (case c, person continues): {len(got)}/{args.runs} runs at --speed {args.speed:g}")
+    print(f"robot reaction to a person (case c, person continues): {len(got)}/{args.runs} runs "
+          f"at --speed {args.speed:g}")
     print("  simulated seconds after the person starts reaching (events' wall clock x speed)")
     print(f"  {'':<16}{'n':>3}{'median':>9}{'min':>8}{'max':>8}")
     for key in ("intent", "model active", "question", "robot left it"):

@@ -39,7 +39,8 @@ def main() -> None:
     sims = [s["makespan_sim_s"] for _, s in results if s.get("makespan_sim_s")]
     ok = sum(1 for _, s in results if s["success"])
     print(f"multi-robot-1 at --speed {speed:g}, {RUNS} runs, {ok}/{RUNS} succeeded")
-    print(f"  whole command wall time   median {statistics.median(walls):6.2f} s  (min {min(walls):.2f}, max {max(walls):.2f})")
+    print(f"  whole command wall time   median {statistics.median(walls):6.2f} s  "
+          f"(min {min(walls):.2f}, max {max(walls):.2f})")
     if makespans:
         print(f"  task makespan (wall)      median {statistics.median(makespans):6.2f} s")
     if sims:

@@ -91,8 +91,10 @@ def bench(n: int, make: Callable[[int], TaskTree] = generate) -> dict[str, list[
 
 def main() -> None:
     print(f"TaskTree.update cost, microseconds (python {sys.version.split()[0]})")
-    print(f"{'tree':>8} {'behaviors':>9} {'nodes':>6} {'eligible':>8} | {'steady med':>10} {'p90':>7} | {'changed med':>11} {'p90':>7} | {'run med':>8} {'p90':>7}")
-    cases = [("balanced", generate, n) for n in (10, 100, 1000, 10000)] + [("flat AND", flat_and, n) for n in (1000, 10000)]
+    print(f"{'tree':>8} {'behaviors':>9} {'nodes':>6} {'eligible':>8} | {'steady med':>10} {'p90':>7} | "
+          f"{'changed med':>11} {'p90':>7} | {'run med':>8} {'p90':>7}")
+    cases = [("balanced", generate, n) for n in (10, 100, 1000, 10000)]
+    cases += [("flat AND", flat_and, n) for n in (1000, 10000)]
     for label, make, n in cases:
         tree = make(n)
         figures = bench(n, make)
@@ -101,8 +103,9 @@ def main() -> None:
             xs = [x * 1e6 for x in figures[key]]
             cols.append((statistics.median(xs), percentile(xs, 0.9)))
         print(
-            f"{label:>8} {n:>9} {len(tree.nodes):>6} {len(tree.eligible()):>8} | {cols[0][0]:>10.1f} {cols[0][1]:>7.1f} | "
-            f"{cols[1][0]:>11.1f} {cols[1][1]:>7.1f} | {cols[2][0]:>8.1f} {cols[2][1]:>7.1f}"
+            f"{label:>8} {n:>9} {len(tree.nodes):>6} {len(tree.eligible()):>8} | "
+            f"{cols[0][0]:>10.1f} {cols[0][1]:>7.1f} | {cols[1][0]:>11.1f} {cols[1][1]:>7.1f} | "
+            f"{cols[2][0]:>8.1f} {cols[2][1]:>7.1f}"
         )
 
 

@@ -49,7 +49,9 @@ def rest_rtf(scenario: Scenario, steps: int = 2400) -> float:
 
 def moving_rtf(scenario: Scenario) -> tuple[float, list[str]]:
     scene, ik = _fresh(scenario)
-    motions = [_grasp_motion(scenario, scene, ik, "pr2", "burger"), _grasp_motion(scenario, scene, ik, "baxter", "orange")]
+    motions = [
+        _grasp_motion(scenario, scene, ik, "pr2", "burger"), _grasp_motion(scenario, scene, ik, "baxter", "orange"),
+    ]
     t0 = time.perf_counter()
     results = run_to_end(scene, motions)
     wall = time.perf_counter() - t0

@@ -1,4 +1,5 @@
-"""Zenoh session configuration: peer, client or router mode with explicit endpoints, multicast scouting off by default."""
+"""Zenoh session configuration: peer, client or router mode with explicit endpoints, multicast scouting off by
+default."""
 
 from __future__ import annotations
 

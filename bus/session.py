@@ -134,7 +134,8 @@ class Bus:
         self._subscribe(key_expr, model.model_validate_json, model.__name__, callback)
 
     def subscribe_raw(self, key_expr: str, decode: Callable[[bytes], T], callback: Callable[[T, str], None]) -> None:
-        """Call ``callback(decode(payload), key)`` on the event loop; payloads whose decode raises ValueError are dropped."""
+        """Call ``callback(decode(payload), key)`` on the event loop; payloads whose decode raises ValueError are
+        dropped."""
         self._subscribe(key_expr, decode, getattr(decode, "__name__", "payload"), callback)
 
     def _subscribe(

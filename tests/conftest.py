@@ -27,7 +27,8 @@ class Procs:
         kw.setdefault("stdout", subprocess.PIPE)
         kw.setdefault("stderr", subprocess.PIPE)
         kw.setdefault("text", True)
-        proc = subprocess.Popen(args, cwd=ROOT, stdin=subprocess.DEVNULL, env={**os.environ, "PYTHONUNBUFFERED": "1"}, **kw)
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        proc = subprocess.Popen(args, cwd=ROOT, stdin=subprocess.DEVNULL, env=env, **kw)
         self.items.append(proc)
         return proc
 

@@ -87,7 +87,8 @@ class Relay:
         target_w: asyncio.StreamWriter | None = None
         try:
             target_r, target_w = await asyncio.open_connection(*self.target)
-            ways = [asyncio.create_task(self._pump(client_r, target_w)), asyncio.create_task(self._pump(target_r, client_w))]
+            ways = [asyncio.create_task(self._pump(client_r, target_w)),
+                    asyncio.create_task(self._pump(target_r, client_w))]
             try:
                 await asyncio.gather(*ways)
             except (ConnectionError, OSError):

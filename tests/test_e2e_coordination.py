@@ -88,7 +88,9 @@ def test_case_a_no_overlap_robot_and_person_each_proceed(tmp_path: Path) -> None
     assert _placed_by_person(events) == {"PLACE-sugar"}
     assert _robot_tried(events, "PLACE-sugar") == []
     assert [iv.finished for iv in _robot_tried(events, "PLACE-cup")] == [True]
-    assert any(e.get("kind") == "intent" and e["object"] == "sugar" for e in events), "the robot saw the person's intent"
+    assert any(e.get("kind") == "intent" and e["object"] == "sugar" for e in events), (
+        "the robot saw the person's intent"
+    )
 
 
 @pytest.mark.timeout(240)
@@ -157,7 +159,8 @@ def test_random_person_policies_task_completes_and_overlap_stays_within_a_dialog
     objects = ["cup", "sugar", "burger"]
     policy = {
         # a script is deliberate (the person goes even for what the robot is seen doing): conflicts arise
-        "script": [{"object": o, "wait_s": round(rng.uniform(0.0, 1.5), 2), "answer": rng.choice(["continue", "concede"])}
+        "script": [{"object": o, "wait_s": round(rng.uniform(0.0, 1.5), 2),
+                    "answer": rng.choice(["continue", "concede"])}
                    for o in rng.sample(objects, rng.randint(1, 3))],
         "preferences": rng.sample(objects, 3),
         "reaction_s": round(rng.uniform(0.2, 1.5), 2),

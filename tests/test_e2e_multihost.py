@@ -111,14 +111,16 @@ class Team:
                                          "--out", str(self.out)], stdin=subprocess.PIPE)
         if self.use_relay:
             self._start("relay", host_d, [sys.executable, str(TESTS / "tcp_relay.py"),
-                                          "--listen", f"{net.ip(host_d)}:{PORT}", "--target", f"{net.ip(host_a)}:{PORT}",
+                                          "--listen", f"{net.ip(host_d)}:{PORT}",
+                                          "--target", f"{net.ip(host_a)}:{PORT}",
                                           "--delay", str(DELAY_MS), "--jitter", str(JITTER_MS), "--seed", "1"],
                         ready=("relay", "relay listening"))
         _wait_line(self.out / "recorder.log", "recorder ready", [self.services["recorder"]], 60, self.logs)
         self._start("world", host_a, [*HRTEAM, "world", SCENARIO, "--connect", router_at, *team,
                                       "--speed", str(SPEED), "--verbose"], ready=("recorder", "world up"))
         for host, name in ((host_b, "pr2"), (host_c, "baxter")):
-            self._start(f"grasp-{name}", host, [*HRTEAM, "grasp", name, SCENARIO, "--connect", entry, *team, "--verbose"])
+            self._start(f"grasp-{name}", host, [*HRTEAM, "grasp", name, SCENARIO, "--connect", entry, *team,
+                                                "--verbose"])
             self.robots[name] = self.net.run(host, [*HRTEAM, "robot", name, SCENARIO, "--connect", entry, *team,
                                                     "--verbose"], self.out / f"{name}.log", name=name)
 
@@ -198,7 +200,8 @@ def test_team_across_three_hosts_over_slow_lossy_tcp(tmp_path: Path) -> None:
         assert through >= 4, f"only {through} connections through the relay; robots and grasp modules use it\n{context}"
     if team.lossy:
         assert team.dropped > 0, f"the loss rules dropped nothing\n{context}"
-    print(f"multi-host run: {team.impaired()}; allocation {done}; {run_wall:.1f}s wall, makespan {summary['makespan_s']}s")
+    print(f"multi-host run: {team.impaired()}; allocation {done}; {run_wall:.1f}s wall, "
+          f"makespan {summary['makespan_s']}s")
 
 
 async def test_relay_delays_each_chunk_and_keeps_order() -> None:

@@ -104,11 +104,13 @@ SAMPLES: dict[type[Message], Message] = {
     HandSample: HandSample(t=1.5, position=(0.8, 0.0, 0.75)),
     WorldState: WorldState(
         seq=3, sim_time=1.5, objects={"cup": P}, effectors={"pr2": EffectorState(pose=P)}, hands={"human": P},
-        hand_track={"human": [HandSample(t=1.4, position=(0.8, 0.0, 0.75)), HandSample(t=1.5, position=(0.7, 0.0, 0.75))]},
+        hand_track={"human": [HandSample(t=1.4, position=(0.8, 0.0, 0.75)),
+                              HandSample(t=1.5, position=(0.7, 0.0, 0.75))]},
     ),
     PickPlace: PickPlace(request_id="pr2-1", robot="pr2", object="cup", grasp=P, goal=(0.3, 0.14, 0.67)),
     PickPlaceResult: PickPlaceResult(
-        request_id="pr2-1", robot="pr2", object="cup", outcome="placed", detail="at goal", object_pose=P, sim_duration=4.2,
+        request_id="pr2-1", robot="pr2", object="cup", outcome="placed", detail="at goal", object_pose=P,
+        sim_duration=4.2,
     ),
     NodeReport: NodeReport(node="PLACE-cup", state="working", activation_level=0.5, activation_potential=3.0),
     PeerStatus: PeerStatus(
@@ -116,20 +118,28 @@ SAMPLES: dict[type[Message], Message] = {
         done_by={"PLACE-sugar": "baxter"},
     ),
     Claim: Claim(agent="pr2", node="PLACE-cup", clock=8),
-    ClaimReply: ClaimReply(agent="baxter", to="pr2", node="PLACE-cup", clock=9, claim_clock=8, granted=False, reason="earlier-claim"),
+    ClaimReply: ClaimReply(
+        agent="baxter", to="pr2", node="PLACE-cup", clock=9, claim_clock=8, granted=False, reason="earlier-claim",
+    ),
     Release: Release(agent="pr2", node="PLACE-cup", clock=10, claim_clock=8),
     ArmStop: ArmStop(robot="pr2", request_id="pr2-1"),
     HandCommand: HandCommand(
         request_id="human-1", human="human", action="move", path=[(0.8, 0.0, 0.75), (0.5, 0.1, 0.7)], duration=1.2,
     ),
     HandResult: HandResult(request_id="human-1", human="human", action="grasp", ok=True, hand=P),
-    HumanTruth: HumanTruth(human="human", node="PLACE-cup", object="cup", state="reaching", wall_time=1.7e9, sim_time=3.0),
+    HumanTruth: HumanTruth(
+        human="human", node="PLACE-cup", object="cup", state="reaching", wall_time=1.7e9, sim_time=3.0,
+    ),
     IntentEvent: IntentEvent(
         robot="pr2", human="human", object="cup", node="PLACE-cup", confidence=0.8, wall_time=1.7e9, sim_time=3.1,
     ),
     Question: Question(id="pr2-q1", robot="pr2", human="human", node="PLACE-cup", object="cup", wall_time=1.7e9),
-    DialogAnswer: DialogAnswer(id="pr2-q1", human="human", robot="pr2", node="PLACE-cup", decision="concede", wall_time=1.7e9),
-    NodeEvent: NodeEvent(agent="pr2/model:human", node="PLACE-cup", state="done", wall_time=1.7e9, by="human", detail="placed"),
+    DialogAnswer: DialogAnswer(
+        id="pr2-q1", human="human", robot="pr2", node="PLACE-cup", decision="concede", wall_time=1.7e9,
+    ),
+    NodeEvent: NodeEvent(
+        agent="pr2/model:human", node="PLACE-cup", state="done", wall_time=1.7e9, by="human", detail="placed",
+    ),
     ObjectGrasp: GRASP,
     GraspScores: GraspScores(robot="pr2", seq=2, frame_seq=4, sim_time=3.0, latency_ms=40.0, objects={"cup": GRASP}),
     CameraHeader: HEADER,
@@ -334,7 +344,8 @@ def test_every_message_model_has_a_valid_sample() -> None:
 def test_every_raw_decoder_is_fuzzed() -> None:
     """Whatever a process passes to ``subscribe_raw`` is fuzzed here too."""
     call = re.compile(r"\.subscribe_raw\(\s*[^,]+,\s*([A-Za-z_][\w.]*)")
-    sources = [ROOT / "cli.py", *(p for d in ("agents", "bus", "grasping", "perception", "world") for p in (ROOT / d).glob("*.py"))]
+    packages = ("agents", "bus", "grasping", "perception", "world")
+    sources = [ROOT / "cli.py", *(p for d in packages for p in (ROOT / d).glob("*.py"))]
     used = {name for path in sources for name in call.findall(path.read_text())}
     assert used, "no subscribe_raw call found: the scan is broken"
     assert used <= set(DECODERS), used
@@ -343,7 +354,9 @@ def test_every_raw_decoder_is_fuzzed() -> None:
 # ---------------------------------------------------------------------------------------------- (a)-(d) decoders
 @pytest.mark.parametrize("name", list(DECODERS))
 @fuzz(30)
-@given(raw=st.binary(max_size=600) | st.builds(lambda n, rest: struct.pack("<I", n) + rest, st.integers(0, 2**32 - 1), st.binary(max_size=300)))
+@given(raw=st.binary(max_size=600) | st.builds(
+    lambda n, rest: struct.pack("<I", n) + rest, st.integers(0, 2**32 - 1), st.binary(max_size=300),
+))
 def test_random_bytes(name: str, raw: bytes) -> None:
     result = outcome(DECODERS[name], raw)
     if result is not None:
@@ -526,7 +539,9 @@ PEER_MESSAGES = st.one_of(
         "agent": AGENTS, "to": AGENTS, "node": NODE_NAMES, "clock": CLOCKS, "claim_clock": CLOCKS,
         "granted": st.booleans(), "reason": st.sampled_from(["free", "working", "done", "earlier-claim", "excluded"]),
     })),
-    st.tuples(st.just(Release), st.fixed_dictionaries({"agent": AGENTS, "node": NODE_NAMES, "clock": CLOCKS, "claim_clock": CLOCKS})),
+    st.tuples(st.just(Release), st.fixed_dictionaries({
+        "agent": AGENTS, "node": NODE_NAMES, "clock": CLOCKS, "claim_clock": CLOCKS,
+    })),
     st.tuples(st.just(PeerStatus), STATUS),
     st.tuples(st.just("alive"), st.tuples(AGENTS, st.booleans())),
 )
@@ -566,7 +581,9 @@ def test_peer_protocol_takes_any_valid_traffic_and_its_own_messages_stay_valid(i
     bus = Bus(BusConfig(), "fuzz")
     wire = Wire(bus)
     peers = PeerProtocol("pr2", TaskTree.from_spec(TEAM.task), {"pr2", "baxter"}, bus)
-    handlers = {Claim: peers._on_claim, ClaimReply: peers._on_reply, Release: peers._on_release, PeerStatus: peers._on_status}
+    handlers = {
+        Claim: peers._on_claim, ClaimReply: peers._on_reply, Release: peers._on_release, PeerStatus: peers._on_status,
+    }
     for kind, doc in inbox:
         if kind == "alive":
             peers._on_alive(*doc)
@@ -594,7 +611,10 @@ TRACKS = mostly(SAMPLED.map(lambda track: sorted(track, key=lambda s: s["t"])), 
 WORLDS = st.fixed_dictionaries({
     "seq": st.integers(-3, 40), "sim_time": TIMES,
     "objects": st.dictionaries(OBJECT_NAMES, POSES, max_size=5),
-    "effectors": st.dictionaries(st.sampled_from(["pr2", "baxter", "ghost"]), st.fixed_dictionaries({"pose": POSES, "busy": st.booleans()}), max_size=3),
+    "effectors": st.dictionaries(
+        st.sampled_from(["pr2", "baxter", "ghost"]), st.fixed_dictionaries({"pose": POSES, "busy": st.booleans()}),
+        max_size=3,
+    ),
     "hands": st.dictionaries(st.sampled_from(["human", "ghost"]), POSES, max_size=2),
     "hand_track": st.dictionaries(st.sampled_from(["human", "ghost"]), TRACKS, max_size=2),
 })
@@ -610,7 +630,8 @@ ROBOT_MESSAGES = st.one_of(
     st.tuples(st.just(GraspScores), SCORES),
     st.tuples(st.just(PickPlaceResult), st.fixed_dictionaries({
         "request_id": st.sampled_from(["pr2-1", "baxter-1", "x"]), "robot": AGENTS, "object": OBJECT_NAMES,
-        "outcome": st.sampled_from(["placed", "failed", "refused", "busy", "rejected", "stopped"]), "sim_duration": TIMES,
+        "outcome": st.sampled_from(["placed", "failed", "refused", "busy", "rejected", "stopped"]),
+        "sim_duration": TIMES,
     })),
     st.tuples(st.just(DialogAnswer), st.fixed_dictionaries({
         "id": st.sampled_from(["pr2-q1", "x"]), "human": AGENTS, "robot": AGENTS, "node": NODE_NAMES,
@@ -655,7 +676,9 @@ def world_server() -> Iterator[tuple[WorldServer, Wire]]:
 
 
 GRASP_POSES = st.fixed_dictionaries({
-    "position": st.lists(mostly(st.floats(-0.5, 1.0), st.sampled_from([0.0, 5e-324, 1e5, -1e300, BIGGEST])), min_size=3, max_size=3),
+    "position": st.lists(
+        mostly(st.floats(-0.5, 1.0), st.sampled_from([0.0, 5e-324, 1e5, -1e300, BIGGEST])), min_size=3, max_size=3,
+    ),
     "orientation": QUATS,
 })
 WORLD_COMMANDS = st.one_of(
@@ -707,8 +730,9 @@ def commanded_grasp(
     robot = RobotTeammate(PEOPLE, me, Bus(BusConfig(), "fuzz"))
     world = decoded(WorldState, {"seq": 1, "sim_time": 1.0, "effectors": {},
                                  "objects": {obj: {"position": seen, "orientation": orientation}}})
+    grasp = {"position": grasp_at, "orientation": orientation}
     scores = decoded(GraspScores, {"robot": me, "seq": 1, "frame_seq": 1, "sim_time": 1.0, "objects": {obj: {
-        "object": obj, "score": score, "grasp": {"position": grasp_at, "orientation": orientation}, "position": frame_at}}})
+        "object": obj, "score": score, "grasp": grasp, "position": frame_at}}})
     assert world is not None and scores is not None
     robot._on_world(world, "hrteam/fuzz/world/state")
     robot._on_grasps(scores, "hrteam/fuzz/grasp/pr2")
@@ -722,7 +746,8 @@ def positions(extremes: list[float]) -> st.SearchStrategy[list[float]]:
 @fuzz(40)
 @given(
     me=st.sampled_from(["pr2", "baxter"]), obj=st.sampled_from(sorted(PEOPLE.objects)), seen=positions([1e5, -1e5]),
-    grasp_at=positions([1e5, -1e5]), frame_at=st.none() | positions([1e5, -1e5]), orientation=QUATS, score=st.floats(0, 100),
+    grasp_at=positions([1e5, -1e5]), frame_at=st.none() | positions([1e5, -1e5]), orientation=QUATS,
+    score=st.floats(0, 100),
 )
 def test_robot_commands_a_valid_grasp_for_any_object_and_grasp_pose_in_range(
     me: str, obj: str, seen: list[float], grasp_at: list[float], frame_at: list[float] | None,
@@ -820,7 +845,8 @@ def head_frames() -> dict[str, tuple[dict, np.ndarray, np.ndarray]]:
 
 def matrix(kind: str, m: list[float], rng: np.random.Generator) -> list[float]:
     return {
-        "keep": m, "zero": [0.0] * 16, "ones": [1.0] * 16, "huge": [v * 1e300 for v in m], "tiny": [v * 1e-300 for v in m],
+        "keep": m, "zero": [0.0] * 16, "ones": [1.0] * 16,
+        "huge": [v * 1e300 for v in m], "tiny": [v * 1e-300 for v in m],
         "flat": [*m[:12], 0.0, 0.0, 0.0, 0.0], "random": rng.uniform(-2, 2, 16).tolist(), "identity": IDENTITY,
     }[kind]
 
@@ -848,13 +874,15 @@ def corrupt_labels(kind: str, labels: dict[str, str]) -> dict[str, str]:
     ids = sorted(labels)
     return {
         "keep": labels, "empty": {}, "spoon": {**labels, ids[0]: "spoon"},
-        "twice": {**labels, ids[1]: labels[ids[0]]}, "shifted": {i: labels[j] for i, j in zip(ids, ids[1:] + ids[:1], strict=True)},
+        "twice": {**labels, ids[1]: labels[ids[0]]},
+        "shifted": {i: labels[j] for i, j in zip(ids, ids[1:] + ids[:1], strict=True)},
     }[kind]
 
 
 @fuzz(25)
 @given(
-    robot=st.sampled_from(["pr2", "baxter"]), view=st.sampled_from(["keep"] * 4 + ["zero", "huge", "tiny", "flat", "random"]),
+    robot=st.sampled_from(["pr2", "baxter"]),
+    view=st.sampled_from(["keep"] * 4 + ["zero", "huge", "tiny", "flat", "random"]),
     proj=st.sampled_from(["keep"] * 4 + ["zero", "ones", "identity", "random"]),
     clip=st.sampled_from([None, None, (1e-9, 1e9), (0.5, 0.500001), (2.0, 1.0)]),
     depth_kind=st.sampled_from(["keep", "keep", "nan", "inf", "negative", "zero", "huge", "noise", "random"]),
@@ -874,11 +902,13 @@ def test_grasp_module_scores_any_frame_the_decoder_accepts(
 
     doc, depth, seg = head_frames[robot]
     rng = np.random.default_rng(seed)
-    header = {**doc, "view_matrix": matrix(view, doc["view_matrix"], rng), "proj_matrix": matrix(proj, doc["proj_matrix"], rng),
+    header = {**doc, "view_matrix": matrix(view, doc["view_matrix"], rng),
+              "proj_matrix": matrix(proj, doc["proj_matrix"], rng),
               "labels": corrupt_labels(labels_kind, doc["labels"])}
     if clip is not None:
         header["near"], header["far"] = clip
-    body = corrupt_depth(depth_kind, depth, rng).astype("<f4").tobytes() + corrupt_seg(seg_kind, seg, rng).astype("<i4").tobytes()
+    body = (corrupt_depth(depth_kind, depth, rng).astype("<f4").tobytes()
+            + corrupt_seg(seg_kind, seg, rng).astype("<i4").tobytes())
     frame = outcome(decode_frame, frame_of(dumps(header), body))
     if frame is None:
         return

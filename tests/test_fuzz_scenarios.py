@@ -140,13 +140,20 @@ def dumps(doc: object) -> str:
     return text
 
 
-KEYS = st.sampled_from([*FIELDS, "cup", "type", "children", "object", "colour", "cup\nsaucer", "a: b", "", " "]) | st.text(max_size=8)
+KEYS = (
+    st.sampled_from([*FIELDS, "cup", "type", "children", "object", "colour", "cup\nsaucer", "a: b", "", " "])
+    | st.text(max_size=8)
+)
 SCALARS = (
     st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=10)
-    | st.sampled_from([10**400, -(10**300), 1e308, -1e308, 5e-324, "XOR", "PLACE", "THEN", "sideways", "cup", "\u2028", "\x85"])
+    | st.sampled_from([
+        10**400, -(10**300), 1e308, -1e308, 5e-324, "XOR", "PLACE", "THEN", "sideways", "cup", "\u2028", "\x85",
+    ])
     | st.sampled_from([Raw(t) for t in RAW_VALUES])
 )
-VALUES = st.recursive(SCALARS, lambda kids: st.lists(kids, max_size=5) | st.dictionaries(KEYS, kids, max_size=5), max_leaves=12)
+VALUES = st.recursive(
+    SCALARS, lambda kids: st.lists(kids, max_size=5) | st.dictionaries(KEYS, kids, max_size=5), max_leaves=12,
+)
 
 
 def out_of_range(number: int | float) -> list[object]:
@@ -212,7 +219,9 @@ def test_random_yaml_documents(scratch: Path, doc: object) -> None:
     assert_validate_agrees(path, verdict(path, doc))
 
 
-YAML_ALPHABET = st.sampled_from(list(":-[]{}&*!|>'\"%@`#,?~ \n\t.0123456789eE+") + ["cup", "task", "type", "name", "\u00e9"])
+YAML_ALPHABET = st.sampled_from(
+    list(":-[]{}&*!|>'\"%@`#,?~ \n\t.0123456789eE+") + ["cup", "task", "type", "name", "\u00e9"],
+)
 
 
 @fuzz(80)
@@ -228,7 +237,9 @@ def test_random_yaml_text(scratch: Path, text: str) -> None:
     name=st.sampled_from(sorted(TEXTS)), cut=st.floats(0, 1),
     encoding=st.sampled_from(["utf-8", "utf-16", "utf-32", "latin-1", "cp1252"]), noise=st.binary(max_size=40),
 )
-def test_bytes_truncated_or_in_other_encodings(scratch: Path, name: str, cut: float, encoding: str, noise: bytes) -> None:
+def test_bytes_truncated_or_in_other_encodings(
+    scratch: Path, name: str, cut: float, encoding: str, noise: bytes,
+) -> None:
     """A shipped file cut at any byte (possibly inside a multi-byte character), in another encoding, with a
     non-ASCII name and random bytes appended."""
     text = TEXTS[name].replace("name: ", "name: caf\u00e9-\u2603-", 1)
@@ -266,10 +277,13 @@ SPECIAL: dict[str, tuple[str | bytes | None, str | None]] = {
     "impossible date": (TEXTS["multi-robot-1.yaml"].replace("name: multi-robot-1", "name: 2001-13-01"), "invalid YAML"),
     "huge float": (TEXTS["multi-robot-1.yaml"].replace("mass: 0.20", "mass: 1e400"), "objects.cup.mass"),
     "NaN": (TEXTS["multi-robot-1.yaml"].replace("mass: 0.20", "mass: .nan"), "objects.cup.mass"),
-    "key with a line break": (dumps({**DOCS["multi-robot-1.yaml"], "objects": {"cup\nsaucer": {"shape": "box"}}}), "objects.cup saucer"),
+    "key with a line break": (
+        dumps({**DOCS["multi-robot-1.yaml"], "objects": {"cup\nsaucer": {"shape": "box"}}}), "objects.cup saucer",
+    ),
     "python tag": ("name: !!python/object/apply:os.system [echo hi]\n", "invalid YAML"),
     "wide tree": (HEAD + "task: {type: AND, children: [" + ", ".join(
-        f"{{type: THEN, name: t{i}, children: [{{type: PLACE, object: cup, name: p{i}}}]}}" for i in range(500)) + "]}\n", LOADS),
+        f"{{type: THEN, name: t{i}, children: [{{type: PLACE, object: cup, name: p{i}}}]}}" for i in range(500)
+    ) + "]}\n", LOADS),
 }
 
 
@@ -306,9 +320,11 @@ def cli_files(scratch: Path) -> Iterator[Path]:
     yield write(scratch / "cli-retyped.yaml", dumps({**base, "teammates": {"pr2": base["teammates"][0]}}))
     yield write(scratch / "cli-huge.yaml", dumps({**base, "world": {"table_top": Raw("9" * 5000)}}))
     yield write(scratch / "cli-deep.yaml", HEAD + "task: " + deep_task(1000) + "\n")
-    yield write(scratch / "cli-latin1.yaml", TEXTS["human-robot.yaml"].replace("name: ", "name: caf\u00e9", 1).encode("latin-1"))
+    latin1 = TEXTS["human-robot.yaml"].replace("name: ", "name: caf\u00e9", 1).encode("latin-1")
+    yield write(scratch / "cli-latin1.yaml", latin1)
     yield write(scratch / "cli-date.yaml", TEXTS["human-robot.yaml"].replace("name: human-robot", "name: 2001-13-01"))
-    yield write(scratch / "cli-newline-key.yaml", dumps({**base, "objects": {**base["objects"], "cup\nsaucer": {"shape": "box"}}}))
+    newline_key = {**base, "objects": {**base["objects"], "cup\nsaucer": {"shape": "box"}}}
+    yield write(scratch / "cli-newline-key.yaml", dumps(newline_key))
     directory = scratch / "cli-directory.yaml"
     directory.mkdir(exist_ok=True)
     yield directory

@@ -47,8 +47,12 @@ def _set(path: list, value):
 
 
 CASES = {
-    "unknown node type": (_set(["task", "children", 0, "type"], "XOR"), "task.children[0].type", "unknown node type 'XOR'"),
-    "duplicate node name": (_set(["task", "children", 1, "name"], "tea"), "task.children[1].name", "duplicate node name 'tea'"),
+    "unknown node type": (
+        _set(["task", "children", 0, "type"], "XOR"), "task.children[0].type", "unknown node type 'XOR'",
+    ),
+    "duplicate node name": (
+        _set(["task", "children", 1, "name"], "tea"), "task.children[1].name", "duplicate node name 'tea'",
+    ),
     "empty THEN": (_set(["task", "children", 0, "children"], []), "task.children[0]", "at least one child"),
     "missing object": (
         _set(["task", "children", 0, "children", 0, "object"], "spoon"),
