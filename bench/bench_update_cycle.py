@@ -93,7 +93,9 @@ def main() -> None:
     print(f"TaskTree.update cost, microseconds (python {sys.version.split()[0]})")
     print(f"{'tree':>8} {'behaviors':>9} {'nodes':>6} {'eligible':>8} | {'steady med':>10} {'p90':>7} | "
           f"{'changed med':>11} {'p90':>7} | {'run med':>8} {'p90':>7}")
-    cases = [("balanced", generate, n) for n in (10, 100, 1000, 10000)]
+    cases: list[tuple[str, Callable[[int], TaskTree], int]] = [
+        ("balanced", generate, n) for n in (10, 100, 1000, 10000)
+    ]
     cases += [("flat AND", flat_and, n) for n in (1000, 10000)]
     for label, make, n in cases:
         tree = make(n)

@@ -74,7 +74,8 @@ def roster_of(scenario_name: str, robots: list[str], humans: list[str]) -> Roste
     members = [Member(name=r, role="robot") for r in robots]
     members += [Member(name=h, role="human") for h in humans]
     members += [Member(name=grasp_member(r), role="grasp", robot=r) for r in robots]
-    members += [Member(name=n, role=n) for n in ("world", "launcher", "router")]  # type: ignore[arg-type]
+    services: tuple[Role, ...] = ("world", "launcher", "router")
+    members += [Member(name=n, role=n) for n in services]
     names = [m.name for m in members]
     clash = sorted({n for n in names if names.count(n) > 1})
     if clash:

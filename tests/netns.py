@@ -212,7 +212,7 @@ class Network:
         """Every process by pid (SIGTERM, all at once, then SIGKILL), stragglers in the namespaces, the namespaces;
         a Ctrl-C or SIGTERM meanwhile is held until the clean-up is done, then raised."""
         held: list[int] = []
-        previous: dict[int, Any] = {}
+        previous: dict[signal.Signals, Any] = {}
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 previous[sig] = signal.signal(sig, lambda n, _f: held.append(n))

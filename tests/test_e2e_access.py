@@ -95,7 +95,9 @@ def test_outsiders_are_refused_while_the_team_completes(tmp_path: Path, procs: P
     foreign.mkdir()
     other_ca = make_ca("not the team's CA")
     write_issued(foreign, issue(other_ca, "pr2"))  # a teammate's name, another CA
-    write_issued(foreign, issue(load_ca(certs), "mallory"))  # the team's CA, not a member
+    team_ca = load_ca(certs)
+    assert team_ca is not None
+    write_issued(foreign, issue(team_ca, "mallory"))  # the team's CA, not a member
     scenario = load_scenario(SMALL)
     robots = [t.name for t in scenario.teammates]
     behaviors = sorted(b.label for b in scenario.behaviors())

@@ -45,12 +45,17 @@ def _tail(path: Path, chars: int = 2500) -> str:
     return path.read_text(errors="replace")[-chars:] if path.exists() else "(no log)"
 
 
+def _command(proc: subprocess.Popen[str]) -> list[str]:
+    """The program and first arguments ``proc`` runs, after ``ip netns exec HOST``."""
+    return [str(a) for a in proc.args[4:8]] if isinstance(proc.args, list) else [str(proc.args)]
+
+
 def _wait_line(log: Path, text: str, procs: list[subprocess.Popen[str]], seconds: float,
                logs: Callable[[], str]) -> None:
     """Until ``text`` appears in ``log``; fails at once if one of ``procs`` ends first."""
     deadline = time.monotonic() + seconds
     while text not in (log.read_text(errors="replace") if log.exists() else ""):
-        ended = [p.args[4:8] for p in procs if p.poll() is not None]
+        ended = [_command(p) for p in procs if p.poll() is not None]
         if ended or time.monotonic() > deadline:
             pytest.fail(f"no {text!r} in {log.name} after {seconds:.0f}s (ended: {ended})\n{logs()}")
         time.sleep(0.05)

@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 import pytest
@@ -64,7 +64,7 @@ from bus.messages import (
 )
 from bus.session import MAX_PAYLOAD, Bus
 from scenarios.schema import Scenario, load_scenario, resolve
-from tests.doc_paths import at, paths, put
+from tests.doc_paths import at, container_at, paths, put
 
 if TYPE_CHECKING:
     from world.server import WorldServer
@@ -72,6 +72,10 @@ if TYPE_CHECKING:
 pytestmark = pytest.mark.timeout(60)
 ROOT = Path(__file__).resolve().parent.parent
 DROPPED = (ValidationError, ValueError)
+R = TypeVar("R")
+# A process's handler for one message class, looked up by that class: a table over several classes can only say
+# its message argument as Any.
+Handler = Callable[[Any, str], None]
 TEAM = load_scenario(resolve("multi-robot-1"))
 PEOPLE = load_scenario(resolve("human-robot"))
 
@@ -164,7 +168,7 @@ def frame_of(header_json: bytes, body: bytes = FRAME_BODY) -> bytes:
 
 
 # ---------------------------------------------------------------------------------------------- judging outcomes
-def outcome(decode: Callable[[bytes], object], payload: bytes) -> object | None:
+def outcome(decode: Callable[[bytes], R], payload: bytes) -> R | None:
     """What a decoder makes of ``payload``: the message, or None when it raised what ``Bus._decode`` drops.
     Anything else it raises propagates and fails the test."""
     try:
@@ -281,7 +285,7 @@ def mutated(draw: st.DrawFn, doc: object) -> object:
         target = at(doc, path)
         op = draw(st.sampled_from(["delete", "replace", "extra", "grow", "scale"]))
         if op == "delete" and path:
-            del at(doc, path[:-1])[path[-1]]  # type: ignore[attr-defined]
+            del container_at(doc, path[:-1])[path[-1]]
         elif op == "extra" and isinstance(target, dict):
             target[draw(KEYS)] = copy.deepcopy(draw(JSON_VALUES))
         elif op == "grow" and isinstance(target, (list, str)) and len(target) > 0:
@@ -481,7 +485,7 @@ def test_bus_decode_drops_and_counts_what_decoders_reject(data: st.DataObject) -
 class Wire:
     """Stands in for Zenoh under an unopened Bus: records what the teammate puts, by key."""
 
-    MODELS = {
+    MODELS: dict[str, type[Message]] = {
         "peer/claim": Claim, "peer/reply": ClaimReply, "peer/release": Release, "peer/status": PeerStatus,
         "event": NodeEvent, "intent": IntentEvent, "world/command": PickPlace, "world/stop": ArmStop,
         "dialog/question": Question, "dialog/answer": DialogAnswer, "world/reply": PickPlaceResult,
@@ -490,7 +494,7 @@ class Wire:
 
     def __init__(self, bus: Bus) -> None:
         self.sent: list[tuple[str, bytes]] = []
-        bus.put = self.put  # type: ignore[method-assign]
+        bus.put = self.put  # type: ignore[method-assign]  # the test double replaces this one bus's put
 
     def put(self, key: str, payload: bytes, *, reliable: bool = True) -> None:
         self.sent.append((key, payload))
@@ -581,7 +585,7 @@ def test_peer_protocol_takes_any_valid_traffic_and_its_own_messages_stay_valid(i
     bus = Bus(BusConfig(), "fuzz")
     wire = Wire(bus)
     peers = PeerProtocol("pr2", TaskTree.from_spec(TEAM.task), {"pr2", "baxter"}, bus)
-    handlers = {
+    handlers: dict[type[Message], Handler] = {
         Claim: peers._on_claim, ClaimReply: peers._on_reply, Release: peers._on_release, PeerStatus: peers._on_status,
     }
     for kind, doc in inbox:
@@ -648,7 +652,7 @@ def test_robot_handlers_take_any_valid_world_grasps_results_and_answers(inbox: l
     bus = Bus(BusConfig(), "fuzz")
     wire = Wire(bus)
     robot = RobotTeammate(PEOPLE, me, bus)
-    handlers = {
+    handlers: dict[type[Message], Handler] = {
         WorldState: robot._on_world, GraspScores: robot._on_grasps, PickPlaceResult: robot._on_result,
         DialogAnswer: robot._on_answer,
     }
@@ -707,7 +711,9 @@ def test_world_serves_any_valid_commands_and_keeps_publishing_valid_states(
     """Pick-and-place, hand and stop commands the schema admits neither raise in the world's handlers nor stop its
     step loop, and every world state and reply afterwards is valid on the wire."""
     server, wire = world_server
-    handlers = {PickPlace: server.on_command, HandCommand: server.on_hand, ArmStop: server.on_stop}
+    handlers: dict[type[Message], Handler] = {
+        PickPlace: server.on_command, HandCommand: server.on_hand, ArmStop: server.on_stop,
+    }
     keys = server.bus.keys
     for kind, doc in inbox:
         msg = decoded(kind, doc)
@@ -805,7 +811,7 @@ RECORDS = st.one_of(
 def test_recorder_takes_any_valid_records_and_still_writes_a_summary(inbox: list, scenario: Scenario) -> None:
     with tempfile.TemporaryDirectory() as out:
         rec = Recorder(Path(out), scenario, started=0.0)
-        handlers = {
+        handlers: dict[type[Message], Callable[[Any], None]] = {
             NodeEvent: rec.on_event, HumanTruth: rec.on_truth, IntentEvent: rec.on_intent, Question: rec.on_question,
             DialogAnswer: rec.on_answer, GraspScores: rec.on_grasps,
         }
@@ -912,6 +918,6 @@ def test_grasp_module_scores_any_frame_the_decoder_accepts(
     frame = outcome(decode_frame, frame_of(dumps(header), body))
     if frame is None:
         return
-    scores = GraspScorer(TEAM, robot, reach=None, seed=seed).score_frame(Frame(*frame), world)  # type: ignore[misc]
+    scores = GraspScorer(TEAM, robot, reach=None, seed=seed).score_frame(Frame(*frame), world)
     assert isinstance(scores, GraspScores) and set(scores.objects) == set(TEAM.objects)
     assert_sound(scores)

@@ -26,7 +26,7 @@ from hypothesis import strategies as st
 
 import cli
 from scenarios.schema import SHIPPED, Scenario, ScenarioError, load_scenario
-from tests.doc_paths import at, paths
+from tests.doc_paths import at, container_at, paths
 
 pytestmark = pytest.mark.timeout(60)
 ROOT = Path(__file__).resolve().parent.parent
@@ -170,9 +170,9 @@ def mutated(draw: st.DrawFn, doc: object) -> object:
         path = draw(st.sampled_from(paths(doc)))
         target = at(doc, path)
         op = draw(st.sampled_from(["delete", "replace", "extra", "grow", "number", "retype"]))
-        parent = at(doc, path[:-1]) if path else None
-        if op == "delete" and path:
-            del parent[path[-1]]  # type: ignore[attr-defined]
+        parent = container_at(doc, path[:-1]) if path else None
+        if op == "delete" and parent is not None:
+            del parent[path[-1]]
             continue
         if op == "extra" and isinstance(target, dict):
             target[draw(KEYS)] = copy.deepcopy(draw(VALUES))
@@ -185,8 +185,8 @@ def mutated(draw: st.DrawFn, doc: object) -> object:
             value = draw(st.sampled_from([str(target), [target], {"value": target}, None, True]))
         else:
             value = copy.deepcopy(draw(VALUES))
-        if path:
-            parent[path[-1]] = value  # type: ignore[index]
+        if parent is not None:
+            parent[path[-1]] = value
         else:
             doc = value
     return doc

@@ -16,7 +16,7 @@ import pytest
 import zenoh
 from cryptography import x509
 
-from bus.config import BusConfig, free_port
+from bus.config import BusConfig, Mode, free_port
 from bus.keys import Keys
 from bus.security import (
     MemberTls,
@@ -164,13 +164,15 @@ def test_router_passes_members_and_refuses_outsiders(certs: Path, tmp_path: Path
                                                      sessions: list[zenoh.Session]) -> None:
     team, k = "acl", Keys("acl")
     endpoint = f"tls/127.0.0.1:{free_port()}"
-    write_issued(tmp_path, issue(load_ca(certs), "mallory"))
+    team_ca = load_ca(certs)
+    assert team_ca is not None
+    write_issued(tmp_path, issue(team_ca, "mallory"))
     foreign = tmp_path / "foreign"
     foreign.mkdir()
     write_issued(foreign, issue(make_ca("another CA"), "pr2"))
 
-    def member(name: str, mode: str = "client") -> zenoh.Session:
-        cfg = BusConfig(mode=mode, listen=(endpoint,) if mode == "router" else (),  # type: ignore[arg-type]
+    def member(name: str, mode: Mode = "client") -> zenoh.Session:
+        cfg = BusConfig(mode=mode, listen=(endpoint,) if mode == "router" else (),
                         connect=() if mode == "router" else (endpoint,), tls=MemberTls.load(certs, name, team))
         sessions.append(zenoh.open(cfg.to_zenoh()))
         return sessions[-1]
@@ -215,7 +217,9 @@ def test_router_passes_members_and_refuses_outsiders(certs: Path, tmp_path: Path
 def test_peers_without_a_router_enforce_it_too(certs: Path, tmp_path: Path, sessions: list[zenoh.Session]) -> None:
     team, k = "p2p", Keys("p2p")
     port = free_port()
-    write_issued(tmp_path, issue(load_ca(certs), "mallory"))
+    team_ca = load_ca(certs)
+    assert team_ca is not None
+    write_issued(tmp_path, issue(team_ca, "mallory"))
     sessions.append(zenoh.open(BusConfig(listen=(f"tcp/127.0.0.1:{port}",), tls=MemberTls.load(certs, "world", team))
                                .to_zenoh()))
     world = sessions[-1]

@@ -85,6 +85,12 @@ class Probe:
     def reply(self, request_id: str) -> PickPlaceResult | None:
         return next((r for r in self.replies if r.request_id == request_id), None)
 
+    def result(self, request_id: str) -> PickPlaceResult:
+        """The reply to ``request_id``, which the test has already waited for."""
+        got = self.reply(request_id)
+        assert got is not None, f"no reply to {request_id}"
+        return got
+
 
 @pytest.fixture
 async def probe(server: str) -> AsyncIterator[Probe]:
@@ -133,12 +139,13 @@ async def test_pick_place_busy_and_bad_input(probe: Probe) -> None:
     bad = _command(state, "baxter", "cup", "r3").model_copy(update={"object": "piano"})
     probe.bus.publish(keys.world_command("baxter"), bad)
     await probe.until(lambda: probe.reply("r2") is not None and probe.reply("r3") is not None, 10)
-    assert probe.reply("r2").outcome == "busy"
-    assert probe.reply("r3").outcome == "rejected"
+    assert probe.result("r2").outcome == "busy"
+    assert probe.result("r3").outcome == "rejected"
     await probe.until(lambda: probe.reply("r1") is not None, 40)
-    done = probe.reply("r1")
+    done = probe.result("r1")
     assert done.outcome == "placed", done.detail
     gx, gy = SCENARIO.objects["cup"].goal
+    assert done.object_pose is not None
     assert abs(done.object_pose.position[0] - gx) < 0.05 and abs(done.object_pose.position[1] - gy) < 0.05
     assert done.sim_duration > 1.0
     n = len(probe.states)
