@@ -44,8 +44,9 @@ def _state(scene) -> WorldState:
     cid = scene.client
     objects = {n: Pose(position=pos, orientation=orn) for n, b in scene.objects.items()
                for pos, orn in [p.getBasePositionAndOrientation(b, physicsClientId=cid)]}
-    home = Pose(position=(0, 0, 1), orientation=(0, 0, 0, 1))
-    effectors = {n: EffectorState(pose=home, busy=False) for n in scene.robots}
+    effectors = {
+        n: EffectorState(pose=Pose(position=(0, 0, 1), orientation=(0, 0, 0, 1)), busy=False) for n in scene.robots
+    }
     return WorldState(seq=1, sim_time=0.0, objects=objects, effectors=effectors)
 
 
