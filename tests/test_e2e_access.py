@@ -21,14 +21,14 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from access_outsider import STATUS_CLOCK
-from tests.conftest import Procs, processes_with
 
 from agents.invariants import check
 from bus.config import BusConfig, free_port
 from bus.keys import Keys
 from bus.security import MemberTls, issue, load_ca, make_ca, write_issued
 from scenarios.schema import load_scenario
+from tests.access_outsider import STATUS_CLOCK
+from tests.conftest import Procs, processes_with
 
 ROOT = Path(__file__).resolve().parent.parent
 # Objects both robots handle reliably: the test is about membership, not about grasping a tall teapot.
@@ -95,7 +95,9 @@ def test_outsiders_are_refused_while_the_team_completes(tmp_path: Path, procs: P
     foreign.mkdir()
     other_ca = make_ca("not the team's CA")
     write_issued(foreign, issue(other_ca, "pr2"))  # a teammate's name, another CA
-    write_issued(foreign, issue(load_ca(certs), "mallory"))  # the team's CA, not a member
+    team_ca = load_ca(certs)
+    assert team_ca is not None
+    write_issued(foreign, issue(team_ca, "mallory"))  # the team's CA, not a member
     scenario = load_scenario(SMALL)
     robots = [t.name for t in scenario.teammates]
     behaviors = sorted(b.label for b in scenario.behaviors())

@@ -17,16 +17,17 @@ import time
 import uuid
 import warnings
 from collections.abc import Callable
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
-from tests.conftest import processes_with
-from netns import Network, NetnsError, unavailable
-from tcp_relay import Relay
 
 from agents.invariants import check, completions, working_intervals
 from bus.config import free_port
 from scenarios.schema import load_scenario
+from tests.conftest import processes_with
+from tests.netns import NetnsError, Network, unavailable
+from tests.tcp_relay import Relay
 
 TESTS = Path(__file__).resolve().parent
 # A two-robot task over objects both robots handle reliably (THEN, AND and OR): the test is about the network.
@@ -44,12 +45,17 @@ def _tail(path: Path, chars: int = 2500) -> str:
     return path.read_text(errors="replace")[-chars:] if path.exists() else "(no log)"
 
 
+def _command(proc: subprocess.Popen[str]) -> list[str]:
+    """The program and first arguments ``proc`` runs, after ``ip netns exec HOST``."""
+    return [str(a) for a in proc.args[4:8]] if isinstance(proc.args, list) else [str(proc.args)]
+
+
 def _wait_line(log: Path, text: str, procs: list[subprocess.Popen[str]], seconds: float,
                logs: Callable[[], str]) -> None:
     """Until ``text`` appears in ``log``; fails at once if one of ``procs`` ends first."""
     deadline = time.monotonic() + seconds
     while text not in (log.read_text(errors="replace") if log.exists() else ""):
-        ended = [p.args[4:8] for p in procs if p.poll() is not None]
+        ended = [_command(p) for p in procs if p.poll() is not None]
         if ended or time.monotonic() > deadline:
             pytest.fail(f"no {text!r} in {log.name} after {seconds:.0f}s (ended: {ended})\n{logs()}")
         time.sleep(0.05)
@@ -110,14 +116,16 @@ class Team:
                                          "--out", str(self.out)], stdin=subprocess.PIPE)
         if self.use_relay:
             self._start("relay", host_d, [sys.executable, str(TESTS / "tcp_relay.py"),
-                                          "--listen", f"{net.ip(host_d)}:{PORT}", "--target", f"{net.ip(host_a)}:{PORT}",
+                                          "--listen", f"{net.ip(host_d)}:{PORT}",
+                                          "--target", f"{net.ip(host_a)}:{PORT}",
                                           "--delay", str(DELAY_MS), "--jitter", str(JITTER_MS), "--seed", "1"],
                         ready=("relay", "relay listening"))
         _wait_line(self.out / "recorder.log", "recorder ready", [self.services["recorder"]], 60, self.logs)
         self._start("world", host_a, [*HRTEAM, "world", SCENARIO, "--connect", router_at, *team,
                                       "--speed", str(SPEED), "--verbose"], ready=("recorder", "world up"))
         for host, name in ((host_b, "pr2"), (host_c, "baxter")):
-            self._start(f"grasp-{name}", host, [*HRTEAM, "grasp", name, SCENARIO, "--connect", entry, *team, "--verbose"])
+            self._start(f"grasp-{name}", host, [*HRTEAM, "grasp", name, SCENARIO, "--connect", entry, *team,
+                                                "--verbose"])
             self.robots[name] = self.net.run(host, [*HRTEAM, "robot", name, SCENARIO, "--connect", entry, *team,
                                                     "--verbose"], self.out / f"{name}.log", name=name)
 
@@ -185,7 +193,7 @@ def test_team_across_three_hosts_over_slow_lossy_tcp(tmp_path: Path) -> None:
     assert {n: len(f) for n, f in completions(intervals).items()} == {n: 1 for n in done}, "a behavior done twice"
     for node in behaviors:
         spans = sorted((iv for iv in intervals if iv.node == node), key=lambda iv: iv.start)
-        for a, b in zip(spans, spans[1:]):
+        for a, b in pairwise(spans):
             assert a.agent == b.agent or b.start >= a.end, f"{node}: {a.agent} and {b.agent} worked it at once"
     for agent in ("pr2", "baxter"):
         final = {e["node"]: e["state"] for e in events if e["agent"] == agent}
@@ -197,7 +205,8 @@ def test_team_across_three_hosts_over_slow_lossy_tcp(tmp_path: Path) -> None:
         assert through >= 4, f"only {through} connections through the relay; robots and grasp modules use it\n{context}"
     if team.lossy:
         assert team.dropped > 0, f"the loss rules dropped nothing\n{context}"
-    print(f"multi-host run: {team.impaired()}; allocation {done}; {run_wall:.1f}s wall, makespan {summary['makespan_s']}s")
+    print(f"multi-host run: {team.impaired()}; allocation {done}; {run_wall:.1f}s wall, "
+          f"makespan {summary['makespan_s']}s")
 
 
 async def test_relay_delays_each_chunk_and_keeps_order() -> None:

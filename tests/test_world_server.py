@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 from collections.abc import AsyncIterator, Callable, Iterator
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
@@ -78,11 +79,17 @@ class Probe:
             self.changed.clear()
             try:
                 await asyncio.wait_for(self.changed.wait(), min(left, 0.5))
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 pass
 
     def reply(self, request_id: str) -> PickPlaceResult | None:
         return next((r for r in self.replies if r.request_id == request_id), None)
+
+    def result(self, request_id: str) -> PickPlaceResult:
+        """The reply to ``request_id``, which the test has already waited for."""
+        got = self.reply(request_id)
+        assert got is not None, f"no reply to {request_id}"
+        return got
 
 
 @pytest.fixture
@@ -103,7 +110,7 @@ async def test_world_state_arrives_steadily(probe: Probe) -> None:
     assert len(window) >= 15, f"{len(window)} states in 2 s at 30 Hz (a loaded 2-core machine still gives half)"
     seqs = [s.seq for _, s in window]
     assert seqs == sorted(seqs)
-    gaps = [b[0] - a[0] for a, b in zip(window, window[1:])]
+    gaps = [b[0] - a[0] for a, b in pairwise(window)]
     assert max(gaps) < 0.5
     last = window[-1][1]
     assert set(last.objects) == set(SCENARIO.objects)
@@ -132,12 +139,13 @@ async def test_pick_place_busy_and_bad_input(probe: Probe) -> None:
     bad = _command(state, "baxter", "cup", "r3").model_copy(update={"object": "piano"})
     probe.bus.publish(keys.world_command("baxter"), bad)
     await probe.until(lambda: probe.reply("r2") is not None and probe.reply("r3") is not None, 10)
-    assert probe.reply("r2").outcome == "busy"
-    assert probe.reply("r3").outcome == "rejected"
+    assert probe.result("r2").outcome == "busy"
+    assert probe.result("r3").outcome == "rejected"
     await probe.until(lambda: probe.reply("r1") is not None, 40)
-    done = probe.reply("r1")
+    done = probe.result("r1")
     assert done.outcome == "placed", done.detail
     gx, gy = SCENARIO.objects["cup"].goal
+    assert done.object_pose is not None
     assert abs(done.object_pose.position[0] - gx) < 0.05 and abs(done.object_pose.position[1] - gy) < 0.05
     assert done.sim_duration > 1.0
     n = len(probe.states)
