@@ -48,10 +48,11 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Literal
 
+from bus.vocabulary import Reason
+
 __all__ = ["Answer", "ClaimBook", "ClaimOutcome", "LamportClock", "Reason", "Stamp"]
 
 ClaimOutcome = Literal["pending", "won", "lost"]
-Reason = Literal["free", "working", "done", "earlier-claim", "excluded"]
 Answer = tuple[bool, Reason]
 
 

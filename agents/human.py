@@ -17,7 +17,7 @@ import threading
 import time
 import zlib
 from dataclasses import dataclass, field
-from typing import Literal, TextIO
+from typing import TextIO
 
 import numpy as np
 
@@ -30,9 +30,9 @@ from bus.messages import DialogAnswer, HandCommand, HandResult, HumanTruth, Peer
 from agents.peer import apply_status
 from bus.lifecycle import on_signals, unless_world_gone
 from bus.session import Bus
+from bus.vocabulary import TruthState
 from scenarios.goals import at_goal, goal_miss, tilt_deg
-from scenarios.schema import HumanSpec, Scenario, load_scenario
-from world.hand import HAND_SIZE
+from scenarios.schema import HAND_SIZE, HumanSpec, Scenario, load_scenario
 
 log = logging.getLogger("hrteam.human")
 
@@ -55,8 +55,6 @@ IDLE_POLL_S = 0.25
 # How long a person's hand waits at an object for a stopping robot to let go of it (simulated seconds).
 LET_GO_WAIT_S = 8.0
 LET_GO_POLL_S = 0.2
-
-TruthState = Literal["idle", "deciding", "reaching", "carrying", "placed", "conceded", "done"]
 
 
 class GaveUp(Exception):
@@ -189,7 +187,7 @@ class Human:
     def truth(self, state: TruthState, choice: Choice | None = None) -> None:
         msg = HumanTruth(
             human=self.name, node=choice.node if choice else None, object=choice.object if choice else None,
-            state=state, wall_time=time.time(), sim_time=self.sim_time,  # type: ignore[arg-type]
+            state=state, wall_time=time.time(), sim_time=self.sim_time,
         )
         self.bus.publish(self.keys.truth(self.name), msg)
         log.info("%s %s %s", self.name, state, choice.node if choice else "")
@@ -291,7 +289,7 @@ class Human:
         fut: asyncio.Future[HandResult] = asyncio.get_running_loop().create_future()
         self.pending[rid] = fut
         cmd = HandCommand(
-            request_id=rid, human=self.name, action=action,  # type: ignore[arg-type]
+            request_id=rid, human=self.name, action=action,
             path=[tuple(map(float, q)) for q in path] if path is not None else [], duration=duration, object=obj,
         )
         self.bus.publish(self.keys.world_hand(self.name), cmd)

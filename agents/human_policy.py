@@ -16,9 +16,8 @@ from typing import Literal
 import numpy as np
 
 from agents.tree import OrNode, TaskTree, ThenNode
+from bus.vocabulary import Decision
 from scenarios.schema import HumanPolicy, HumanStep
-
-Decision = Literal["continue", "concede"]
 
 MIN_DURATION = 0.3
 REACH_LIFT = 0.06

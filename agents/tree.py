@@ -27,9 +27,9 @@ the tree once. A steady cycle only visits the eligible behaviors and the activat
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from typing import ClassVar, Literal, Protocol
+from typing import ClassVar, Protocol
 
-NodeState = Literal["inactive", "active", "working", "done"]
+from bus.vocabulary import NodeState
 
 __all__ = [
     "AndNode",

@@ -19,6 +19,7 @@ from bus.messages import WorldState
 from perception.intent import IntentEstimate, IntentTracker, noisy
 from scenarios.goals import at_goal, lifted
 from scenarios.schema import Scenario
+from world.geometry import half_height
 
 STILL = 0.002
 HAND_ON = 0.04
@@ -78,7 +79,7 @@ class PersonWatch:
 
     def _at_hand(self, hand: tuple[float, float, float], obj: str, position: tuple[float, float, float]) -> bool:
         """Whether ``obj`` at ``position`` is within reach of the fingers of the hand at ``hand``."""
-        return math.dist(hand, position) <= self.scenario.objects[obj].size[2] / 2 + HAND_ON
+        return math.dist(hand, position) <= half_height(self.scenario.objects[obj]) + HAND_ON
 
     def _carried_by_another(self, world: WorldState, obj: str, hand: tuple[float, float, float]) -> bool:
         position = world.objects[obj].position

@@ -7,10 +7,12 @@ arrays (``encode_frame`` / ``decode_frame``).
 from __future__ import annotations
 
 import struct
-from typing import Annotated, Literal
+from typing import Annotated
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from bus.vocabulary import Decision, HandAction, NodeState, Outcome, Reason, TruthState
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Vec3 = tuple[Finite, Finite, Finite]
@@ -20,7 +22,6 @@ MAX_CLOCK = 2**63 - 1
 Clock = Annotated[int, Field(ge=0, le=MAX_CLOCK)]
 Quat = tuple[Finite, Finite, Finite, Finite]
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
-NodeState = Literal["inactive", "active", "working", "done"]
 
 
 class Message(BaseModel):
@@ -89,7 +90,7 @@ class PickPlaceResult(Message):
     request_id: Name
     robot: Name
     object: Name
-    outcome: Literal["placed", "failed", "refused", "busy", "rejected", "stopped"]
+    outcome: Outcome
     detail: str = ""
     object_pose: Pose | None = None
     sim_duration: Finite = 0.0
@@ -131,7 +132,7 @@ class ClaimReply(Message):
     clock: Clock
     claim_clock: Clock
     granted: bool
-    reason: Literal["free", "working", "done", "earlier-claim", "excluded"]
+    reason: Reason
 
 
 class Release(Message):
@@ -157,7 +158,7 @@ class HandCommand(Message):
 
     request_id: Name
     human: Name
-    action: Literal["move", "hold", "grasp", "release"]
+    action: HandAction
     path: Annotated[list[Vec3], Field(max_length=4000)] = Field(default_factory=list)
     duration: Annotated[float, Field(ge=0, le=600, allow_inf_nan=False)] = 0.0
     object: Name | None = None
@@ -168,7 +169,7 @@ class HandResult(Message):
 
     request_id: Name
     human: Name
-    action: Literal["move", "hold", "grasp", "release"]
+    action: HandAction
     ok: bool
     detail: str = ""
     hand: Pose | None = None
@@ -180,7 +181,7 @@ class HumanTruth(Message):
     human: Name
     node: Name | None = None
     object: Name | None = None
-    state: Literal["idle", "deciding", "reaching", "carrying", "placed", "conceded", "done"]
+    state: TruthState
     wall_time: Finite
     sim_time: Finite = 0.0
 
@@ -215,7 +216,7 @@ class DialogAnswer(Message):
     human: Name
     robot: Name
     node: Name
-    decision: Literal["continue", "concede"]
+    decision: Decision
     wall_time: Finite
     timed_out: bool = False
 

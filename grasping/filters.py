@@ -14,8 +14,9 @@ from collections.abc import Collection, Iterable, Mapping, Sequence
 import numpy as np
 
 from bus.messages import Pose
-from grasping.nominal import frame_quat, quat_to_matrix, snap_poses
+from grasping.nominal import snap_poses
 from scenarios.schema import GripperSpec
+from world.geometry import frame_quat, quat_to_matrix
 from world.ik import SEEDS, IKSolver
 from world.plan import MotionAbort, Site, checked, plan_pick_place, pregrasp_distance
 

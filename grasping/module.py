@@ -27,7 +27,8 @@ from bus.lifecycle import serve, unless_world_gone
 from bus.session import Bus
 from grasping.candidates import complete_by_half_turn
 from grasping.filters import Delivery, Reachability
-from grasping.nominal import box_orientation, quat_to_matrix
+from grasping.nominal import box_orientation
+from world.geometry import quat_to_matrix
 from grasping.score import ScoringParams, score_object
 from perception.cloud import depth_to_points
 from perception.crops import Crop, ObjectCrops

@@ -1,12 +1,7 @@
-"""Nominal grasp poses computed from an object's known shape and pose (numpy only, no simulator).
+"""Nominal grasp poses computed from an object's known shape and pose, and grasps snapped to the posture the
+gripper constraint names (numpy only, no simulator).
 
-Grasp-frame convention (shared with ``world.motion`` and any later perception pipeline): the pose is that of
-the panda's ``panda_grasptarget`` link (link 11, 0.105 m in front of the hand frame), position = the point
-midway between the fingertips, orientation = a pybullet ``(x, y, z, w)`` quaternion whose axes are
-  z: the approach direction, pointing out of the palm towards the object;
-  y: the closing axis, along which the two fingers slide towards each other;
-  x: y cross z (the hand's thin side).
-A parallel-jaw grasp is symmetric under a half turn about z, so motion may use either of the two.
+Poses follow the grasp-frame convention of ``world.geometry`` (z = approach, y = closing axis, x = y cross z).
 Top-down grasps use x = the horizontal direction from the robot base to the object (the panda's natural
 wrist); sideways grasps use x = straight down, the wrist posture in which a panda mounted at table height
 reaches low objects without its forearm touching the table (measured; x = up needs joint 6 past its limit).
@@ -21,6 +16,7 @@ import numpy as np
 
 from bus.messages import Pose
 from scenarios.schema import GripperSpec, ObjectSpec
+from world.geometry import approach_axis, frame_quat, half_height, quat_to_matrix, width_along
 
 HAND_FRONT = 0.039
 FINGERTIP_BEYOND = 0.0075
@@ -31,65 +27,6 @@ AZIMUTH_STEP_DEG = 15.0
 SIDEWAYS_TILT_DEG = 0.0  # pitching the approach down pushed the wrist into joint 5's limit on lift and carry
 TOPDOWN_TOP_MARGIN = 0.012
 PREGRASP_DISTANCE = 0.12
-
-
-def quat_to_matrix(q: Sequence[float]) -> np.ndarray:
-    """Rotation matrix of a pybullet (x, y, z, w) quaternion."""
-    x, y, z, w = (float(v) for v in q)
-    n = x * x + y * y + z * z + w * w
-    s = 2.0 / n if n > 0 else 0.0
-    return np.array([
-        [1 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w)],
-        [s * (x * y + z * w), 1 - s * (x * x + z * z), s * (y * z - x * w)],
-        [s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y)],
-    ])
-
-
-def matrix_to_quat(m: np.ndarray) -> tuple[float, float, float, float]:
-    """A pybullet (x, y, z, w) quaternion of a rotation matrix, w >= 0."""
-    t = m[0, 0] + m[1, 1] + m[2, 2]
-    if t > 0:
-        s = math.sqrt(t + 1.0) * 2
-        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s)
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
-        q = (0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s)
-    elif m[1, 1] > m[2, 2]:
-        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
-        q = ((m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s)
-    else:
-        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
-        q = ((m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s)
-    arr = np.array(q)
-    arr /= np.linalg.norm(arr)
-    if arr[3] < 0:
-        arr = -arr
-    return tuple(float(v) for v in arr)  # type: ignore[return-value]
-
-
-def frame_quat(x_axis: np.ndarray, y_axis: np.ndarray, z_axis: np.ndarray) -> tuple[float, float, float, float]:
-    return matrix_to_quat(np.column_stack([x_axis, y_axis, z_axis]))
-
-
-def flipped(orientation: Sequence[float]) -> tuple[float, float, float, float]:
-    """The same parallel-jaw grasp turned half a turn about its approach axis."""
-    m = quat_to_matrix(orientation)
-    return frame_quat(-m[:, 0], -m[:, 1], m[:, 2])
-
-
-def width_along(spec: ObjectSpec, orientation: Sequence[float], axis: Sequence[float]) -> float:
-    """The object's extent along a world direction (the support width a closing axis has to span)."""
-    a = np.asarray(axis, dtype=float)
-    a = a / np.linalg.norm(a)
-    if spec.shape == "sphere":
-        return float(spec.size[0])
-    r = quat_to_matrix(orientation)
-    local = r.T @ a
-    sx, sy, sz = spec.size
-    if spec.shape == "box":
-        return float(abs(local[0]) * sx + abs(local[1]) * sy + abs(local[2]) * sz)
-    radial = math.hypot(local[0], local[1])
-    return float(radial * sx + abs(local[2]) * sz)
 
 
 def _horizontal(v: np.ndarray) -> np.ndarray:
@@ -113,9 +50,7 @@ def nominal_grasp(
     c = np.asarray(position, dtype=float)
     radial = _horizontal(c - np.array([base[0], base[1], c[2]]))
     left = np.array([-radial[1], radial[0], 0.0])
-    bottom = c[2] - spec.size[2] / 2.0
-    if spec.shape == "sphere":
-        bottom = c[2] - spec.size[0] / 2.0
+    bottom = c[2] - half_height(spec)
     top = bottom + spec.size[2]
 
     if gripper.orientation == "sideways":
@@ -146,8 +81,7 @@ def nominal_grasp(
 
 def pregrasp(grasp: Pose, distance: float = PREGRASP_DISTANCE) -> Pose:
     """The pose ``distance`` back from ``grasp`` along its approach axis."""
-    z = quat_to_matrix(grasp.orientation)[:, 2]
-    pos = np.asarray(grasp.position) - distance * z
+    pos = np.asarray(grasp.position) - distance * approach_axis(grasp.orientation)
     return Pose(position=(float(pos[0]), float(pos[1]), float(pos[2])), orientation=grasp.orientation)
 
 

@@ -9,8 +9,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from grasping.nominal import quat_to_matrix
 from scenarios.schema import ObjectSpec
+from world.geometry import quat_to_matrix
 
 
 def sample_box(size: Sequence[float], n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

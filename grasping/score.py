@@ -15,7 +15,7 @@ import numpy as np
 from bus.messages import ObjectGrasp, Pose
 from grasping.candidates import HandModel, centre_on_chord, generate_candidates, hand_for, surface_cloud
 from grasping.filters import Reachability, orientation_ok
-from grasping.nominal import frame_quat, quat_to_matrix
+from world.geometry import frame_quat, quat_to_matrix
 from grasping.quality import grasp_quality
 from scenarios.schema import GripperSpec
 

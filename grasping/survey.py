@@ -24,7 +24,8 @@ from scenarios.goals import rest_height
 from scenarios.schema import Scenario
 from world.camera import render_head_camera
 from world.ik import IKSolver
-from world.scene import Scene, build_scene, yaw_quaternion
+from world.geometry import yaw_quaternion
+from world.scene import Scene, build_scene
 
 EDGE = 0.05  # m kept clear of the table's edges in a score map
 GAP = 0.01  # m between two objects' footprints for a map point to count as free

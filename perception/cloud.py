@@ -1,7 +1,8 @@
-"""Depth images to point clouds and between frames: pure numpy, vectorised, arrays in and arrays out.
+"""Depth images to point clouds, and the depth sensor's noise: pure numpy, vectorised, arrays in and arrays out.
 
 Depth is metric (metres along the optical axis) as carried by camera frames on the bus; matrices are
-pybullet's 16-float column-major view and projection matrices. Quaternions are x, y, z, w.
+pybullet's 16-float column-major view and projection matrices. Moving points between frames is
+``world.geometry``'s (``to_frame`` and ``from_frame`` are also importable from here, where perception reads them).
 """
 
 from __future__ import annotations
@@ -11,71 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from world.geometry import from_frame, to_frame
+
+__all__ = ["FAR_MARGIN", "SensorNoise", "depth_to_points", "from_frame", "to_frame"]
+
 FAR_MARGIN = 1e-3
-
-
-def matrix_from_quaternion(q: Sequence[float]) -> np.ndarray:
-    """3x3 rotation matrix of a (not necessarily unit) x, y, z, w quaternion."""
-    x, y, z, w = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def quaternion_from_matrix(r: np.ndarray) -> tuple[float, float, float, float]:
-    """x, y, z, w unit quaternion (w >= 0) of a 3x3 rotation matrix."""
-    m = np.asarray(r, dtype=np.float64)
-    t = np.trace(m)
-    if t > 0:
-        s = 2.0 * np.sqrt(1.0 + t)
-        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4)
-    else:
-        i = int(np.argmax(np.diag(m)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
-        v = [0.0, 0.0, 0.0]
-        v[i] = s / 4
-        v[j] = (m[j, i] + m[i, j]) / s
-        v[k] = (m[k, i] + m[i, k]) / s
-        q = (v[0], v[1], v[2], (m[k, j] - m[j, k]) / s)
-    qa = np.asarray(q) / np.linalg.norm(q)
-    if qa[3] < 0:
-        qa = -qa
-    return (float(qa[0]), float(qa[1]), float(qa[2]), float(qa[3]))
-
-
-def pose_matrix(position: Sequence[float], orientation: Sequence[float]) -> np.ndarray:
-    """4x4 transform parent<-frame of a frame at ``position`` with ``orientation`` in its parent."""
-    t = np.eye(4)
-    t[:3, :3] = matrix_from_quaternion(orientation)
-    t[:3, 3] = position
-    return t
-
-
-def frame_from_world(position: Sequence[float], orientation: Sequence[float]) -> np.ndarray:
-    """4x4 transform frame<-world for a frame whose world pose is (``position``, ``orientation``)."""
-    r = matrix_from_quaternion(orientation)
-    t = np.eye(4)
-    t[:3, :3] = r.T
-    t[:3, 3] = -r.T @ np.asarray(position, dtype=np.float64)
-    return t
-
-
-def transform(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
-    """Apply a 4x4 rigid transform to (N, 3) points."""
-    return points @ matrix[:3, :3].T + matrix[:3, 3]
-
-
-def to_frame(points: np.ndarray, position: Sequence[float], orientation: Sequence[float]) -> np.ndarray:
-    """World-frame (N, 3) points expressed in the frame at world pose (``position``, ``orientation``)."""
-    return transform(points, frame_from_world(position, orientation))
-
-
-def from_frame(points: np.ndarray, position: Sequence[float], orientation: Sequence[float]) -> np.ndarray:
-    """Inverse of ``to_frame``: points given in that frame, back in the world frame."""
-    return transform(points, pose_matrix(position, orientation))
 
 
 def _matrix(m: Sequence[float]) -> np.ndarray:

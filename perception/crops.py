@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import open3d as o3d
 
-from perception.cloud import frame_from_world, transform
 from perception.detect import Detection
+from world.geometry import frame_from_world, transform
 
 
 @dataclass(frozen=True)

@@ -10,23 +10,19 @@ import math
 from collections.abc import Sequence
 
 from scenarios.schema import Scenario
+from world.geometry import half_height, tilt_deg
+
+__all__ = ["LIFTED", "REST_Z_TOL", "TILT_LIMIT_DEG", "at_goal", "goal_miss", "lifted", "rest_height", "tilt_deg",
+           "upright"]
 
 TILT_LIMIT_DEG = 25.0
 REST_Z_TOL = 0.02
 LIFTED = 0.03  # an object whose centre stands this far above its resting height is in a hand
 
 
-def tilt_deg(orientation: Sequence[float]) -> float:
-    """Angle between an object's z axis and the world's vertical, from its (x, y, z, w) quaternion."""
-    x, y = float(orientation[0]), float(orientation[1])
-    n = sum(float(c) * float(c) for c in orientation) or 1.0
-    return math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y) / n))))
-
-
 def rest_height(scenario: Scenario, obj: str) -> float:
     """The z of ``obj``'s centre when it stands on the table."""
-    spec = scenario.objects[obj]
-    return scenario.world.table_top + (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
+    return scenario.world.table_top + half_height(scenario.objects[obj])
 
 
 def lifted(scenario: Scenario, obj: str, z: float) -> bool:

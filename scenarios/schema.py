@@ -12,6 +12,8 @@ from typing import Annotated, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from bus.vocabulary import Decision
+
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 Vec2 = tuple[Finite, Finite]
@@ -152,7 +154,7 @@ class HumanStep(Strict):
     object: str
     wait_s: Annotated[float, Field(ge=0, le=600, allow_inf_nan=False)] = 0.0
     after_robot: bool = False
-    answer: Literal["continue", "concede"] | None = None
+    answer: Decision | None = None
 
 
 class HumanPolicy(Strict):
@@ -164,9 +166,14 @@ class HumanPolicy(Strict):
     reach_speed: Annotated[float, Field(gt=0, le=3, allow_inf_nan=False)] = 0.6
     curvature: Annotated[float, Field(ge=0, le=0.5, allow_inf_nan=False)] = 0.08
     timing_noise: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.1
-    answer: Literal["continue", "concede", "random"] = "continue"
+    answer: Literal[Decision, "random"] = "continue"
     answer_delay_s: Annotated[float, Field(ge=0, le=60, allow_inf_nan=False)] = 1.0
     script: list[HumanStep] = Field(default_factory=list)
+
+
+# The simulated person's hand: a box this size (x, y, z in metres), built by ``world.hand`` and known to the
+# person's own process (which must not import the simulator) so that it can keep the hand clear of objects.
+HAND_SIZE: tuple[float, float, float] = (0.08, 0.04, 0.03)
 
 
 class HumanSpec(Strict):

@@ -10,8 +10,9 @@ import pytest
 
 from bus.messages import Pose
 from grasping.filters import Delivery, Reachability
-from grasping.nominal import box_orientation, nominal_grasp, quat_to_matrix, snap_to_gripper
+from grasping.nominal import box_orientation, nominal_grasp, snap_to_gripper
 from scenarios.schema import load_scenario, resolve
+from world.geometry import frame_quat, half_height, quat_to_matrix
 from world.ik import SEEDS, IKSolver
 from world.plan import MotionAbort, Site, plan_pick_place
 from world.scene import HOME, Scene, build_scene
@@ -39,9 +40,8 @@ def _case(scene: Scene, robot: str, obj: str, goal: tuple[float, float] | None =
     team, spec = SCENARIO.robot(robot), SCENARIO.objects[obj]
     grasp = snap_to_gripper(nominal_grasp(pos, orn, spec, team.gripper, team.base, scene.table_top),
                             team.gripper, team.base, SCENARIO.world.table_top, box_orientation(spec, orn))
-    half = (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
     goal = goal or tuple(spec.goal)
-    return pos, orn, grasp, (goal[0], goal[1], SCENARIO.world.table_top + half)
+    return pos, orn, grasp, (goal[0], goal[1], SCENARIO.world.table_top + half_height(spec))
 
 
 def _delivers(module_ik: IKSolver, robot: str, pos, orn, grasp, goal) -> bool:
@@ -235,7 +235,7 @@ def test_the_executed_posture_levels_a_grasp_to_the_gripper() -> None:
     straight down across the perceived axis (to 15 degrees) for a round object, squared to a box's own axes;
     one pose and many give the same answer."""
     from bus.messages import Pose
-    from grasping.nominal import frame_quat, snap_poses
+    from grasping.nominal import snap_poses
 
     pr2, baxter = SCENARIO.robot("pr2"), SCENARIO.robot("baxter")
     top = SCENARIO.world.table_top

@@ -86,7 +86,7 @@ def test_an_object_at_its_goal_is_not_scored_by_a_grasp_module(survey: Survey) -
     from grasping.module import Frame, GraspScorer
     from scenarios.goals import rest_height
     from world.camera import render_head_camera
-    from world.scene import yaw_quaternion
+    from world.geometry import yaw_quaternion
 
     spec, body = SCENARIO.objects["cup"], survey.scene.objects["cup"]
     surveyed = survey.score_map("cup", [spec.goal[0]], [spec.goal[1]])

@@ -14,8 +14,8 @@ import numpy as np
 import pybullet as p
 
 from bus.messages import CameraHeader, Pose
-from perception.cloud import matrix_from_quaternion, quaternion_from_matrix
 from scenarios.schema import CameraSpec
+from world.geometry import matrix_to_quat, quat_to_matrix
 from world.scene import Scene
 
 Vec3 = tuple[float, float, float]
@@ -37,7 +37,7 @@ def head_camera(
 ) -> CameraPlacement:
     """The head camera of a robot whose base is at the given world pose: at ``spec.mount`` in the base frame,
     looking at ``spec.look_at`` (base frame), its image rows level with the floor."""
-    r_base = matrix_from_quaternion(base_orientation)
+    r_base = quat_to_matrix(base_orientation)
     base = np.asarray(base_position, dtype=np.float64)
     eye = base + r_base @ np.asarray(spec.mount, dtype=np.float64)
     forward = base + r_base @ np.asarray(spec.look_at, dtype=np.float64) - eye
@@ -49,7 +49,7 @@ def head_camera(
     view = p.computeViewMatrix(eye.tolist(), (eye + forward).tolist(), up.tolist())
     proj = p.computeProjectionMatrixFOV(spec.fov_deg, spec.width / spec.height, spec.near, spec.far)
     return CameraPlacement(
-        position=(float(eye[0]), float(eye[1]), float(eye[2])), orientation=quaternion_from_matrix(optical),
+        position=(float(eye[0]), float(eye[1]), float(eye[2])), orientation=matrix_to_quat(optical),
         view_matrix=tuple(float(v) for v in view), proj_matrix=tuple(float(v) for v in proj),
     )
 

@@ -24,10 +24,10 @@ import pybullet as p
 
 from bus.messages import HandCommand, HandResult, HandSample, Pose
 from scenarios.goals import rest_height, upright
-from scenarios.schema import HumanSpec
-from world.scene import Scene, yaw_quaternion
+from scenarios.schema import HAND_SIZE, HumanSpec
+from world.geometry import yaw_quaternion
+from world.scene import Scene
 
-HAND_SIZE: tuple[float, float, float] = (0.08, 0.04, 0.03)
 HAND_MASS = 0.3
 HAND_FORCE = 50.0
 HAND_FRICTION = dict(lateralFriction=1.2, spinningFriction=0.002, rollingFriction=0.0005)

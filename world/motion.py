@@ -1,7 +1,7 @@
 """Pick-and-place as real arm motion: one generator per command that yields once per simulation step.
 
 The caller owns ``p.stepSimulation``, so several arms' generators can be interleaved in one simulation.
-Poses follow the grasp-frame convention of ``grasping.nominal`` (panda link 11, z = approach, y = closing
+Poses follow the grasp-frame convention of ``world.geometry`` (panda link 11, z = approach, y = closing
 axis). The outcome is read back from the physics: nothing is ever teleported.
 """
 
@@ -15,8 +15,9 @@ import numpy as np
 import pybullet as p
 
 from bus.messages import Pose
-from grasping.nominal import quat_to_matrix, width_along
-from scenarios.goals import at_goal, tilt_deg, upright
+from bus.vocabulary import Outcome
+from scenarios.goals import at_goal, upright
+from world.geometry import closing_axis, half_height, tilt_deg, width_along
 from world.ik import SEEDS, IKSolver
 from world.plan import MotionAbort, Site, offset, plan_pick_place, plan_place, pose
 from world.scene import HOME, Robot, Scene
@@ -45,7 +46,7 @@ V3 = tuple[float, float, float]
 class MotionResult:
     """What the physics showed at the end of one pick-and-place."""
 
-    outcome: str
+    outcome: Outcome
     detail: str
     steps: int
     object_pose: Pose | None = None
@@ -160,8 +161,7 @@ class ArmMotion(Arm):
             self.weld = None
 
     def _rest_z(self) -> float:
-        h = self.spec.size[0] if self.spec.shape == "sphere" else self.spec.size[2]
-        return self.scene.table_top + h / 2.0
+        return self.scene.table_top + half_height(self.spec)
 
     # phases ----------------------------------------------------------------
     def _site(self) -> Site:
@@ -185,7 +185,7 @@ class ArmMotion(Arm):
         """The retreat that ends a pick-and-place, failed or not: parked if ``park``."""
         yield from self._retreat(home=not self.park)
 
-    def _result(self, outcome: str, detail: str) -> MotionResult:
+    def _result(self, outcome: Outcome, detail: str) -> MotionResult:
         pos, orn = self._object_pose()
         return MotionResult(outcome, detail, self.steps, pose(pos, orn))
 
@@ -256,7 +256,7 @@ class ArmMotion(Arm):
         except MotionAbort as exc:
             return self._result("refused", str(exc))
         grasp, down, approach, q_hover = g.grasp, g.down, g.approach, g.q_hover
-        closing = quat_to_matrix(grasp.orientation)[:, 1]
+        closing = closing_axis(grasp.orientation)
         width = width_along(self.spec, obj_orn0, closing)
         too_wide = width > opening - 0.002
 

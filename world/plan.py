@@ -3,8 +3,8 @@ put-down, planned over an ``IKSolver`` alone (no physics stepping).
 
 One planner for the arm that executes (``world.motion``) and for the grasp module's reachability filter
 (``grasping.filters.Delivery``): a grasp the filter lets through is one the arm can carry out, because both
-ask the same question with the same seeds. Poses follow ``grasping.nominal`` (panda link 11, z = approach,
-y = closing axis).
+ask the same question with the same seeds. Poses follow the grasp-frame convention of ``world.geometry``
+(panda link 11, z = approach, y = closing axis).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bus.messages import Pose
-from grasping.nominal import flipped, frame_quat, quat_to_matrix
+from world.geometry import approach_axis, flipped, quat_to_matrix, yawed
 from world.ik import SEEDS, Contact, IKSolver
 
 APPROACH = 0.10
@@ -79,7 +79,7 @@ def pose(pos: Sequence[float], orn: Sequence[float]) -> Pose:
 
 def offset(p: Pose, dz: float = 0.0, along: float = 0.0) -> Pose:
     """``p`` moved ``along`` its approach axis and ``dz`` up."""
-    z = quat_to_matrix(p.orientation)[:, 2]
+    z = approach_axis(p.orientation)
     return pose(np.asarray(p.position) + along * z + np.array([0.0, 0.0, dz]), p.orientation)
 
 
@@ -93,13 +93,6 @@ def pregrasp_distance(rotation: np.ndarray) -> float:
     return SIDE_APPROACH if sideways(rotation) else APPROACH
 
 
-def _yaw(q: Sequence[float], angle: float) -> tuple[float, float, float, float]:
-    m = quat_to_matrix(q)
-    c, s = math.cos(angle), math.sin(angle)
-    r = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ m
-    return frame_quat(r[:, 0], r[:, 1], r[:, 2])
-
-
 def place_poses(grasp: Pose, held_offset: np.ndarray, site: Site) -> tuple[Pose, Pose, Pose]:
     """Lift (straight up from the grasp), above the goal, and the put-down: the hand turned about the base as far
     as the object travels, so the grip relative to the robot stays as it was picked."""
@@ -109,7 +102,7 @@ def place_poses(grasp: Pose, held_offset: np.ndarray, site: Site) -> tuple[Pose,
     turn = a1 - a0
     c, s = math.cos(turn), math.sin(turn)
     turned = np.array([c * held_offset[0] - s * held_offset[1], s * held_offset[0] + c * held_offset[1], held_offset[2]])
-    orn = _yaw(grasp.orientation, turn)
+    orn = yawed(grasp.orientation, turn)
     at = np.array([site.goal[0], site.goal[1], site.rest_z + PLACE_GAP]) + turned
     return offset(grasp, dz=CARRY_CLEARANCE), pose(at + np.array([0.0, 0.0, CARRY_CLEARANCE]), orn), pose(at, orn)
 

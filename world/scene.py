@@ -13,6 +13,7 @@ import pybullet as p
 import pybullet_data
 
 from scenarios.schema import ObjectSpec, Scenario, TeammateSpec
+from world.geometry import half_height, yaw_quaternion
 
 TIMESTEP = 1.0 / 240.0
 SOLVER_ITERATIONS = 50
@@ -82,11 +83,6 @@ class Scene:
         r = self.robots[robot]
         s = p.getLinkState(r.body, r.grasp_link, computeForwardKinematics=True, physicsClientId=self.client)
         return s[4], s[5]
-
-
-def yaw_quaternion(yaw_deg: float) -> tuple[float, float, float, float]:
-    h = math.radians(yaw_deg) / 2.0
-    return (0.0, 0.0, math.sin(h), math.cos(h))
 
 
 def robot_base(spec: TeammateSpec, table_top: float) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
@@ -167,7 +163,7 @@ def build_scene(scenario: Scenario, client: int, settle_steps: int = 60) -> Scen
         x, y = spec.start
         body = p.createMultiBody(
             baseMass=spec.mass, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
-            basePosition=(x, y, table_top + spec.size[2] / 2 + 0.001), baseOrientation=yaw_quaternion(spec.start_yaw),
+            basePosition=(x, y, table_top + half_height(spec) + 0.001), baseOrientation=yaw_quaternion(spec.start_yaw),
             physicsClientId=client,
         )
         friction = ROUND_FRICTION if spec.shape == "sphere" else OBJECT_FRICTION
