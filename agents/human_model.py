@@ -61,7 +61,8 @@ class HumanModel:
         return True
 
     def on_object_intent(self, obj: str, t: float) -> str | None:
-        """``on_intent`` for the behavior ``node_for_object`` picks for ``obj``; returns that node (None: no unfinished one)."""
+        """``on_intent`` for the behavior ``node_for_object`` picks for ``obj``; returns that node (None: no
+        unfinished one)."""
         node = self._working if self._working is not None and self.tree.behaviors[self._working].object == obj else None
         node = node or node_for_object(self.tree, obj)
         if node is not None:

@@ -76,7 +76,7 @@ def _human_path(
     curve = a + np.outer(u, chord)
     curve += np.outer(np.sin(math.pi * u) * curvature * length * side, lateral)
     curve[:, 2] += lift * _lift_profile(u, ramp)
-    for k, c in zip(JITTER_MODES, coeffs):
+    for k, c in zip(JITTER_MODES, coeffs, strict=True):
         curve += np.outer(np.sin(k * math.pi * u), c / k)
     seg = np.linalg.norm(np.diff(curve, axis=0), axis=1)
     arc = np.concatenate([[0.0], np.cumsum(seg)])

@@ -6,11 +6,13 @@ import csv
 import json
 import time
 from pathlib import Path
+from typing import ClassVar
 
 from agents.invariants import allocation, check
 from agents.timeline import draw
 from bus.messages import DialogAnswer, GraspScores, HumanTruth, IntentEvent, NodeEvent, Question
 from bus.session import Bus
+from bus.vocabulary import NodeState, TruthState
 from scenarios.schema import Scenario
 
 
@@ -35,8 +37,10 @@ class Recorder:
         self.allocations: list[dict] = []
         self.asked: dict[str, float] = {}
 
-    TRUTH_STATE = {"reaching": "working", "carrying": "working", "placed": "done", "conceded": "inactive",
-                   "idle": "inactive"}  # idle with a node: the person stopped that behavior (the object moved away, ...)
+    # idle with a node: the person stopped that behavior (the object moved away, ...)
+    TRUTH_STATE: ClassVar[dict[TruthState, NodeState]] = {
+        "reaching": "working", "carrying": "working", "placed": "done", "conceded": "inactive", "idle": "inactive",
+    }
 
     def listen(self, bus: Bus) -> None:
         """Subscribe to everything a run's record holds: node events, grasp scores, people's ground truth,
@@ -120,7 +124,8 @@ class Recorder:
         if msg.state == "working" and msg.node in self.object_of and "/" not in msg.agent:
             obj = self.object_of[msg.node]
             self.allocations.append(
-                {"t": row["t"], "object": obj, "allocated_to": msg.agent, **{r: self._score(r, obj) for r in self.robots}}
+                {"t": row["t"], "object": obj, "allocated_to": msg.agent,
+                 **{r: self._score(r, obj) for r in self.robots}}
             )
 
     def on_left(self, agent: str, at: float | None = None) -> None:
@@ -169,7 +174,8 @@ class Recorder:
             "allocation": allocation(self.events),
             "makespan_s": round(max(done_times), 3) if done_times else None,
             "makespan_sim_s": round(max(e["sim_time"] for e in finished), 3) if finished else None,
-            "task_sim_s": round(max(e["sim_time"] for e in finished) - min(started), 3) if finished and started else None,
+            "task_sim_s": (round(max(e["sim_time"] for e in finished) - min(started), 3)
+                           if finished and started else None),
             "wall_s": round(wall_s, 3),
             "conflicts": sum(1 for e in self.events if e.get("detail", "").startswith("claim-lost")),
             "success": ended == "complete" and not violations,

@@ -494,19 +494,21 @@ class TaskTree:
 
     # ------------------------------------------------------------------ conflicts
     def conflicts(self, a: str, b: str) -> bool:
-        """True iff starting behavior ``a`` excludes ``b``: the same behavior, or their lowest common ancestor is an OR."""
+        """True iff starting behavior ``a`` excludes ``b``: the same behavior, or their lowest common ancestor is
+        an OR."""
         na, nb = self._behavior(a), self._behavior(b)
         if na is nb:
             return True
         lca: GoalNode | None = None
-        for x, y in zip(na._ancestors, nb._ancestors):
+        for x, y in zip(na._ancestors, nb._ancestors, strict=False):
             if x is not y:
                 break
             lca = x
         return isinstance(lca, OrNode)
 
     def conflicting(self, name: str) -> list[str]:
-        """Every other behavior that starting ``name`` excludes (those in other alternatives of its OR ancestors), in tree order."""
+        """Every other behavior that starting ``name`` excludes (those in other alternatives of its OR
+        ancestors), in tree order."""
         cached = self._conflicting.get(name)
         if cached is None:
             b = self._behavior(name)
@@ -525,7 +527,8 @@ class TaskTree:
 
     # ------------------------------------------------------------------ reporting
     def state_of(self, name: str, me: str) -> NodeState:
-        """Node ``name`` as teammate ``me`` reports it: done, working (by ``me``), active (selected/claimed by ``me``), or inactive."""
+        """Node ``name`` as teammate ``me`` reports it: done, working (by ``me``), active (selected/claimed by
+        ``me``), or inactive."""
         node = self.nodes[name]
         self._refresh()
         if node._done:

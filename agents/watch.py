@@ -92,7 +92,7 @@ class PersonWatch:
         positions = np.array([world.objects[n].position for n in names if n in world.objects])
         names = [n for n in names if n in world.objects]
         settled = {n for n in names if self.at_goal(world, n)}
-        for human, tracker in self.trackers.items():
+        for human in self.trackers:
             model = self.models[human]
             placed = tuple(
                 node for node, b in model.tree.behaviors.items()

@@ -7,6 +7,7 @@ arrays (``encode_frame`` / ``decode_frame``).
 from __future__ import annotations
 
 import struct
+from itertools import pairwise
 from typing import Annotated
 
 import numpy as np
@@ -67,7 +68,7 @@ class WorldState(Message):
     def _in_time_order(cls, track: dict[str, list[HandSample]]) -> dict[str, list[HandSample]]:
         """Watchers fold a track sample by sample; one that runs backwards in time is not a track the world sends."""
         for human, samples in track.items():
-            if any(later.t < earlier.t for earlier, later in zip(samples, samples[1:])):
+            if any(later.t < earlier.t for earlier, later in pairwise(samples)):
                 raise ValueError(f"hand_track[{human}] runs backwards in time")
         return track
 

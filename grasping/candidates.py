@@ -349,7 +349,9 @@ def _table_depth(
     return np.where(down, room / np.where(down, -z_up, 1.0), np.inf)
 
 
-def lifted(origins: np.ndarray, rotations: np.ndarray, hand: HandModel, table_z: float, up: np.ndarray = UP) -> np.ndarray:
+def lifted(
+    origins: np.ndarray, rotations: np.ndarray, hand: HandModel, table_z: float, up: np.ndarray = UP,
+) -> np.ndarray:
     """How far to slide each hand along its own x axis (the one closest to vertical in sideways grasps) so that
     nothing of it is below the table; zero where x is too far from vertical to help."""
     need = np.maximum(0.0, table_z + hand.table_clearance - lowest_point(origins, rotations, hand, up))

@@ -227,7 +227,8 @@ class Delivery:
         rest keeps asking about nearly the same grasps, and the layout changes with every pick and place. A
         kept answer returns the very grasp that was planned, not the candidate near it, so that what the arm is
         sent is what the planner accepted."""
-        positions, rotations = self.executed(np.asarray([position], dtype=float), np.asarray(rotation, dtype=float)[None])
+        positions, rotations = self.executed(np.asarray([position], dtype=float),
+                                             np.asarray(rotation, dtype=float)[None])
         pos, rot = positions[0], rotations[0]
         anywhere = tuple(np.round(np.concatenate([pos, self.centre, self.goal]) / PLAN_KEY_M).astype(int).tolist()
                          ) + tuple(np.round(rot.ravel() / PLAN_KEY_ROT).astype(int).tolist()) + (self.name,)

@@ -23,8 +23,8 @@ from perception.cloud import SensorNoise
 from scenarios.goals import rest_height
 from scenarios.schema import Scenario
 from world.camera import render_head_camera
-from world.ik import IKSolver
 from world.geometry import yaw_quaternion
+from world.ik import IKSolver
 from world.scene import Scene, build_scene
 
 EDGE = 0.05  # m kept clear of the table's edges in a score map
@@ -185,7 +185,7 @@ def format_scores(scenario: Scenario, scores: dict[str, dict[str, Verdict]]) -> 
             row.append(f"{v.score:.0f}" if v.score > 0 else f"0 ({v.raw_score:.0f}, {v.why})")
         rows.append(row)
     widths = [max(len(row[c]) for row in rows) for c in range(len(rows[0]))]
-    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip() for row in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     lines.append(f"(filtered score, else 0 (raw score, why); with distance-and-grasp a robot counts a score only "
                  f"from min_grasp_score = {scenario.metric.min_grasp_score:g})")

@@ -89,7 +89,7 @@ class ObjectCrops:
         base_from_world = frame_from_world(base_position, base_orientation)
         base_plane = None if plane is None else _plane_in(plane, base_from_world)
         crops: dict[str, Crop] = {}
-        for d, centre, r_obs in zip(seen, centres, reach):
+        for d, centre, r_obs in zip(seen, centres, reach, strict=True):
             dist2 = np.sum((pts - centre) ** 2, axis=1)
             own = ids == d.body
             radius = self.radii[d.name]

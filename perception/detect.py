@@ -59,7 +59,8 @@ def detect_objects(
         sums = np.add.reduceat(pts, starts, axis=0)
         mins = np.minimum.reduceat(pts, starts, axis=0)
         maxs = np.maximum.reduceat(pts, starts, axis=0)
-        stats = {int(b): (int(n), s / n, mn, mx) for b, n, s, mn, mx in zip(present, counts, sums, mins, maxs)}
+        stats = {int(b): (int(n), s / n, mn, mx)
+                 for b, n, s, mn, mx in zip(present, counts, sums, mins, maxs, strict=True)}
     out: dict[str, Detection] = {}
     for key, name in labels.items():
         body = int(key)

@@ -129,7 +129,7 @@ class CameraSpec(Strict):
     def _clip(self) -> CameraSpec:
         if self.far <= self.near:
             raise ValueError(f"far ({self.far}) must be beyond near ({self.near})")
-        gaze = [b - a for a, b in zip(self.mount, self.look_at)]
+        gaze = [b - a for a, b in zip(self.mount, self.look_at, strict=True)]
         if sum(g * g for g in gaze) < 1e-6 or gaze[0] ** 2 + gaze[1] ** 2 < 1e-6:
             raise ValueError("look_at must be away from mount and not straight above or below it")
         return self
@@ -177,7 +177,8 @@ HAND_SIZE: tuple[float, float, float] = (0.08, 0.04, 0.03)
 
 
 class HumanSpec(Strict):
-    """A person at the table: where they sit (x, y, yaw in degrees; the hand rests in front of them) and their policy."""
+    """A person at the table: where they sit (x, y, yaw in degrees; the hand rests in front of them) and their
+    policy."""
 
     name: Annotated[str, Field(pattern=r"^[a-z][a-z0-9_-]{0,31}$")]
     base: Vec3
@@ -268,7 +269,8 @@ class Scenario(Strict):
                     raise _FieldProblem(f"humans[{i}].policy.preferences[{j}]", f"no object {obj!r} in objects")
             for j, step in enumerate(h.policy.script):
                 if step.object not in self.objects:
-                    raise _FieldProblem(f"humans[{i}].policy.script[{j}].object", f"no object {step.object!r} in objects")
+                    raise _FieldProblem(f"humans[{i}].policy.script[{j}].object",
+                                        f"no object {step.object!r} in objects")
         if not self.teammates:
             raise _FieldProblem("teammates", "a team needs at least one teammate")
         return self

@@ -165,7 +165,8 @@ def test_an_object_an_arm_has_set_out_for_stands_at_its_goal_for_the_filter(solv
     start, goal = np.asarray(poses["cup"][0]), (*SCENARIO.objects["cup"].goal, rest_height(SCENARIO, "cup"))
 
     def cup() -> np.ndarray:
-        return np.asarray(p.getBasePositionAndOrientation(module_ik.obstacles["cup"], physicsClientId=module_ik.client)[0])
+        pos, _ = p.getBasePositionAndOrientation(module_ik.obstacles["cup"], physicsClientId=module_ik.client)
+        return np.asarray(pos)
 
     reach = Reachability(module_ik, "pr2")
     try:
@@ -221,7 +222,8 @@ def test_a_kept_answer_gives_the_grasp_that_was_planned_not_the_candidate_near_i
     scene, _, module_ik = solvers
     pos, orn, grasp, goal = _case(scene, "baxter", "cup", goal=(0.30, 0.14))  # a goal within baxter's reach
     team = SCENARIO.robot("baxter")
-    d = Delivery(Reachability(module_ik, "baxter"), team.gripper, team.base, SCENARIO.world.table_top, pos, goal, orn, "cup")
+    d = Delivery(Reachability(module_ik, "baxter"), team.gripper, team.base, SCENARIO.world.table_top, pos, goal, orn,
+                 "cup")
     rot = quat_to_matrix(grasp.orientation)
     first = d.planned(grasp.position, rot)
     assert first is not None and np.allclose(first[0], grasp.position)

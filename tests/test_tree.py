@@ -18,7 +18,9 @@ def ones(tree: TaskTree, value: float = 1.0) -> dict[str, float]:
     return {n: value for n in tree.behaviors}
 
 
-def run_to_completion(tree: TaskTree, potentials: dict[str, float], agent: str = "r1", limit: int = 10_000) -> list[str]:
+def run_to_completion(
+    tree: TaskTree, potentials: dict[str, float], agent: str = "r1", limit: int = 10_000,
+) -> list[str]:
     order: list[str] = []
     for _ in range(limit):
         if tree.complete:
@@ -390,7 +392,8 @@ def test_multi_robot_scenario_two_teammates() -> None:
 def test_single_teammate_completes_the_scenario_in_a_valid_order() -> None:
     tree = TaskTree.from_spec(load_scenario(SCENARIO).task)
     order = run_to_completion(tree, ones(tree))
-    assert order.index("PLACE-cup") < order.index("PLACE-sugar") and order.index("PLACE-cup") < order.index("PLACE-teapot")
+    assert order.index("PLACE-cup") < order.index("PLACE-sugar")
+    assert order.index("PLACE-cup") < order.index("PLACE-teapot")
     assert order.index("PLACE-sandwich") < order.index("PLACE-orange") < order.index("PLACE-burger")
     assert "PLACE-apple" not in order
     assert len(order) == 6

@@ -18,10 +18,11 @@ from agents.human_policy import carry_path, clearance_lift, reach_path
 from bus.config import BusConfig, loopback_endpoint
 from bus.messages import ArmStop, HandCommand, HandResult, PickPlace, PickPlaceResult, WorldState
 from bus.session import Bus
+from bus.vocabulary import HandAction
 from grasping.nominal import nominal_grasp
-from scenarios.goals import tilt_deg
 from scenarios.schema import load_scenario, resolve
 from tests.conftest import Procs
+from world.geometry import half_height, tilt_deg
 from world.hand import HandController, build_hands
 from world.scene import TIMESTEP, Scene, build_scene
 
@@ -45,9 +46,11 @@ class Sim:
     def __init__(self, scene: Scene, hands: HandController) -> None:
         self.scene, self.hands, self.t, self.n = scene, hands, 0.0, 0
 
-    def run(self, action: str, path: np.ndarray | None = None, duration: float = 0.0, obj: str | None = None) -> HandResult:
+    def run(
+        self, action: HandAction, path: np.ndarray | None = None, duration: float = 0.0, obj: str | None = None,
+    ) -> HandResult:
         self.n += 1
-        cmd = HandCommand(request_id=f"c{self.n}", human="human", action=action,  # type: ignore[arg-type]
+        cmd = HandCommand(request_id=f"c{self.n}", human="human", action=action,
                           path=[] if path is None else path.tolist(), duration=duration, object=obj)
         out = self.hands.command(cmd, self.t)
         while not any(r.request_id == cmd.request_id for r in out):
@@ -57,28 +60,29 @@ class Sim:
         return next(r for r in out if r.request_id == cmd.request_id)
 
     def pos(self, obj: str) -> np.ndarray:
-        return np.asarray(p.getBasePositionAndOrientation(self.scene.objects[obj], physicsClientId=self.scene.client)[0])
+        pos, _ = p.getBasePositionAndOrientation(self.scene.objects[obj], physicsClientId=self.scene.client)
+        return np.asarray(pos)
 
     def hand(self) -> np.ndarray:
         return np.asarray(self.hands.pose("human").position)
 
     def tallest(self, exclude: str | None) -> float:
-        return max(self.pos(o)[2] + SCENARIO.objects[o].size[2] / 2 for o in SCENARIO.objects if o != exclude)
+        return max(self.pos(o)[2] + half_height(SCENARIO.objects[o]) for o in SCENARIO.objects if o != exclude)
 
 
 def _place(sim: Sim, obj: str, rng: np.random.Generator) -> float:
     """Reach, grasp, carry, release, retract like agents.human does; returns the miss from the goal (m)."""
     spec, top = SCENARIO.objects[obj], sim.scene.table_top
-    target = sim.pos(obj) + [0, 0, spec.size[2] / 2 + 0.015 + 0.01]
+    target = sim.pos(obj) + [0, 0, half_height(spec) + 0.015 + 0.01]
     path, dur = reach_path(sim.hand(), target, 0.5, 0.08, 0.1, rng,
                            lift=clearance_lift(sim.hand()[2], target[2], sim.tallest(obj), 0.015, 0.04))
     assert sim.run("move", path, dur).ok
     grasp = sim.run("grasp", obj=obj)
     assert grasp.ok, grasp.detail
     offset = sim.hand() - sim.pos(obj)
-    end = np.array([*spec.goal, top + spec.size[2] / 2 + 0.005]) + offset
-    path, dur = carry_path(sim.hand(), end, 0.5, 0.08, 0.1, rng,
-                           lift=clearance_lift(sim.hand()[2], end[2], sim.tallest(obj), offset[2] + spec.size[2] / 2, 0.06))
+    end = np.array([*spec.goal, top + half_height(spec) + 0.005]) + offset
+    lift = clearance_lift(sim.hand()[2], end[2], sim.tallest(obj), offset[2] + half_height(spec), 0.06)
+    path, dur = carry_path(sim.hand(), end, 0.5, 0.08, 0.1, rng, lift=lift)
     assert sim.run("move", path, dur).ok
     assert sim.run("release").ok
     rest = np.asarray(sim.hands.hands["human"].rest)
@@ -122,7 +126,8 @@ def test_hold_stops_the_hand_where_it_is(world: tuple[Scene, HandController]) ->
     """A person asked mid-reach holds: the move in flight ends there and the hand stays put, no jump back."""
     sim = Sim(*world)
     start = sim.hand()
-    reach = HandCommand(request_id="r", human="human", action="move", path=[tuple(start), (0.0, 0.0, 0.8)], duration=1.0)
+    reach = HandCommand(request_id="r", human="human", action="move", path=[tuple(start), (0.0, 0.0, 0.8)],
+                        duration=1.0)
     assert sim.hands.command(reach, 0.0) == []
     now = 0.0
     while now < 0.5:
@@ -188,8 +193,9 @@ async def test_arm_stop_halts_a_pick_and_place(procs: Procs) -> None:
         team, spec = SCENARIO.robot("baxter"), SCENARIO.objects["cup"]
         pose = states[-1].objects["cup"]
         grasp = nominal_grasp(pose.position, pose.orientation, spec, team.gripper, team.base, SCENARIO.world.table_top)
-        goal = (*spec.goal, SCENARIO.world.table_top + spec.size[2] / 2)
-        bus.publish(bus.keys.world_command("baxter"), PickPlace(request_id="r1", robot="baxter", object="cup", grasp=grasp, goal=goal))
+        goal = (*spec.goal, SCENARIO.world.table_top + half_height(spec))
+        bus.publish(bus.keys.world_command("baxter"),
+                    PickPlace(request_id="r1", robot="baxter", object="cup", grasp=grasp, goal=goal))
         await until(lambda: states[-1].effectors["baxter"].busy, 10)
         t0 = states[-1].sim_time
         await until(lambda: states[-1].sim_time > t0 + 1.0, 10)
@@ -215,7 +221,8 @@ def test_a_person_stands_a_fallen_object_up_and_places_it_upright(world: tuple[S
     cup = sim.scene.objects["cup"]
     at = sim.pos("cup")
     lying = p.getQuaternionFromEuler((math.pi / 2, 0.0, 0.3))
-    p.resetBasePositionAndOrientation(cup, (at[0], at[1], sim.scene.table_top + 0.031), lying, physicsClientId=sim.scene.client)
+    p.resetBasePositionAndOrientation(cup, (at[0], at[1], sim.scene.table_top + 0.031), lying,
+                                      physicsClientId=sim.scene.client)
     for _ in range(120):
         sim.hands.advance(sim.t)
         p.stepSimulation(physicsClientId=sim.scene.client)

@@ -9,7 +9,6 @@ import pybullet as p
 import pytest
 
 from bus.messages import Pose
-
 from grasping.nominal import nominal_grasp
 from scenarios.goals import at_goal, tilt_deg
 from scenarios.schema import Scenario, load_scenario, resolve
@@ -47,7 +46,8 @@ def _alone(scene: Scene, *keep: str) -> None:
     hit, and these tests are about what it can do with one object."""
     for i, (name, body) in enumerate(scene.objects.items()):
         if name not in keep:
-            p.resetBasePositionAndOrientation(body, (3.0 + 0.3 * i, 3.0, 0.1), (0, 0, 0, 1), physicsClientId=scene.client)
+            p.resetBasePositionAndOrientation(body, (3.0 + 0.3 * i, 3.0, 0.1), (0, 0, 0, 1),
+                                              physicsClientId=scene.client)
 
 
 def _at_goal(scene: Scene, obj: str, result: MotionResult) -> None:

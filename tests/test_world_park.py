@@ -10,11 +10,11 @@ from collections.abc import Iterator
 import numpy as np
 import pybullet as p
 import pytest
+from in_process import served_world
 
 from bus.messages import PickPlace, PickPlaceResult
 from bus.session import Bus
 from grasping.nominal import nominal_grasp
-from in_process import served_world
 from scenarios.schema import Scenario, load_scenario, resolve
 from world.scene import HOME, TIMESTEP
 from world.server import WorldServer
@@ -153,7 +153,8 @@ def test_an_arm_waits_to_set_out_while_another_hand_is_near_its_object(paper_1: 
     """paper-1's apple stands 17 cm from the teapot: baxter, commanded the apple while pr2's hand is at the teapot,
     stays home until pr2 has carried the teapot away, so neither arm brushes the other's object."""
     server, replies = paper_1
-    apple = np.asarray(p.getBasePositionAndOrientation(server.scene.objects["apple"], physicsClientId=server.scene.client)[0])
+    apple_at, _ = p.getBasePositionAndOrientation(server.scene.objects["apple"], physicsClientId=server.scene.client)
+    apple = np.asarray(apple_at)
     _command(server, "pr2", "teapot", "p1")
     for _ in range(4000):
         server.step(8)

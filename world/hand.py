@@ -150,7 +150,8 @@ class HandController:
 
     def _result(self, hand: Hand, cmd: HandCommand, ok: bool, detail: str) -> HandResult:
         return HandResult(
-            request_id=cmd.request_id, human=hand.human, action=cmd.action, ok=ok, detail=detail, hand=self.pose(hand.human),
+            request_id=cmd.request_id, human=hand.human, action=cmd.action, ok=ok, detail=detail,
+            hand=self.pose(hand.human),
         )
 
     def command(self, cmd: HandCommand, now: float, busy_objects: Collection[str] = ()) -> list[HandResult]:
@@ -303,4 +304,6 @@ def build_hands(scene: Scene) -> HandController:
     return HandController(scene, {h.name: add_hand(scene, h) for h in scene.scenario.humans})
 
 
-__all__ = ["GRASP_REACH", "HAND_SIZE", "Hand", "HandController", "REST_HEIGHT", "add_hand", "build_hands", "rest_position"]
+__all__ = [
+    "GRASP_REACH", "HAND_SIZE", "Hand", "HandController", "REST_HEIGHT", "add_hand", "build_hands", "rest_position",
+]

@@ -124,9 +124,11 @@ class IKSolver:
                     pos = PARKED
             if name not in self.obstacles:
                 shape = collision_shape(self.client, spec)
-                self.obstacles[name] = p.createMultiBody(0.0, shape, -1, list(pos), list(orn), physicsClientId=self.client)
+                self.obstacles[name] = p.createMultiBody(0.0, shape, -1, list(pos), list(orn),
+                                                         physicsClientId=self.client)
             else:
-                p.resetBasePositionAndOrientation(self.obstacles[name], list(pos), list(orn), physicsClientId=self.client)
+                p.resetBasePositionAndOrientation(self.obstacles[name], list(pos), list(orn),
+                                                  physicsClientId=self.client)
             placed[name] = (float(pos[0]), float(pos[1]), float(pos[2]))
         return placed
 
@@ -204,7 +206,8 @@ class IKSolver:
     ) -> list[np.ndarray] | None:
         """Joint waypoints for a straight Cartesian line from ``start`` to ``end`` (orientation slerped)."""
         a, b = np.asarray(start.position), np.asarray(end.position)
-        n = max(2, int(math.ceil(max(np.linalg.norm(b - a) / spacing, orn_error(start.orientation, end.orientation) / 0.05))))
+        turn = orn_error(start.orientation, end.orientation)
+        n = max(2, int(math.ceil(max(float(np.linalg.norm(b - a)) / spacing, turn / 0.05))))
         out: list[np.ndarray] = []
         q = np.asarray(seed, float)
         for i in range(1, n + 1):

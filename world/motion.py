@@ -89,7 +89,9 @@ class Arm:
             self.steps += 1
             yield
 
-    def _follow(self, qs: Sequence[np.ndarray], steps_each: int = CM_STEPS, settle: int = 80) -> Generator[None, None, None]:
+    def _follow(
+        self, qs: Sequence[np.ndarray], steps_each: int = CM_STEPS, settle: int = 80,
+    ) -> Generator[None, None, None]:
         for q in qs:
             self._command(q)
             yield from self._wait(steps_each)
@@ -106,7 +108,8 @@ class Arm:
         yield from self._follow([start + (target - start) * (i / n) for i in range(1, n + 1)])
 
     def _hand_pose(self) -> tuple[np.ndarray, Q]:
-        s = p.getLinkState(self.robot.body, self.robot.grasp_link, computeForwardKinematics=True, physicsClientId=self.cid)
+        s = p.getLinkState(self.robot.body, self.robot.grasp_link, computeForwardKinematics=True,
+                           physicsClientId=self.cid)
         return np.asarray(s[4]), tuple(s[5])  # type: ignore[return-value]
 
 
@@ -229,7 +232,8 @@ class ArmMotion(Arm):
                 g = self.picked_at
                 above = pose((g.position[0], g.position[1], pos[2]), g.orientation)
                 back = self.ik.path(self.name, here, above, self._joints(), spacing=0.01)
-                down = self.ik.path(self.name, above, offset(g, dz=PUT_BACK_GAP), back[-1], spacing=0.01) if back else None
+                down = (self.ik.path(self.name, above, offset(g, dz=PUT_BACK_GAP), back[-1], spacing=0.01)
+                        if back else None)
                 if back is not None and down is not None:
                     yield from self._follow(back)
                     yield from self._follow(down, steps_each=CM_STEPS + 2, settle=40)

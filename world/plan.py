@@ -101,7 +101,8 @@ def place_poses(grasp: Pose, held_offset: np.ndarray, site: Site) -> tuple[Pose,
     a1 = math.atan2(site.goal[1] - site.base[1], site.goal[0] - site.base[0])
     turn = a1 - a0
     c, s = math.cos(turn), math.sin(turn)
-    turned = np.array([c * held_offset[0] - s * held_offset[1], s * held_offset[0] + c * held_offset[1], held_offset[2]])
+    turned = np.array([c * held_offset[0] - s * held_offset[1], s * held_offset[0] + c * held_offset[1],
+                       held_offset[2]])
     orn = yawed(grasp.orientation, turn)
     at = np.array([site.goal[0], site.goal[1], site.rest_z + PLACE_GAP]) + turned
     return offset(grasp, dz=CARRY_CLEARANCE), pose(at + np.array([0.0, 0.0, CARRY_CLEARANCE]), orn), pose(at, orn)
@@ -138,7 +139,8 @@ def plan_grasp(ik: IKSolver, robot: str, grasp: Pose, seed: Sequence[float], obj
 
 
 def plan_place(
-    ik: IKSolver, robot: str, grasp: Pose, held_offset: np.ndarray, site: Site, seed: np.ndarray, obj: str | None = None,
+    ik: IKSolver, robot: str, grasp: Pose, held_offset: np.ndarray, site: Site, seed: np.ndarray,
+    obj: str | None = None,
 ) -> PlacePlan:
     """Lift, carry and put-down of ``obj`` from the grasp configuration ``seed``; raises ``MotionAbort``."""
     lift, above, place = place_poses(grasp, held_offset, site)

@@ -6,14 +6,13 @@ Friction and solver settings follow the measured recipe in ``/work/shared/notes/
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import pybullet as p
 import pybullet_data
 
 from scenarios.schema import ObjectSpec, Scenario, TeammateSpec
-from world.geometry import half_height, yaw_quaternion
+from world.geometry import Quat, Vec3, half_height, yaw_quaternion
 
 TIMESTEP = 1.0 / 240.0
 SOLVER_ITERATIONS = 50
@@ -85,13 +84,13 @@ class Scene:
         return s[4], s[5]
 
 
-def robot_base(spec: TeammateSpec, table_top: float) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+def robot_base(spec: TeammateSpec, table_top: float) -> tuple[Vec3, Quat]:
     """Where a teammate's panda is mounted: its base frame at table height, yawed by ``base[2]`` degrees."""
     x, y, yaw = spec.base
     return (x, y, table_top), yaw_quaternion(yaw)
 
 
-def load_panda(client: int, position: tuple[float, float, float], orientation: tuple[float, float, float, float]) -> int:
+def load_panda(client: int, position: Vec3, orientation: Quat) -> int:
     """A fixed-base panda without self collision (link 6 touches the hand in sideways poses otherwise)."""
     p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
     return p.loadURDF(
@@ -114,7 +113,8 @@ def _object_shape(client: int, spec: ObjectSpec) -> tuple[int, int]:
     sx, sy, sz = spec.size
     color = list(spec.color)
     if spec.shape == "box":
-        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2], rgbaColor=color, physicsClientId=client)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2], rgbaColor=color,
+                                  physicsClientId=client)
     elif spec.shape == "cylinder":
         vis = p.createVisualShape(p.GEOM_CYLINDER, radius=sx / 2, length=sz, rgbaColor=color, physicsClientId=client)
     else:
@@ -124,7 +124,7 @@ def _object_shape(client: int, spec: ObjectSpec) -> tuple[int, int]:
 
 def reset_arm(client: int, robot: Robot, joints: tuple[float, ...] = HOME) -> None:
     """Put an arm at ``joints`` with open fingers and hold it there."""
-    for j, q in zip(robot.arm_joints, joints):
+    for j, q in zip(robot.arm_joints, joints, strict=False):
         p.resetJointState(robot.body, j, q, physicsClientId=client)
     for j in robot.finger_joints:
         p.resetJointState(robot.body, j, robot.finger_open, physicsClientId=client)
