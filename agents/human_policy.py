@@ -9,13 +9,14 @@ task's constraints through the person's own ``TaskTree``; every random draw come
 from __future__ import annotations
 
 import math
-from collections.abc import Collection, Sequence
+from collections.abc import Collection
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from agents.tree import OrNode, TaskTree, ThenNode
+from agents.tree import OrNode, TaskTree, ThenNode, TreeNode
 from bus.vocabulary import Decision
 from scenarios.schema import HumanPolicy, HumanStep
 
@@ -57,7 +58,7 @@ def _lift_profile(u: np.ndarray, ramp: float) -> np.ndarray:
 
 
 def _human_path(
-    start: Sequence[float], end: Sequence[float], speed: float, curvature: float, timing_noise: float,
+    start: ArrayLike, end: ArrayLike, speed: float, curvature: float, timing_noise: float,
     rng: np.random.Generator, rate_hz: float, lift: float, ramp: float,
 ) -> tuple[np.ndarray, float]:
     a, b = np.asarray(start, float), np.asarray(end, float)
@@ -91,7 +92,7 @@ def _human_path(
 
 
 def reach_path(
-    start: Sequence[float], target: Sequence[float], speed: float, curvature: float, timing_noise: float,
+    start: ArrayLike, target: ArrayLike, speed: float, curvature: float, timing_noise: float,
     rng: np.random.Generator, rate_hz: float = 60.0, lift: float = REACH_LIFT,
 ) -> tuple[np.ndarray, float]:
     """A human-like reach from ``start`` to ``target`` (the hand's end point, just above the object): waypoints
@@ -101,7 +102,7 @@ def reach_path(
 
 
 def carry_path(
-    start: Sequence[float], goal: Sequence[float], speed: float, curvature: float, timing_noise: float,
+    start: ArrayLike, goal: ArrayLike, speed: float, curvature: float, timing_noise: float,
     rng: np.random.Generator, rate_hz: float = 60.0, lift: float = CARRY_LIFT,
 ) -> tuple[np.ndarray, float]:
     """Carrying a held object from ``start`` (the hand over it) to ``goal`` (the hand where the object sits just above
@@ -133,7 +134,7 @@ def blocked(tree: TaskTree, name: str) -> Blocked | None:
     if node.done:
         return "done"
     why: Blocked | None = None
-    child = node
+    child: TreeNode = node
     parent = node.parent
     while parent is not None:
         if isinstance(parent, OrNode):

@@ -32,7 +32,7 @@ class Recorder:
         self.sim_now = 0.0
         self._last_event: dict[tuple[str, str], tuple[float, str]] = {}
         self.robots = [t.name for t in scenario.teammates]
-        self.object_of = {b.label: b.object for b in scenario.behaviors()}
+        self.object_of = {b.label: b.object for b in scenario.behaviors() if b.object is not None}
         self.scores: dict[str, GraspScores] = {}
         self.allocations: list[dict] = []
         self.asked: dict[str, float] = {}

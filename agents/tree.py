@@ -357,8 +357,8 @@ class TaskTree:
         for n in self._reached:
             n.activation_level = 0.0
             n.activation_potential = 0.0
-        for b in self._frontier:
-            b._eligible = False
+        for was in self._frontier:
+            was._eligible = False
         cycle = self._cycle
         reached: list[TreeNode] = []
         frontier: list[BehaviorNode] = []
@@ -371,7 +371,7 @@ class TaskTree:
                 n = stack.pop()
                 reached.append(n)
                 if n.is_goal:
-                    g: GoalNode = n  # type: ignore[assignment]
+                    g: GoalNode = n  # type: ignore[assignment]  # is_goal says so, cheaper than isinstance here
                     receivers = g._activated_children()
                     g._receivers = receivers
                     goals.append(g)
@@ -381,7 +381,7 @@ class TaskTree:
                             c.activation_level = level
                             stack.append(c)
                 else:
-                    b: BehaviorNode = n  # type: ignore[assignment]
+                    b: BehaviorNode = n  # type: ignore[assignment]  # not is_goal: a leaf
                     if b._working_by is None:
                         b._eligible = True
                         frontier.append(b)

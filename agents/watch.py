@@ -98,8 +98,8 @@ class PersonWatch:
                 node for node, b in model.tree.behaviors.items()
                 if not b.done and node not in robot_working and b.object in settled
             )
-            for node in placed:
-                model.on_object_placed(node, human)
+            for done in placed:
+                model.on_object_placed(done, human)
             hand = world.hands.get(human)
             if hand is None:
                 if placed:
@@ -115,7 +115,7 @@ class PersonWatch:
             est = self._track(human, world, [*(names[i] for i in keep), WITHDRAW],
                               np.vstack([positions[keep].reshape(-1, 3), self.seat[human]]))
             obj = est.object if est is not None and est.object != WITHDRAW else None
-            node = None
+            node: str | None = None
             if obj is not None and obj != self._intent[human]:
                 node = model.on_object_intent(obj, world.sim_time)
             elif obj is None and self._intent[human] is not None:
@@ -135,7 +135,7 @@ class PersonWatch:
                             for n in names]).reshape(-1, 3)
         for t, position in samples:
             seen = noisy(np.asarray(position, dtype=float), self.noise, self.rng)
-            self._est[human] = self.trackers[human].observe(t, seen, (names, positions), extents)
+            self._est[human] = self.trackers[human].observe(t, seen, (tuple(names), positions), extents)
             self._fed[human] = t
         return self._est.get(human)
 

@@ -176,16 +176,19 @@ def grasp_frames(closing: np.ndarray, num_approaches: int, up: np.ndarray = UP) 
     return np.stack([x, yy, z], axis=-1)
 
 
-def local_axes(points: np.ndarray, origins: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, ...]:
+def local_axes(
+    points: np.ndarray, origins: np.ndarray, rotations: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The points' coordinates along each frame's x, y and z axes (three K x N float32 arrays), frame k
     having its origin at ``origins[k]`` and axes the columns of ``rotations[k]``."""
     p32 = np.ascontiguousarray(points, dtype=np.float32).T
-    out = []
-    for c in range(3):
+
+    def along(c: int) -> np.ndarray:
         axis = rotations[:, :, c].astype(np.float32)
         offset = np.einsum("kj,kj->k", axis, origins.astype(np.float32))
-        out.append(axis @ p32 - offset[:, None])
-    return tuple(out)
+        return axis @ p32 - offset[:, None]
+
+    return along(0), along(1), along(2)
 
 
 def centre_on_chord(points: np.ndarray, position: np.ndarray, rotation: np.ndarray, hand: HandModel) -> np.ndarray:

@@ -12,13 +12,13 @@ import math
 from collections.abc import Collection, Iterable, Mapping, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from bus.messages import Pose
 from grasping.nominal import snap_poses
 from scenarios.schema import GripperSpec
 from world.geometry import frame_quat, quat_to_matrix
 from world.ik import SEEDS, IKSolver
-from world.plan import MotionAbort, Site, checked, plan_pick_place, pregrasp_distance
+from world.plan import MotionAbort, Site, checked, plan_pick_place, pose, pregrasp_distance
 
 UP = np.array([0.0, 0.0, 1.0])
 POS_TOL = 0.005
@@ -65,7 +65,7 @@ class Reachability:
         self.robot = robot
         self.pos_tol = pos_tol
         self.orn_tol = math.radians(orn_tol_deg)
-        self.seeds = [tuple(s) for s in seeds]
+        self.seeds: list[tuple[float, ...]] = [tuple(s) for s in seeds]
         self.iters = iters
         self.checks = 0
         self.plans: dict[tuple, tuple] = {}  # grasps Delivery let through: (grasp, its checked configurations, layout)
@@ -108,7 +108,7 @@ class Reachability:
         wrist = np.asarray(positions, dtype=float) - WRIST_BACK * np.asarray(rotations, dtype=float)[:, :, 2]
         return np.linalg.norm(wrist - self.shoulder, axis=1) <= WRIST_REACH
 
-    def _solve(self, position: np.ndarray, rotation: np.ndarray, seeds: Sequence[Sequence[float]]) -> np.ndarray | None:
+    def _solve(self, position: np.ndarray, rotation: np.ndarray, seeds: Sequence[ArrayLike]) -> np.ndarray | None:
         orn = frame_quat(rotation[:, 0], rotation[:, 1], rotation[:, 2])
         return self.ik.solve(
             self.robot, position, orn, seeds, iters=self.iters, pos_tol=self.pos_tol, orn_tol=self.orn_tol
@@ -119,13 +119,13 @@ class Reachability:
         frame's only (the answer depends on nothing kept)."""
         return []
 
-    def planned(self, position: Sequence[float], rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    def planned(self, position: ArrayLike, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """The grasp to publish for this candidate if it is reachable (itself: nothing is kept), else None."""
         if not self.reachable(position, rotation):
             return None
         return np.asarray(position, dtype=float), np.asarray(rotation, dtype=float)
 
-    def reachable(self, position: Sequence[float], rotation: np.ndarray) -> bool:
+    def reachable(self, position: ArrayLike, rotation: np.ndarray) -> bool:
         """Whether the grasp at world ``position`` with world ``rotation`` (3x3, grasp-frame columns) is reachable."""
         self.checks += 1
         pos = np.asarray(position, dtype=float)
@@ -159,7 +159,7 @@ class Delivery:
 
     def __init__(
         self, reach: Reachability, gripper: GripperSpec, base: Sequence[float], table_top: float,
-        centre: Sequence[float], goal: Sequence[float], square_to: Sequence[float] | None = None,
+        centre: ArrayLike, goal: ArrayLike, square_to: Sequence[float] | None = None,
         name: str | None = None,
     ) -> None:
         self.reach = reach
@@ -212,13 +212,13 @@ class Delivery:
         (it spends its planning on new candidates; only a refusal is carried over, never a grasp let through)."""
         return [(at, approach) for at, approach, blockers in self._refusals() if self.reach.still_standing(blockers)]
 
-    def reachable(self, position: Sequence[float], rotation: np.ndarray) -> bool:
+    def reachable(self, position: ArrayLike, rotation: np.ndarray) -> bool:
         """Whether the arm's own planner (``world.plan``, the one the executing arm runs, same seeds) plans this
         grasp's whole pick-and-place: approach, lift, carry and put-down at the goal, clear of the table and of
         the other objects where they stand (``place_obstacles``)."""
         return self.planned(position, rotation) is not None
 
-    def planned(self, position: Sequence[float], rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    def planned(self, position: ArrayLike, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """The grasp to publish for this candidate if the planner plans it (see ``reachable``), else None.
         Answers are kept per executed pose, object and goal (to ``PLAN_KEY_M`` and ``PLAN_KEY_ROT`` in each
         rotation entry), across frames: a grasp let through for as long as the configurations the planner checked
@@ -246,9 +246,9 @@ class Delivery:
             del cache[anywhere]
         self.checks += 1
         self.reach.plans_made += 1
-        grasp = Pose(position=tuple(float(v) for v in pos), orientation=frame_quat(rot[:, 0], rot[:, 1], rot[:, 2]))  # type: ignore[arg-type]
-        site = Site(tuple(float(v) for v in self.reach.ik.bases[self.reach.robot][0]),  # type: ignore[arg-type]
-                    (float(self.goal[0]), float(self.goal[1])), float(self.goal[2]))
+        grasp = pose(pos, frame_quat(rot[:, 0], rot[:, 1], rot[:, 2]))
+        bx, by, bz = (float(v) for v in self.reach.ik.bases[self.reach.robot][0])
+        site = Site((bx, by, bz), (float(self.goal[0]), float(self.goal[1])), float(self.goal[2]))
         try:
             grasping, placing = plan_pick_place(self.reach.ik, self.reach.robot, grasp, pos - self.centre, site,
                                                 self.reach.seeds, self.name, margin=PLAN_MARGIN)

@@ -113,7 +113,8 @@ def snap_to_gripper(
     pos, rot = snap_poses(np.asarray([grasp.position], dtype=float), quat_to_matrix(grasp.orientation)[None],
                           gripper, base, table_top, square_to)
     x, y, z = rot[0].T
-    return Pose(position=tuple(float(v) for v in pos[0]), orientation=frame_quat(x, y, z))  # type: ignore[arg-type]
+    px, py, pz = (float(v) for v in pos[0])
+    return Pose(position=(px, py, pz), orientation=frame_quat(x, y, z))
 
 
 def _horizontal_rows(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:

@@ -7,7 +7,9 @@ the scenario's ``goal_tolerance`` of the goal in x, y.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike
 
 from scenarios.schema import Scenario
 from world.geometry import half_height, tilt_deg
@@ -30,22 +32,23 @@ def lifted(scenario: Scenario, obj: str, z: float) -> bool:
     return float(z) > rest_height(scenario, obj) + LIFTED
 
 
-def upright(scenario: Scenario, obj: str, orientation: Sequence[float]) -> bool:
+def upright(scenario: Scenario, obj: str, orientation: ArrayLike) -> bool:
     return scenario.objects[obj].shape == "sphere" or tilt_deg(orientation) <= TILT_LIMIT_DEG
 
 
-def goal_miss(scenario: Scenario, obj: str, position: Sequence[float]) -> float:
+def goal_miss(scenario: Scenario, obj: str, position: ArrayLike) -> float:
     """Horizontal distance (m) from ``obj`` at ``position`` to its goal."""
     gx, gy = scenario.objects[obj].goal
-    return math.hypot(float(position[0]) - gx, float(position[1]) - gy)
+    x, y = np.asarray(position, dtype=float)[:2]
+    return math.hypot(float(x) - gx, float(y) - gy)
 
 
 def at_goal(
-    scenario: Scenario, obj: str, position: Sequence[float], orientation: Sequence[float], z_tol: float = REST_Z_TOL,
+    scenario: Scenario, obj: str, position: ArrayLike, orientation: ArrayLike, z_tol: float = REST_Z_TOL,
 ) -> bool:
     """``obj`` stands upright on the table within the goal tolerance of its goal."""
     return (
         goal_miss(scenario, obj, position) <= scenario.world.goal_tolerance
-        and abs(float(position[2]) - rest_height(scenario, obj)) < z_tol
+        and abs(float(np.asarray(position, dtype=float)[2]) - rest_height(scenario, obj)) < z_tol
         and upright(scenario, obj, orientation)
     )

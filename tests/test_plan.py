@@ -40,8 +40,8 @@ def _case(scene: Scene, robot: str, obj: str, goal: tuple[float, float] | None =
     team, spec = SCENARIO.robot(robot), SCENARIO.objects[obj]
     grasp = snap_to_gripper(nominal_grasp(pos, orn, spec, team.gripper, team.base, scene.table_top),
                             team.gripper, team.base, SCENARIO.world.table_top, box_orientation(spec, orn))
-    goal = goal or tuple(spec.goal)
-    return pos, orn, grasp, (goal[0], goal[1], SCENARIO.world.table_top + half_height(spec))
+    gx, gy = goal or spec.goal
+    return pos, orn, grasp, (gx, gy, SCENARIO.world.table_top + half_height(spec))
 
 
 def _delivers(module_ik: IKSolver, robot: str, pos, orn, grasp, goal) -> bool:
@@ -56,7 +56,7 @@ def _arm_plans(scene: Scene, world_ik: IKSolver, robot: str, grasp, pos, goal, s
     rest = goal[2] - SCENARIO.world.table_top + scene.table_top  # the arm rests objects on the measured table
     try:
         plan_pick_place(world_ik, robot, grasp, np.asarray(grasp.position) - np.asarray(pos) - [0.0, 0.0, settled],
-                        Site(tuple(scene.robots[robot].base_position), goal[:2], rest), [HOME, *SEEDS])
+                        Site(scene.robots[robot].base_position, goal[:2], rest), [HOME, *SEEDS])
         return True
     except MotionAbort:
         return False

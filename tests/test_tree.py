@@ -161,7 +161,7 @@ def test_long_running_behavior_never_loses_activation() -> None:
     for _ in range(10_000):
         tree.update(ones(tree))
     assert tree.nodes["PLACE-a"].activation_level == 0.5
-    assert tree.nodes["PLACE-a"].working_by == "r1"
+    assert tree.behaviors["PLACE-a"].working_by == "r1"
     assert tree.update(ones(tree)) == "PLACE-b"
 
 

@@ -54,6 +54,7 @@ def _at_goal(scene: Scene, obj: str, result: MotionResult) -> None:
     pos, _ = p.getBasePositionAndOrientation(scene.objects[obj], physicsClientId=scene.client)
     gx, gy = SCENARIO.objects[obj].goal
     assert math.hypot(pos[0] - gx, pos[1] - gy) <= SCENARIO.world.goal_tolerance
+    assert result.object_pose is not None
     assert abs(pos[2] - result.object_pose.position[2]) < 1e-6
 
 

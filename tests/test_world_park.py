@@ -10,12 +10,12 @@ from collections.abc import Iterator
 import numpy as np
 import pybullet as p
 import pytest
-from in_process import served_world
 
 from bus.messages import PickPlace, PickPlaceResult
 from bus.session import Bus
 from grasping.nominal import nominal_grasp
 from scenarios.schema import Scenario, load_scenario, resolve
+from tests.in_process import served_world
 from world.scene import HOME, TIMESTEP
 from world.server import WorldServer
 

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet as p
+from numpy.typing import ArrayLike
 
 from bus.messages import HandCommand, HandResult, HandSample, Pose
 from scenarios.goals import rest_height, upright
@@ -43,14 +44,14 @@ TRACK_KEEP = 15
 
 
 def rest_position(
-    base: Sequence[float], table_min: Sequence[float], table_max: Sequence[float], table_top: float,
+    base: Sequence[float], table_min: ArrayLike, table_max: ArrayLike, table_top: float,
     inset: float = REST_INSET, height: float = REST_HEIGHT,
 ) -> tuple[float, float, float]:
     """Where a person's hand rests: on the line from their seat (x, y, yaw°) in the direction they face, ``inset``
     inside the table edge they sit at, ``height`` above the table top (``table_min``/``table_max``: its x, y extent)."""
     x, y, yaw = float(base[0]), float(base[1]), math.radians(float(base[2]))
     d = np.array([math.cos(yaw), math.sin(yaw)])
-    lo, hi = np.asarray(table_min[:2], float), np.asarray(table_max[:2], float)
+    lo, hi = np.asarray(table_min, float)[:2], np.asarray(table_max, float)[:2]
     start = np.array([x, y])
     enter = 0.0
     for k in range(2):
@@ -135,7 +136,7 @@ class HandController:
         """One hand-tracker sample of every hand at simulated time ``now``."""
         for name, hand in self.hands.items():
             pos = p.getBasePositionAndOrientation(hand.body, physicsClientId=self.cid)[0]
-            self._track[name].append(HandSample(t=now, position=tuple(pos)))  # type: ignore[arg-type]
+            self._track[name].append(HandSample(t=now, position=tuple(pos)))
 
     def track(self) -> dict[str, list[HandSample]]:
         """Every hand's last samples, oldest first."""
@@ -143,7 +144,7 @@ class HandController:
 
     def pose(self, human: str) -> Pose:
         pos, orn = p.getBasePositionAndOrientation(self.hands[human].body, physicsClientId=self.cid)
-        return Pose(position=tuple(pos), orientation=tuple(orn))  # type: ignore[arg-type]
+        return Pose(position=tuple(pos), orientation=tuple(orn))
 
     def poses(self) -> dict[str, Pose]:
         return {name: self.pose(name) for name in self.hands}

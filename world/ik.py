@@ -14,6 +14,7 @@ from typing import Literal
 import numpy as np
 import pybullet as p
 import pybullet_data
+from numpy.typing import ArrayLike, NDArray
 
 from bus.messages import Pose
 from scenarios.goals import lifted, rest_height
@@ -43,13 +44,13 @@ Q = tuple[float, float, float, float]
 Base = tuple[tuple[float, float, float], tuple[float, float, float, float]]
 
 
-def orn_error(a: Sequence[float], b: Sequence[float]) -> float:
+def orn_error(a: ArrayLike, b: ArrayLike) -> float:
     """The rotation angle (radians) between two quaternions."""
     dot = abs(float(np.dot(np.asarray(a), np.asarray(b))))
     return 2.0 * math.acos(min(1.0, dot))
 
 
-def slerp(a: Sequence[float], b: Sequence[float], t: float) -> Q:
+def slerp(a: ArrayLike, b: ArrayLike, t: float) -> Q:
     qa, qb = np.asarray(a, float), np.asarray(b, float)
     d = float(np.dot(qa, qb))
     if d < 0:
@@ -60,7 +61,7 @@ def slerp(a: Sequence[float], b: Sequence[float], t: float) -> Q:
         th = math.acos(d)
         q = (math.sin((1 - t) * th) * qa + math.sin(t * th) * qb) / math.sin(th)
     q /= np.linalg.norm(q)
-    return tuple(float(v) for v in q)  # type: ignore[return-value]
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 
 @dataclass(frozen=True)
@@ -144,49 +145,50 @@ class IKSolver:
         except p.error:
             pass
 
-    def _set(self, body: int, q: Sequence[float]) -> None:
-        for j, v in enumerate(q):
+    def _set(self, body: int, q: ArrayLike) -> None:
+        for j, v in enumerate(np.asarray(q, dtype=float)):
             p.resetJointState(body, j, float(v), physicsClientId=self.client)
 
-    def fk(self, robot: str, q: Sequence[float]) -> tuple[np.ndarray, Q]:
+    def fk(self, robot: str, q: ArrayLike) -> tuple[NDArray[np.float64], Q]:
         body = self.bodies[robot]
         self._set(body, q)
         s = p.getLinkState(body, 11, computeForwardKinematics=True, physicsClientId=self.client)
-        return np.asarray(s[4]), tuple(s[5])  # type: ignore[return-value]
+        return np.asarray(s[4], dtype=float), tuple(s[5])
 
     def solve(
-        self, robot: str, pos: Sequence[float], orn: Sequence[float], seeds: Sequence[Sequence[float]], iters: int = 24,
+        self, robot: str, pos: ArrayLike, orn: ArrayLike, seeds: Sequence[ArrayLike], iters: int = 24,
         pos_tol: float = POS_TOL, orn_tol: float = ORN_TOL,
-    ) -> np.ndarray | None:
+    ) -> NDArray[np.float64] | None:
         """Joint angles putting the grasp frame at ``pos``/``orn`` within the tolerances, trying each seed; or None."""
         body = self.bodies[robot]
         target = np.asarray(pos, float)
+        aim_orn = np.asarray(orn, float).tolist()
         for seed in seeds:
             self._set(body, seed)
             aim = target.copy()
             rest = list(np.clip(np.asarray(seed, float), LOWER + REST_MARGIN, UPPER - REST_MARGIN)) + [0.02, 0.02]
             for it in range(iters):
                 q = p.calculateInverseKinematics(
-                    body, 11, aim.tolist(), list(orn), lowerLimits=list(LOWER) + [0.0, 0.0],
+                    body, 11, aim.tolist(), aim_orn, lowerLimits=list(LOWER) + [0.0, 0.0],
                     upperLimits=list(UPPER) + [0.04, 0.04], jointRanges=self._ranges, restPoses=rest,
                     maxNumIterations=50, residualThreshold=1e-6, physicsClientId=self.client,
                 )
                 qa = np.clip(np.asarray(q[:7]), LOWER, UPPER)
                 x, o = self.fk(robot, qa)
                 err = target - x
-                if np.linalg.norm(err) < pos_tol and orn_error(o, orn) < orn_tol:
+                if np.linalg.norm(err) < pos_tol and orn_error(o, aim_orn) < orn_tol:
                     return qa
                 if it >= 3 and np.linalg.norm(err) < 0.02:
                     aim = aim + err
         return None
 
-    def collides(self, robot: str, q: Sequence[float], holding: str | None = None, objects: bool = True) -> bool:
+    def collides(self, robot: str, q: ArrayLike, holding: str | None = None, objects: bool = True) -> bool:
         """Whether at joint configuration ``q`` any moving link beyond the shoulder penetrates the table, or (with
         ``objects``) the arm is more than ``OBSTACLE_DEPTH`` inside a placed object other than ``holding``."""
         return self.contact(robot, q, holding, objects) is not None
 
     def contact(
-        self, robot: str, q: Sequence[float], holding: str | None = None, objects: bool = True
+        self, robot: str, q: ArrayLike, holding: str | None = None, objects: bool = True
     ) -> Contact | None:
         """What the arm at ``q`` would hit (see ``collides``): the table first, else the first such object."""
         body = self.bodies[robot]
@@ -202,13 +204,13 @@ class IKSolver:
         return None
 
     def path(
-        self, robot: str, start: Pose, end: Pose, seed: Sequence[float], spacing: float = 0.01
-    ) -> list[np.ndarray] | None:
+        self, robot: str, start: Pose, end: Pose, seed: ArrayLike, spacing: float = 0.01
+    ) -> list[NDArray[np.float64]] | None:
         """Joint waypoints for a straight Cartesian line from ``start`` to ``end`` (orientation slerped)."""
         a, b = np.asarray(start.position), np.asarray(end.position)
         turn = orn_error(start.orientation, end.orientation)
         n = max(2, int(math.ceil(max(float(np.linalg.norm(b - a)) / spacing, turn / 0.05))))
-        out: list[np.ndarray] = []
+        out: list[NDArray[np.float64]] = []
         q = np.asarray(seed, float)
         for i in range(1, n + 1):
             t = i / n

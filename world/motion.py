@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
+from numpy.typing import ArrayLike
 
 from bus.messages import Pose
 from bus.vocabulary import Outcome
@@ -72,9 +73,10 @@ class Arm:
         states = p.getJointStates(self.robot.body, list(self.robot.arm_joints), physicsClientId=self.cid)
         return np.array([s[0] for s in states])
 
-    def _command(self, q: Sequence[float]) -> None:
+    def _command(self, q: ArrayLike) -> None:
         p.setJointMotorControlArray(
-            self.robot.body, list(self.robot.arm_joints), p.POSITION_CONTROL, targetPositions=list(q),
+            self.robot.body, list(self.robot.arm_joints), p.POSITION_CONTROL,
+            targetPositions=np.asarray(q, dtype=float).tolist(),
             forces=ARM_FORCES, positionGains=ARM_GAINS, physicsClientId=self.cid,
         )
 
@@ -110,7 +112,7 @@ class Arm:
     def _hand_pose(self) -> tuple[np.ndarray, Q]:
         s = p.getLinkState(self.robot.body, self.robot.grasp_link, computeForwardKinematics=True,
                            physicsClientId=self.cid)
-        return np.asarray(s[4]), tuple(s[5])  # type: ignore[return-value]
+        return np.asarray(s[4], dtype=float), tuple(s[5])
 
 
 class ArmMotion(Arm):
@@ -139,7 +141,7 @@ class ArmMotion(Arm):
 
     def _object_pose(self) -> tuple[np.ndarray, Q]:
         pos, orn = p.getBasePositionAndOrientation(self.obj, physicsClientId=self.cid)
-        return np.asarray(pos), tuple(orn)  # type: ignore[return-value]
+        return np.asarray(pos, dtype=float), tuple(orn)
 
     def _touching(self) -> tuple[bool, bool]:
         a, b = self.robot.finger_joints
@@ -168,7 +170,7 @@ class ArmMotion(Arm):
 
     # phases ----------------------------------------------------------------
     def _site(self) -> Site:
-        return Site(tuple(self.robot.base_position), self.goal, self._rest_z())  # type: ignore[arg-type]
+        return Site(self.robot.base_position, self.goal, self._rest_z())
 
     def _retreat(self, home: bool = True) -> Generator[None, None, None]:
         """Fingers open, straight up ``RETREAT``, then home, or parked there when not ``home``."""
@@ -351,4 +353,4 @@ def run_to_end(scene: Scene, motions: Sequence[Generator[None, None, MotionResul
                 results[i] = stop.value
                 live.remove(i)
         p.stepSimulation(physicsClientId=scene.client)
-    return results  # type: ignore[return-value]
+    return [r for r in results if r is not None]  # every motion ran to its end

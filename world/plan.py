@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from bus.messages import Pose
 from world.geometry import approach_axis, flipped, quat_to_matrix, yawed
@@ -53,28 +54,32 @@ class Site:
 @dataclass
 class GraspPlan:
     grasp: Pose  # as it will be executed (the jaws maybe flipped half a turn)
-    down: list[np.ndarray]  # sideways only: from the hover straight down to the pre-grasp
-    approach: list[np.ndarray]  # the final straight move onto the object
-    q_hover: np.ndarray
+    down: list[NDArray[np.float64]]  # sideways only: from the hover straight down to the pre-grasp
+    approach: list[NDArray[np.float64]]  # the final straight move onto the object
+    q_hover: NDArray[np.float64]
 
 
 @dataclass
 class PlacePlan:
-    up: list[np.ndarray]
-    carry: list[np.ndarray]
-    lower: list[np.ndarray]
-    spare: list[np.ndarray] = field(default_factory=list)  # the put-down with the object held higher and lower (margin)
+    up: list[NDArray[np.float64]]
+    carry: list[NDArray[np.float64]]
+    lower: list[NDArray[np.float64]]
+    # the put-down with the object held higher and lower (margin)
+    spare: list[NDArray[np.float64]] = field(default_factory=list)
 
 
-def checked(grasping: GraspPlan, placing: PlacePlan) -> list[np.ndarray]:
+def checked(grasping: GraspPlan, placing: PlacePlan) -> list[NDArray[np.float64]]:
     """The configurations of a plan whose contact the planner checked: while they are clear of the objects where
     these now stand, the planner plans that pick-and-place again (IK and the table answer as before)."""
     return [grasping.approach[-1], grasping.down[-1] if grasping.down else grasping.q_hover, placing.lower[-1],
             *placing.spare]
 
 
-def pose(pos: Sequence[float], orn: Sequence[float]) -> Pose:
-    return Pose(position=tuple(float(v) for v in pos), orientation=tuple(float(v) for v in orn))  # type: ignore[arg-type]
+def pose(pos: ArrayLike, orn: ArrayLike) -> Pose:
+    """A ``Pose`` of any position and quaternion (arrays, tuples)."""
+    x, y, z = (float(v) for v in np.asarray(pos, dtype=float).reshape(3))
+    qx, qy, qz, qw = (float(v) for v in np.asarray(orn, dtype=float).reshape(4))
+    return Pose(position=(x, y, z), orientation=(qx, qy, qz, qw))
 
 
 def offset(p: Pose, dz: float = 0.0, along: float = 0.0) -> Pose:
@@ -83,17 +88,17 @@ def offset(p: Pose, dz: float = 0.0, along: float = 0.0) -> Pose:
     return pose(np.asarray(p.position) + along * z + np.array([0.0, 0.0, dz]), p.orientation)
 
 
-def sideways(rotation: np.ndarray) -> bool:
+def sideways(rotation: NDArray[np.float64]) -> bool:
     """Whether a grasp frame (3x3, z = approach) approaches sideways rather than from above."""
     return abs(float(rotation[2, 2])) < 0.7
 
 
-def pregrasp_distance(rotation: np.ndarray) -> float:
+def pregrasp_distance(rotation: NDArray[np.float64]) -> float:
     """How far back along the approach the arm starts its final straight move onto the object."""
     return SIDE_APPROACH if sideways(rotation) else APPROACH
 
 
-def place_poses(grasp: Pose, held_offset: np.ndarray, site: Site) -> tuple[Pose, Pose, Pose]:
+def place_poses(grasp: Pose, held_offset: NDArray[np.float64], site: Site) -> tuple[Pose, Pose, Pose]:
     """Lift (straight up from the grasp), above the goal, and the put-down: the hand turned about the base as far
     as the object travels, so the grip relative to the robot stays as it was picked."""
     start_xy = np.asarray(grasp.position[:2]) - held_offset[:2]
@@ -108,7 +113,7 @@ def place_poses(grasp: Pose, held_offset: np.ndarray, site: Site) -> tuple[Pose,
     return offset(grasp, dz=CARRY_CLEARANCE), pose(at + np.array([0.0, 0.0, CARRY_CLEARANCE]), orn), pose(at, orn)
 
 
-def plan_grasp(ik: IKSolver, robot: str, grasp: Pose, seed: Sequence[float], obj: str | None = None) -> GraspPlan:
+def plan_grasp(ik: IKSolver, robot: str, grasp: Pose, seed: ArrayLike, obj: str | None = None) -> GraspPlan:
     """The approach to ``grasp`` of object ``obj`` from IK seed ``seed``, either jaw flip; raises ``MotionAbort``."""
     side = sideways(quat_to_matrix(grasp.orientation))
     why = "IK unreachable: grasp"
@@ -139,7 +144,7 @@ def plan_grasp(ik: IKSolver, robot: str, grasp: Pose, seed: Sequence[float], obj
 
 
 def plan_place(
-    ik: IKSolver, robot: str, grasp: Pose, held_offset: np.ndarray, site: Site, seed: np.ndarray,
+    ik: IKSolver, robot: str, grasp: Pose, held_offset: NDArray[np.float64], site: Site, seed: ArrayLike,
     obj: str | None = None,
 ) -> PlacePlan:
     """Lift, carry and put-down of ``obj`` from the grasp configuration ``seed``; raises ``MotionAbort``."""
@@ -159,16 +164,23 @@ def plan_place(
     return PlacePlan(up, carry, lower)
 
 
+def _still_reached(ik: IKSolver, robot: str, target: Pose, q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The configuration reaching ``target`` close to the planned ``q``, else ``MotionAbort``."""
+    sol = ik.solve(robot, target.position, target.orientation, [q], iters=12)
+    if sol is None or float(np.max(np.abs(sol - q))) > 0.6:
+        raise MotionAbort("IK unreachable: no room to spare at the goal")
+    return sol
+
+
 def _room_at_goal(
-    ik: IKSolver, robot: str, grasp: Pose, held_offset: np.ndarray, site: Site, placing: PlacePlan, obj: str | None,
-) -> np.ndarray:
+    ik: IKSolver, robot: str, grasp: Pose, held_offset: NDArray[np.float64], site: Site, placing: PlacePlan,
+    obj: str | None,
+) -> NDArray[np.float64]:
     """Check that the carry's end above the goal and the put-down are still reached, continuing the planned
     ones, with the object held as ``held_offset`` says; that put-down's configuration, else ``MotionAbort``."""
     _, above, place = place_poses(grasp, held_offset, site)
-    for target, q in ((above, placing.carry[-1]), (place, placing.lower[-1])):
-        sol = ik.solve(robot, target.position, target.orientation, [q], iters=12)
-        if sol is None or float(np.max(np.abs(sol - q))) > 0.6:
-            raise MotionAbort("IK unreachable: no room to spare at the goal")
+    _still_reached(ik, robot, above, placing.carry[-1])
+    sol = _still_reached(ik, robot, place, placing.lower[-1])
     hit = ik.contact(robot, sol, obj)
     if hit is not None:
         raise MotionAbort("arm would hit the table or another object at the goal, with no room to spare",
@@ -177,8 +189,8 @@ def _room_at_goal(
 
 
 def plan_pick_place(
-    ik: IKSolver, robot: str, grasp: Pose, held_offset: np.ndarray, site: Site,
-    seeds: Sequence[Sequence[float]] = SEEDS, obj: str | None = None, margin: float = 0.0,
+    ik: IKSolver, robot: str, grasp: Pose, held_offset: NDArray[np.float64], site: Site,
+    seeds: Sequence[ArrayLike] = SEEDS, obj: str | None = None, margin: float = 0.0,
 ) -> tuple[GraspPlan, PlacePlan]:
     """The whole pick-and-place, trying each IK seed in turn until one plans every phase (a seed whose grasp
     configuration cannot carry to the goal is another arm posture, not a reason to give up); raises

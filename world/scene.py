@@ -170,17 +170,17 @@ def build_scene(scenario: Scenario, client: int, settle_steps: int = 60) -> Scen
         p.changeDynamics(body, -1, **friction, physicsClientId=client)
         scene.objects[name] = body
 
-    for spec in scenario.teammates:
-        pos, orn = robot_base(spec, table_top)
+    for team in scenario.teammates:
+        pos, orn = robot_base(team, table_top)
         body = load_panda(client, pos, orn)
         for link in FINGER_JOINTS:
             p.changeDynamics(body, link, **FINGER_FRICTION, physicsClientId=client)
         robot = Robot(
-            name=spec.name, body=body, spec=spec, base_position=pos, base_orientation=orn,
-            finger_open=min(FINGER_MAX, spec.gripper.max_opening / 2.0),
+            name=team.name, body=body, spec=team, base_position=pos, base_orientation=orn,
+            finger_open=min(FINGER_MAX, team.gripper.max_opening / 2.0),
         )
         reset_arm(client, robot)
-        scene.robots[spec.name] = robot
+        scene.robots[team.name] = robot
 
     for _ in range(settle_steps):
         p.stepSimulation(physicsClientId=client)

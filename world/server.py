@@ -127,7 +127,7 @@ class WorldServer:
 
     def _reply(self, cmd: PickPlace, outcome: str, detail: str, pose: Pose | None = None, duration: float = 0.0) -> None:
         result = PickPlaceResult(
-            request_id=cmd.request_id, robot=cmd.robot, object=cmd.object, outcome=outcome,  # type: ignore[arg-type]
+            request_id=cmd.request_id, robot=cmd.robot, object=cmd.object, outcome=outcome,
             detail=detail, object_pose=pose, sim_duration=duration,
         )
         if outcome != "busy":
