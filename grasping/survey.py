@@ -5,6 +5,11 @@ robot's whole grasp pipeline (``GraspScorer``: crops, candidates, reachability b
 the other objects in the way, orientation) on one frame. ``scores`` says what each robot scores where the
 objects start; ``score_map`` where one object would score if it started at each point of a grid, so that a
 scenario author can see where an object goes to which robot before running it (``hrteam scores``).
+
+It is a tool, yet it lives in the library package on purpose: it is the grasp module's own pipeline run offline
+(no bus, the module's ``GraspScorer`` and ``Reachability`` as they are), so it changes whenever they do and is
+imported by ``cli.py``'s ``scores`` command and ``tests/test_survey.py``, which pins the scores the paper
+scenarios' allocations rest on. Only the table formatting (``format_scores``, ``format_map``) is the tool's.
 """
 
 from __future__ import annotations
