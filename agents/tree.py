@@ -27,9 +27,9 @@ the tree once. A steady cycle only visits the eligible behaviors and the activat
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from typing import ClassVar, Literal, Protocol
+from typing import ClassVar, Protocol
 
-NodeState = Literal["inactive", "active", "working", "done"]
+from bus.vocabulary import NodeState
 
 __all__ = [
     "AndNode",
@@ -357,8 +357,8 @@ class TaskTree:
         for n in self._reached:
             n.activation_level = 0.0
             n.activation_potential = 0.0
-        for b in self._frontier:
-            b._eligible = False
+        for was in self._frontier:
+            was._eligible = False
         cycle = self._cycle
         reached: list[TreeNode] = []
         frontier: list[BehaviorNode] = []
@@ -371,7 +371,7 @@ class TaskTree:
                 n = stack.pop()
                 reached.append(n)
                 if n.is_goal:
-                    g: GoalNode = n  # type: ignore[assignment]
+                    g: GoalNode = n  # type: ignore[assignment]  # is_goal says so, cheaper than isinstance here
                     receivers = g._activated_children()
                     g._receivers = receivers
                     goals.append(g)
@@ -381,7 +381,7 @@ class TaskTree:
                             c.activation_level = level
                             stack.append(c)
                 else:
-                    b: BehaviorNode = n  # type: ignore[assignment]
+                    b: BehaviorNode = n  # type: ignore[assignment]  # not is_goal: a leaf
                     if b._working_by is None:
                         b._eligible = True
                         frontier.append(b)
@@ -494,19 +494,21 @@ class TaskTree:
 
     # ------------------------------------------------------------------ conflicts
     def conflicts(self, a: str, b: str) -> bool:
-        """True iff starting behavior ``a`` excludes ``b``: the same behavior, or their lowest common ancestor is an OR."""
+        """True iff starting behavior ``a`` excludes ``b``: the same behavior, or their lowest common ancestor is
+        an OR."""
         na, nb = self._behavior(a), self._behavior(b)
         if na is nb:
             return True
         lca: GoalNode | None = None
-        for x, y in zip(na._ancestors, nb._ancestors):
+        for x, y in zip(na._ancestors, nb._ancestors, strict=False):
             if x is not y:
                 break
             lca = x
         return isinstance(lca, OrNode)
 
     def conflicting(self, name: str) -> list[str]:
-        """Every other behavior that starting ``name`` excludes (those in other alternatives of its OR ancestors), in tree order."""
+        """Every other behavior that starting ``name`` excludes (those in other alternatives of its OR
+        ancestors), in tree order."""
         cached = self._conflicting.get(name)
         if cached is None:
             b = self._behavior(name)
@@ -525,7 +527,8 @@ class TaskTree:
 
     # ------------------------------------------------------------------ reporting
     def state_of(self, name: str, me: str) -> NodeState:
-        """Node ``name`` as teammate ``me`` reports it: done, working (by ``me``), active (selected/claimed by ``me``), or inactive."""
+        """Node ``name`` as teammate ``me`` reports it: done, working (by ``me``), active (selected/claimed by
+        ``me``), or inactive."""
         node = self.nodes[name]
         self._refresh()
         if node._done:

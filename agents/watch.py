@@ -19,6 +19,7 @@ from bus.messages import WorldState
 from perception.intent import IntentEstimate, IntentTracker, noisy
 from scenarios.goals import at_goal, lifted
 from scenarios.schema import Scenario
+from world.geometry import half_height
 
 STILL = 0.002
 HAND_ON = 0.04
@@ -78,7 +79,7 @@ class PersonWatch:
 
     def _at_hand(self, hand: tuple[float, float, float], obj: str, position: tuple[float, float, float]) -> bool:
         """Whether ``obj`` at ``position`` is within reach of the fingers of the hand at ``hand``."""
-        return math.dist(hand, position) <= self.scenario.objects[obj].size[2] / 2 + HAND_ON
+        return math.dist(hand, position) <= half_height(self.scenario.objects[obj]) + HAND_ON
 
     def _carried_by_another(self, world: WorldState, obj: str, hand: tuple[float, float, float]) -> bool:
         position = world.objects[obj].position
@@ -91,14 +92,14 @@ class PersonWatch:
         positions = np.array([world.objects[n].position for n in names if n in world.objects])
         names = [n for n in names if n in world.objects]
         settled = {n for n in names if self.at_goal(world, n)}
-        for human, tracker in self.trackers.items():
+        for human in self.trackers:
             model = self.models[human]
             placed = tuple(
                 node for node, b in model.tree.behaviors.items()
                 if not b.done and node not in robot_working and b.object in settled
             )
-            for node in placed:
-                model.on_object_placed(node, human)
+            for done in placed:
+                model.on_object_placed(done, human)
             hand = world.hands.get(human)
             if hand is None:
                 if placed:
@@ -114,7 +115,7 @@ class PersonWatch:
             est = self._track(human, world, [*(names[i] for i in keep), WITHDRAW],
                               np.vstack([positions[keep].reshape(-1, 3), self.seat[human]]))
             obj = est.object if est is not None and est.object != WITHDRAW else None
-            node = None
+            node: str | None = None
             if obj is not None and obj != self._intent[human]:
                 node = model.on_object_intent(obj, world.sim_time)
             elif obj is None and self._intent[human] is not None:
@@ -134,7 +135,7 @@ class PersonWatch:
                             for n in names]).reshape(-1, 3)
         for t, position in samples:
             seen = noisy(np.asarray(position, dtype=float), self.noise, self.rng)
-            self._est[human] = self.trackers[human].observe(t, seen, (names, positions), extents)
+            self._est[human] = self.trackers[human].observe(t, seen, (tuple(names), positions), extents)
             self._fed[human] = t
         return self._est.get(human)
 

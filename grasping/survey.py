@@ -5,6 +5,11 @@ robot's whole grasp pipeline (``GraspScorer``: crops, candidates, reachability b
 the other objects in the way, orientation) on one frame. ``scores`` says what each robot scores where the
 objects start; ``score_map`` where one object would score if it started at each point of a grid, so that a
 scenario author can see where an object goes to which robot before running it (``hrteam scores``).
+
+It is a tool, yet it lives in the library package on purpose: it is the grasp module's own pipeline run offline
+(no bus, the module's ``GraspScorer`` and ``Reachability`` as they are), so it changes whenever they do and is
+imported by ``cli.py``'s ``scores`` command and ``tests/test_survey.py``, which pins the scores the paper
+scenarios' allocations rest on. Only the table formatting (``format_scores``, ``format_map``) is the tool's.
 """
 
 from __future__ import annotations
@@ -23,8 +28,9 @@ from perception.cloud import SensorNoise
 from scenarios.goals import rest_height
 from scenarios.schema import Scenario
 from world.camera import render_head_camera
+from world.geometry import yaw_quaternion
 from world.ik import IKSolver
-from world.scene import Scene, build_scene, yaw_quaternion
+from world.scene import Scene, build_scene
 
 EDGE = 0.05  # m kept clear of the table's edges in a score map
 GAP = 0.01  # m between two objects' footprints for a map point to count as free
@@ -184,7 +190,7 @@ def format_scores(scenario: Scenario, scores: dict[str, dict[str, Verdict]]) -> 
             row.append(f"{v.score:.0f}" if v.score > 0 else f"0 ({v.raw_score:.0f}, {v.why})")
         rows.append(row)
     widths = [max(len(row[c]) for row in rows) for c in range(len(rows[0]))]
-    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip() for row in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     lines.append(f"(filtered score, else 0 (raw score, why); with distance-and-grasp a robot counts a score only "
                  f"from min_grasp_score = {scenario.metric.min_grasp_score:g})")

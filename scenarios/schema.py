@@ -12,6 +12,8 @@ from typing import Annotated, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from bus.vocabulary import Decision
+
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 Vec2 = tuple[Finite, Finite]
@@ -127,7 +129,7 @@ class CameraSpec(Strict):
     def _clip(self) -> CameraSpec:
         if self.far <= self.near:
             raise ValueError(f"far ({self.far}) must be beyond near ({self.near})")
-        gaze = [b - a for a, b in zip(self.mount, self.look_at)]
+        gaze = [b - a for a, b in zip(self.mount, self.look_at, strict=True)]
         if sum(g * g for g in gaze) < 1e-6 or gaze[0] ** 2 + gaze[1] ** 2 < 1e-6:
             raise ValueError("look_at must be away from mount and not straight above or below it")
         return self
@@ -152,7 +154,7 @@ class HumanStep(Strict):
     object: str
     wait_s: Annotated[float, Field(ge=0, le=600, allow_inf_nan=False)] = 0.0
     after_robot: bool = False
-    answer: Literal["continue", "concede"] | None = None
+    answer: Decision | None = None
 
 
 class HumanPolicy(Strict):
@@ -164,13 +166,19 @@ class HumanPolicy(Strict):
     reach_speed: Annotated[float, Field(gt=0, le=3, allow_inf_nan=False)] = 0.6
     curvature: Annotated[float, Field(ge=0, le=0.5, allow_inf_nan=False)] = 0.08
     timing_noise: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.1
-    answer: Literal["continue", "concede", "random"] = "continue"
+    answer: Literal[Decision, "random"] = "continue"
     answer_delay_s: Annotated[float, Field(ge=0, le=60, allow_inf_nan=False)] = 1.0
     script: list[HumanStep] = Field(default_factory=list)
 
 
+# The simulated person's hand: a box this size (x, y, z in metres), built by ``world.hand`` and known to the
+# person's own process (which must not import the simulator) so that it can keep the hand clear of objects.
+HAND_SIZE: tuple[float, float, float] = (0.08, 0.04, 0.03)
+
+
 class HumanSpec(Strict):
-    """A person at the table: where they sit (x, y, yaw in degrees; the hand rests in front of them) and their policy."""
+    """A person at the table: where they sit (x, y, yaw in degrees; the hand rests in front of them) and their
+    policy."""
 
     name: Annotated[str, Field(pattern=r"^[a-z][a-z0-9_-]{0,31}$")]
     base: Vec3
@@ -261,7 +269,8 @@ class Scenario(Strict):
                     raise _FieldProblem(f"humans[{i}].policy.preferences[{j}]", f"no object {obj!r} in objects")
             for j, step in enumerate(h.policy.script):
                 if step.object not in self.objects:
-                    raise _FieldProblem(f"humans[{i}].policy.script[{j}].object", f"no object {step.object!r} in objects")
+                    raise _FieldProblem(f"humans[{i}].policy.script[{j}].object",
+                                        f"no object {step.object!r} in objects")
         if not self.teammates:
             raise _FieldProblem("teammates", "a team needs at least one teammate")
         return self

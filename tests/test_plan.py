@@ -10,8 +10,9 @@ import pytest
 
 from bus.messages import Pose
 from grasping.filters import Delivery, Reachability
-from grasping.nominal import box_orientation, nominal_grasp, quat_to_matrix, snap_to_gripper
+from grasping.nominal import box_orientation, nominal_grasp, snap_to_gripper
 from scenarios.schema import load_scenario, resolve
+from world.geometry import frame_quat, half_height, quat_to_matrix
 from world.ik import SEEDS, IKSolver
 from world.plan import MotionAbort, Site, plan_pick_place
 from world.scene import HOME, Scene, build_scene
@@ -39,9 +40,8 @@ def _case(scene: Scene, robot: str, obj: str, goal: tuple[float, float] | None =
     team, spec = SCENARIO.robot(robot), SCENARIO.objects[obj]
     grasp = snap_to_gripper(nominal_grasp(pos, orn, spec, team.gripper, team.base, scene.table_top),
                             team.gripper, team.base, SCENARIO.world.table_top, box_orientation(spec, orn))
-    half = (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
-    goal = goal or tuple(spec.goal)
-    return pos, orn, grasp, (goal[0], goal[1], SCENARIO.world.table_top + half)
+    gx, gy = goal or spec.goal
+    return pos, orn, grasp, (gx, gy, SCENARIO.world.table_top + half_height(spec))
 
 
 def _delivers(module_ik: IKSolver, robot: str, pos, orn, grasp, goal) -> bool:
@@ -56,7 +56,7 @@ def _arm_plans(scene: Scene, world_ik: IKSolver, robot: str, grasp, pos, goal, s
     rest = goal[2] - SCENARIO.world.table_top + scene.table_top  # the arm rests objects on the measured table
     try:
         plan_pick_place(world_ik, robot, grasp, np.asarray(grasp.position) - np.asarray(pos) - [0.0, 0.0, settled],
-                        Site(tuple(scene.robots[robot].base_position), goal[:2], rest), [HOME, *SEEDS])
+                        Site(scene.robots[robot].base_position, goal[:2], rest), [HOME, *SEEDS])
         return True
     except MotionAbort:
         return False
@@ -165,7 +165,8 @@ def test_an_object_an_arm_has_set_out_for_stands_at_its_goal_for_the_filter(solv
     start, goal = np.asarray(poses["cup"][0]), (*SCENARIO.objects["cup"].goal, rest_height(SCENARIO, "cup"))
 
     def cup() -> np.ndarray:
-        return np.asarray(p.getBasePositionAndOrientation(module_ik.obstacles["cup"], physicsClientId=module_ik.client)[0])
+        pos, _ = p.getBasePositionAndOrientation(module_ik.obstacles["cup"], physicsClientId=module_ik.client)
+        return np.asarray(pos)
 
     reach = Reachability(module_ik, "pr2")
     try:
@@ -221,7 +222,8 @@ def test_a_kept_answer_gives_the_grasp_that_was_planned_not_the_candidate_near_i
     scene, _, module_ik = solvers
     pos, orn, grasp, goal = _case(scene, "baxter", "cup", goal=(0.30, 0.14))  # a goal within baxter's reach
     team = SCENARIO.robot("baxter")
-    d = Delivery(Reachability(module_ik, "baxter"), team.gripper, team.base, SCENARIO.world.table_top, pos, goal, orn, "cup")
+    d = Delivery(Reachability(module_ik, "baxter"), team.gripper, team.base, SCENARIO.world.table_top, pos, goal, orn,
+                 "cup")
     rot = quat_to_matrix(grasp.orientation)
     first = d.planned(grasp.position, rot)
     assert first is not None and np.allclose(first[0], grasp.position)
@@ -235,7 +237,7 @@ def test_the_executed_posture_levels_a_grasp_to_the_gripper() -> None:
     straight down across the perceived axis (to 15 degrees) for a round object, squared to a box's own axes;
     one pose and many give the same answer."""
     from bus.messages import Pose
-    from grasping.nominal import frame_quat, snap_poses
+    from grasping.nominal import snap_poses
 
     pr2, baxter = SCENARIO.robot("pr2"), SCENARIO.robot("baxter")
     top = SCENARIO.world.table_top

@@ -1,7 +1,7 @@
 """Pick-and-place as real arm motion: one generator per command that yields once per simulation step.
 
 The caller owns ``p.stepSimulation``, so several arms' generators can be interleaved in one simulation.
-Poses follow the grasp-frame convention of ``grasping.nominal`` (panda link 11, z = approach, y = closing
+Poses follow the grasp-frame convention of ``world.geometry`` (panda link 11, z = approach, y = closing
 axis). The outcome is read back from the physics: nothing is ever teleported.
 """
 
@@ -13,10 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
+from numpy.typing import ArrayLike
 
 from bus.messages import Pose
-from grasping.nominal import quat_to_matrix, width_along
-from scenarios.goals import at_goal, tilt_deg, upright
+from bus.vocabulary import Outcome
+from scenarios.goals import at_goal, upright
+from world.geometry import closing_axis, half_height, tilt_deg, width_along
 from world.ik import SEEDS, IKSolver
 from world.plan import MotionAbort, Site, offset, plan_pick_place, plan_place, pose
 from world.scene import HOME, Robot, Scene
@@ -45,7 +47,7 @@ V3 = tuple[float, float, float]
 class MotionResult:
     """What the physics showed at the end of one pick-and-place."""
 
-    outcome: str
+    outcome: Outcome
     detail: str
     steps: int
     object_pose: Pose | None = None
@@ -71,9 +73,10 @@ class Arm:
         states = p.getJointStates(self.robot.body, list(self.robot.arm_joints), physicsClientId=self.cid)
         return np.array([s[0] for s in states])
 
-    def _command(self, q: Sequence[float]) -> None:
+    def _command(self, q: ArrayLike) -> None:
         p.setJointMotorControlArray(
-            self.robot.body, list(self.robot.arm_joints), p.POSITION_CONTROL, targetPositions=list(q),
+            self.robot.body, list(self.robot.arm_joints), p.POSITION_CONTROL,
+            targetPositions=np.asarray(q, dtype=float).tolist(),
             forces=ARM_FORCES, positionGains=ARM_GAINS, physicsClientId=self.cid,
         )
 
@@ -88,7 +91,9 @@ class Arm:
             self.steps += 1
             yield
 
-    def _follow(self, qs: Sequence[np.ndarray], steps_each: int = CM_STEPS, settle: int = 80) -> Generator[None, None, None]:
+    def _follow(
+        self, qs: Sequence[np.ndarray], steps_each: int = CM_STEPS, settle: int = 80,
+    ) -> Generator[None, None, None]:
         for q in qs:
             self._command(q)
             yield from self._wait(steps_each)
@@ -105,8 +110,9 @@ class Arm:
         yield from self._follow([start + (target - start) * (i / n) for i in range(1, n + 1)])
 
     def _hand_pose(self) -> tuple[np.ndarray, Q]:
-        s = p.getLinkState(self.robot.body, self.robot.grasp_link, computeForwardKinematics=True, physicsClientId=self.cid)
-        return np.asarray(s[4]), tuple(s[5])  # type: ignore[return-value]
+        s = p.getLinkState(self.robot.body, self.robot.grasp_link, computeForwardKinematics=True,
+                           physicsClientId=self.cid)
+        return np.asarray(s[4], dtype=float), tuple(s[5])
 
 
 class ArmMotion(Arm):
@@ -135,7 +141,7 @@ class ArmMotion(Arm):
 
     def _object_pose(self) -> tuple[np.ndarray, Q]:
         pos, orn = p.getBasePositionAndOrientation(self.obj, physicsClientId=self.cid)
-        return np.asarray(pos), tuple(orn)  # type: ignore[return-value]
+        return np.asarray(pos, dtype=float), tuple(orn)
 
     def _touching(self) -> tuple[bool, bool]:
         a, b = self.robot.finger_joints
@@ -160,12 +166,11 @@ class ArmMotion(Arm):
             self.weld = None
 
     def _rest_z(self) -> float:
-        h = self.spec.size[0] if self.spec.shape == "sphere" else self.spec.size[2]
-        return self.scene.table_top + h / 2.0
+        return self.scene.table_top + half_height(self.spec)
 
     # phases ----------------------------------------------------------------
     def _site(self) -> Site:
-        return Site(tuple(self.robot.base_position), self.goal, self._rest_z())  # type: ignore[arg-type]
+        return Site(self.robot.base_position, self.goal, self._rest_z())
 
     def _retreat(self, home: bool = True) -> Generator[None, None, None]:
         """Fingers open, straight up ``RETREAT``, then home, or parked there when not ``home``."""
@@ -185,7 +190,7 @@ class ArmMotion(Arm):
         """The retreat that ends a pick-and-place, failed or not: parked if ``park``."""
         yield from self._retreat(home=not self.park)
 
-    def _result(self, outcome: str, detail: str) -> MotionResult:
+    def _result(self, outcome: Outcome, detail: str) -> MotionResult:
         pos, orn = self._object_pose()
         return MotionResult(outcome, detail, self.steps, pose(pos, orn))
 
@@ -229,7 +234,8 @@ class ArmMotion(Arm):
                 g = self.picked_at
                 above = pose((g.position[0], g.position[1], pos[2]), g.orientation)
                 back = self.ik.path(self.name, here, above, self._joints(), spacing=0.01)
-                down = self.ik.path(self.name, above, offset(g, dz=PUT_BACK_GAP), back[-1], spacing=0.01) if back else None
+                down = (self.ik.path(self.name, above, offset(g, dz=PUT_BACK_GAP), back[-1], spacing=0.01)
+                        if back else None)
                 if back is not None and down is not None:
                     yield from self._follow(back)
                     yield from self._follow(down, steps_each=CM_STEPS + 2, settle=40)
@@ -256,7 +262,7 @@ class ArmMotion(Arm):
         except MotionAbort as exc:
             return self._result("refused", str(exc))
         grasp, down, approach, q_hover = g.grasp, g.down, g.approach, g.q_hover
-        closing = quat_to_matrix(grasp.orientation)[:, 1]
+        closing = closing_axis(grasp.orientation)
         width = width_along(self.spec, obj_orn0, closing)
         too_wide = width > opening - 0.002
 
@@ -347,4 +353,4 @@ def run_to_end(scene: Scene, motions: Sequence[Generator[None, None, MotionResul
                 results[i] = stop.value
                 live.remove(i)
         p.stepSimulation(physicsClientId=scene.client)
-    return results  # type: ignore[return-value]
+    return [r for r in results if r is not None]  # every motion ran to its end
