@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import enum
 import logging
 import os
 import sys
@@ -71,18 +72,36 @@ class Interrupted(Exception):
         self.conceded = conceded
 
 
+class Phase(enum.Enum):
+    """Where a placement stands; it sets how the person answers a robot's question about the object."""
+
+    REACHING = "reaching"  # asked now, the person decides (and may concede)
+    GRASPING = "grasping"  # from here on the hand is on the object: "I continue"
+    CARRYING = "carrying"
+    RETRACTING = "retracting"  # placed, the hand going back to rest
+    WITHDRAWING = "withdrawing"  # stopped: "take it"
+
+
 @dataclass
 class Doing:
     """The behavior the person is on right now and where it stands."""
 
     choice: Choice
-    phase: str = "reaching"
-    start_pose: np.ndarray | None = None
-    interrupt: asyncio.Event | None = None
+    start_pose: np.ndarray  # where the object stood when the reach began
+    phase: Phase = Phase.REACHING
+    interrupt: asyncio.Event = field(default_factory=asyncio.Event)
     why: str = ""
     conceded: bool = False
     hesitating: bool = False  # the hand stopped mid-reach while the person answers a question
     resumed: asyncio.Event = field(default_factory=asyncio.Event)
+
+    def on(self, node: str) -> bool:
+        return self.choice.node == node
+
+    @property
+    def holding(self) -> bool:
+        """The hand is on the object (grasping or carrying it)."""
+        return self.phase in (Phase.GRASPING, Phase.CARRYING)
 
 
 class Console:
@@ -189,7 +208,7 @@ class Human:
     def truth(self, state: TruthState, choice: Choice | None = None) -> None:
         msg = HumanTruth(
             human=self.name, node=choice.node if choice else None, object=choice.object if choice else None,
-            state=state, wall_time=time.time(), sim_time=self.sim_time,  # type: ignore[arg-type]
+            state=state, wall_time=time.time(), sim_time=self.sim_time,
         )
         self.bus.publish(self.keys.truth(self.name), msg)
         log.info("%s %s %s", self.name, state, choice.node if choice else "")
@@ -245,19 +264,19 @@ class Human:
 
     def _check_doing(self) -> None:
         d = self.doing
-        if d is None or d.phase != "reaching" or d.interrupt is None or d.interrupt.is_set():
+        if d is None or d.phase is not Phase.REACHING or d.interrupt.is_set():
             return
         b = self.tree.behaviors[d.choice.node]
         if b.done:
             self._interrupt(f"{d.choice.object} was placed by {b.done_by}")
-        elif self.state is not None and d.start_pose is not None:
+        elif self.state is not None:
             now = np.asarray(self.state.objects[d.choice.object].position)
             if float(np.linalg.norm(now - d.start_pose)) > DISPLACED:
                 self._interrupt(f"{d.choice.object} moved away")
 
     def _hesitate(self, d: Doing | None) -> None:
         """Asked about the object being reached for, a person stops the hand where it is until they have answered."""
-        if d is None or d.phase != "reaching" or d.hesitating or self.state is None:
+        if d is None or d.phase is not Phase.REACHING or d.hesitating or self.state is None:
             return
         d.hesitating = True
         self.send("hold")
@@ -273,7 +292,7 @@ class Human:
 
     def _interrupt(self, why: str, conceded: bool = False) -> None:
         d = self.doing
-        if d is None or d.interrupt is None:
+        if d is None:
             return
         d.why, d.conceded = why, conceded
         d.interrupt.set()
@@ -284,14 +303,16 @@ class Human:
         if fut is not None and not fut.done():
             fut.set_result(msg)
 
-    def send(self, action: str, path: np.ndarray | None = None, duration: float = 0.0, obj: str | None = None) -> asyncio.Future[HandResult]:
+    def send(
+        self, action: str, path: np.ndarray | None = None, duration: float = 0.0, obj: str | None = None,
+    ) -> asyncio.Future[HandResult]:
         """Publish one HandCommand; the future resolves with the world's HandResult."""
         self.n_commands += 1
         rid = f"{self.name}-{self.n_commands}"
         fut: asyncio.Future[HandResult] = asyncio.get_running_loop().create_future()
         self.pending[rid] = fut
         cmd = HandCommand(
-            request_id=rid, human=self.name, action=action,  # type: ignore[arg-type]
+            request_id=rid, human=self.name, action=action,
             path=[tuple(map(float, q)) for q in path] if path is not None else [], duration=duration, object=obj,
         )
         self.bus.publish(self.keys.world_hand(self.name), cmd)
@@ -379,52 +400,63 @@ class Human:
         self.tasks.add(task)
         task.add_done_callback(self.tasks.discard)
 
+    def _doing_on(self, node: str) -> Doing | None:
+        """The behavior the person is on, if it is ``node``'s."""
+        d = self.doing
+        return d if d is not None and d.on(node) else None
+
     async def _answer(self, q: Question) -> None:
         async with self.question_lock:
-            d = self.doing
-            mine = d is not None and d.choice.node == q.node and d.phase in ("deciding", "reaching")
-            decision: Decision
-            if not mine:
-                holding = d is not None and d.choice.node == q.node and d.phase in ("grasping", "carrying")
-                decision = "continue" if holding else "concede"
-                if self.console is not None and decision == "concede":
-                    self.console.say(f"{q.robot} asked about {q.object}; you are not doing it, so it may go ahead.")
-            elif self.console is not None:
-                self._hesitate(d)
-                decision = await self._ask(q)
-                d = self.doing
-                if decision == "concede" and d is not None and d.choice.node == q.node and d.phase in ("grasping", "carrying"):
-                    decision = "continue"
-                    self.console.say(f"you already hold the {q.object}; telling {q.robot} you continue")
-            else:
-                self._hesitate(d)
-                await self.sim_sleep(self.policy.answer_delay_s)
-                d = self.doing
-                if d is None or d.choice.node != q.node:
-                    decision = "concede"
-                elif d.phase in ("grasping", "carrying"):
-                    decision = "continue"
-                else:
-                    decision = answer(self.policy, d.choice.script, self.rng)
+            decision = await self._decide(q)
             self.answered[q.id] = decision
             self.bus.publish(self.keys.answer(q.robot), DialogAnswer(
                 id=q.id, human=self.name, robot=q.robot, node=q.node, decision=decision, wall_time=time.time(),
             ))
             log.info("%s answers %s on %s: %s", self.name, q.robot, q.node, decision)
-            d = self.doing
-            if d is not None and d.hesitating:
-                d.hesitating = False
-                d.resumed.set()
-            if decision == "concede" and d is not None and d.choice.node == q.node and d.phase in ("deciding", "reaching"):
-                self.taken[q.node] = self.sim_time
-                if self.tree.behaviors[q.node].working_by is None:
-                    self.tree.set_working(q.node, q.robot)
-                self._interrupt(f"conceded {q.object} to {q.robot}", conceded=True)
+            self._after_answer(q, decision)
+
+    async def _decide(self, q: Question) -> Decision:
+        """The answer: a behavior the person is not reaching for is the robot's, one in hand is the person's; on
+        the one being reached for the hand stops while the person (or the policy, after its delay) decides."""
+        d = self._doing_on(q.node)
+        if d is None or d.phase is not Phase.REACHING:
+            decision: Decision = "continue" if d is not None and d.holding else "concede"
+            if self.console is not None and decision == "concede":
+                self.console.say(f"{q.robot} asked about {q.object}; you are not doing it, so it may go ahead.")
+            return decision
+        self._hesitate(d)
+        if self.console is not None:
+            decision = await self._ask(q)
+            d = self._doing_on(q.node)
+            if decision == "concede" and d is not None and d.holding:
+                decision = "continue"
+                self.console.say(f"you already hold the {q.object}; telling {q.robot} you continue")
+            return decision
+        await self.sim_sleep(self.policy.answer_delay_s)
+        d = self._doing_on(q.node)
+        if d is None:
+            return "concede"
+        if d.holding:
+            return "continue"
+        return answer(self.policy, d.choice.script, self.rng)
+
+    def _after_answer(self, q: Question, decision: Decision) -> None:
+        """The hand moves on once answered; conceding the object being reached for ends that reach."""
+        d = self.doing
+        if d is not None and d.hesitating:
+            d.hesitating = False
+            d.resumed.set()
+        if decision == "concede" and d is not None and d.on(q.node) and d.phase is Phase.REACHING:
+            self.taken[q.node] = self.sim_time
+            if self.tree.behaviors[q.node].working_by is None:
+                self.tree.set_working(q.node, q.robot)
+            self._interrupt(f"conceded {q.object} to {q.robot}", conceded=True)
 
     async def _ask(self, q: Question) -> Decision:
         assert self.console is not None
         while True:
-            self.console.say(f"{q.robot} also wants the {q.object}. Do you continue with it? [y = I continue / n = take it]")
+            self.console.say(f"{q.robot} also wants the {q.object}. Do you continue with it?"
+                             " [y = I continue / n = take it]")
             line = await self.console.line()
             if line is None:
                 self.gave_up = True
@@ -502,97 +534,132 @@ class Human:
     async def place(self, choice: Choice) -> bool:
         """Reach, grasp, carry, release, retract; True when placed. Ends early (hand back to rest) when interrupted."""
         assert self.state is not None
-        obj = choice.object
-        d = Doing(choice, interrupt=asyncio.Event(), start_pose=np.asarray(self.state.objects[obj].position, float))
+        d = Doing(choice, start_pose=np.asarray(self.state.objects[choice.object].position, float))
         self.doing = d
-        p = self.policy
         try:
             self.truth("reaching", choice)
-            pos = d.start_pose
-            target = pos + np.array([0.0, 0.0, self._half(obj) + HAND_HALF + GRASP_GAP])
-            while True:
-                here = self.hand()
-                lift = clearance_lift(here[2], target[2], self._tallest(obj), HAND_HALF, REACH_MIN_LIFT)
-                path, dur = reach_path(here, target, p.reach_speed, p.curvature, p.timing_noise, self.rng, lift=lift)
-                log.info("%s reaches for %s: %.2f s, %d waypoints", self.name, obj, dur, len(path))
-                res = await self.command("move", path, dur, interrupt=d.interrupt)
-                if res is None or d.interrupt.is_set():
-                    raise Interrupted(d.why, d.conceded)
-                if not d.hesitating and not d.resumed.is_set():
-                    break
-                await self._until(d.resumed, d.interrupt)  # asked mid-reach: the hand waits for the answer
-                if d.interrupt.is_set():
-                    raise Interrupted(d.why, d.conceded)
-                d.resumed.clear()
-            d.phase = "grasping"  # from here a question is answered "I continue": the hand is on the object
-            if self.state is not None:
-                pose = self.state.objects[obj]
-                log.info("%s at %s: tilt %.0f deg, %.1f cm from where the reach aimed", self.name, obj,
-                         tilt_deg(pose.orientation), 100 * float(np.linalg.norm(np.subtract(pose.position, pos)[:2])))
-            waited = 0.0
-            while True:
-                b = self.tree.behaviors[choice.node]
-                if b.done:
-                    raise Interrupted(f"{obj} was placed by {b.done_by}")
-                pose = self.state.objects[obj] if self.state is not None else None
-                if pose is not None and at_goal(self.scenario, obj, pose.position, pose.orientation, z_tol=AT_GOAL_Z):
-                    raise Interrupted(f"{obj} already stands at its goal")  # a robot set it down meanwhile
-                res = await self.command("grasp", obj=obj)
-                if res is None or res.ok or "handled by a robot" not in res.detail or waited >= LET_GO_WAIT_S:
-                    break
-                await self.sim_sleep(LET_GO_POLL_S)  # a robot that just stopped is still letting go of it
-                waited += LET_GO_POLL_S
-            if res is None or not res.ok:
-                raise Interrupted(f"could not grasp {obj}: {res.detail if res else 'no answer'}")
-            d.phase = "carrying"
-            self.tree.set_working(choice.node, self.name)
-            self.truth("carrying", choice)
-            await self.sim_sleep(SETTLE_S)
-            b = self.tree.behaviors[choice.node]
-            if b.done and b.done_by != self.name:  # a robot finished it as the hand closed: let go
-                await self.command("release")
-                raise Interrupted(f"{obj} was placed by {b.done_by}")
-            hand = self.hand()
-            offset = hand - np.asarray(self.state.objects[obj].position, float)
-            spec = self.scenario.objects[obj]
-            goal = np.array([spec.goal[0], spec.goal[1], self.scenario.world.table_top + self._half(obj) + PLACE_GAP])
-            end = goal + offset
-            below = offset[2] + self._half(obj)
-            lift = clearance_lift(hand[2], end[2], self._tallest(obj), below, CARRY_MIN_LIFT)
-            path, dur = carry_path(hand, end, p.reach_speed, p.curvature, p.timing_noise, self.rng, lift=lift)
-            res = await self.command("move", path, dur)
-            await self.sim_sleep(SETTLE_S)
-            await self.command("release")
-            await self.sim_sleep(SETTLE_S)
-            if self.state is not None:
-                pose = self.state.objects[obj]
-                log.info("%s released %s at %s (tilt %.0f deg), %.1f cm from its goal", self.name, obj,
-                         tuple(round(c, 3) for c in pose.position), tilt_deg(pose.orientation),
-                         100 * goal_miss(self.scenario, obj, pose.position))
-                if not at_goal(self.scenario, obj, pose.position, pose.orientation, z_tol=AT_GOAL_Z):
-                    raise Interrupted(f"{obj} did not end up upright at its goal")  # knocked on the way: not done
-            self.tree.set_done(choice.node, self.name)
-            if choice.step is not None:
-                self.step = choice.step + 1
-            self.truth("placed", choice)
-            d.phase = "retracting"
+            await self._reach(d)
+            d.phase = Phase.GRASPING
+            await self._grasp(d)
+            d.phase = Phase.CARRYING
+            await self._take(d)
+            await self._carry(d)
+            await self._set_down(d)
+            self._placed(d)
+            d.phase = Phase.RETRACTING
             await self.sim_sleep(SETTLE_S)
             await self.retract()
             return True
         except Interrupted as exc:
-            d.phase = "withdrawing"  # a question from now on is answered "take it"
-            log.info("%s stops %s: %s", self.name, obj, exc)
-            self.truth("conceded" if exc.conceded else "idle", choice)
-            if self.tree.behaviors[choice.node].working_by == self.name:
-                self.tree.clear_working(choice.node, self.name)
-            if choice.step is not None:
-                self.step = choice.step + 1  # a scripted step is attempted once
-            elif not exc.conceded:
-                self.taken.setdefault(choice.node, self.sim_time)
-            await self.retract()
+            await self._withdraw(d, exc)
             return False
         finally:
             self.doing = None
+
+    async def _reach(self, d: Doing) -> None:
+        """Move the hand to just above the object; asked mid-reach, the hand waits where it is for the answer."""
+        obj, p = d.choice.object, self.policy
+        target = d.start_pose + np.array([0.0, 0.0, self._half(obj) + HAND_HALF + GRASP_GAP])
+        while True:
+            here = self.hand()
+            lift = clearance_lift(here[2], target[2], self._tallest(obj), HAND_HALF, REACH_MIN_LIFT)
+            path, dur = reach_path(here, target, p.reach_speed, p.curvature, p.timing_noise, self.rng, lift=lift)
+            log.info("%s reaches for %s: %.2f s, %d waypoints", self.name, obj, dur, len(path))
+            res = await self.command("move", path, dur, interrupt=d.interrupt)
+            if res is None or d.interrupt.is_set():
+                raise Interrupted(d.why, d.conceded)
+            if not d.hesitating and not d.resumed.is_set():
+                return
+            await self._until(d.resumed, d.interrupt)
+            if d.interrupt.is_set():
+                raise Interrupted(d.why, d.conceded)
+            d.resumed.clear()
+
+    async def _grasp(self, d: Doing) -> None:
+        """Close the hand on the object, waiting up to LET_GO_WAIT_S for a robot that just stopped to let go of it;
+        an object someone else has placed meanwhile is left where it is."""
+        obj = d.choice.object
+        if self.state is not None:
+            pose = self.state.objects[obj]
+            log.info("%s at %s: tilt %.0f deg, %.1f cm from where the reach aimed", self.name, obj,
+                     tilt_deg(pose.orientation),
+                     100 * float(np.linalg.norm(np.subtract(pose.position, d.start_pose)[:2])))
+        waited = 0.0
+        while True:
+            b = self.tree.behaviors[d.choice.node]
+            if b.done:
+                raise Interrupted(f"{obj} was placed by {b.done_by}")
+            seen = self.state.objects[obj] if self.state is not None else None
+            if seen is not None and at_goal(self.scenario, obj, seen.position, seen.orientation, z_tol=AT_GOAL_Z):
+                raise Interrupted(f"{obj} already stands at its goal")  # a robot set it down meanwhile
+            res = await self.command("grasp", obj=obj)
+            if res is None or res.ok or "handled by a robot" not in res.detail or waited >= LET_GO_WAIT_S:
+                break
+            await self.sim_sleep(LET_GO_POLL_S)
+            waited += LET_GO_POLL_S
+        if res is None or not res.ok:
+            raise Interrupted(f"could not grasp {obj}: {res.detail if res else 'no answer'}")
+
+    async def _take(self, d: Doing) -> None:
+        """The object in hand: the person works on it now, unless a robot finished it as the hand closed."""
+        node = d.choice.node
+        self.tree.set_working(node, self.name)
+        self.truth("carrying", d.choice)
+        await self.sim_sleep(SETTLE_S)
+        b = self.tree.behaviors[node]
+        if b.done and b.done_by != self.name:
+            await self.command("release")
+            raise Interrupted(f"{d.choice.object} was placed by {b.done_by}")
+
+    async def _carry(self, d: Doing) -> None:
+        """Carry the object over its goal, just above the table, clearing everything else on it."""
+        assert self.state is not None
+        obj, p = d.choice.object, self.policy
+        hand = self.hand()
+        offset = hand - np.asarray(self.state.objects[obj].position, float)
+        spec = self.scenario.objects[obj]
+        goal = np.array([spec.goal[0], spec.goal[1], self.scenario.world.table_top + self._half(obj) + PLACE_GAP])
+        end = goal + offset
+        below = offset[2] + self._half(obj)
+        lift = clearance_lift(hand[2], end[2], self._tallest(obj), below, CARRY_MIN_LIFT)
+        path, dur = carry_path(hand, end, p.reach_speed, p.curvature, p.timing_noise, self.rng, lift=lift)
+        await self.command("move", path, dur)
+        await self.sim_sleep(SETTLE_S)
+
+    async def _set_down(self, d: Doing) -> None:
+        """Let go of the object; one that did not end up upright at its goal (knocked on the way) is not placed."""
+        obj = d.choice.object
+        await self.command("release")
+        await self.sim_sleep(SETTLE_S)
+        if self.state is not None:
+            pose = self.state.objects[obj]
+            log.info("%s released %s at %s (tilt %.0f deg), %.1f cm from its goal", self.name, obj,
+                     tuple(round(c, 3) for c in pose.position), tilt_deg(pose.orientation),
+                     100 * goal_miss(self.scenario, obj, pose.position))
+            if not at_goal(self.scenario, obj, pose.position, pose.orientation, z_tol=AT_GOAL_Z):
+                raise Interrupted(f"{obj} did not end up upright at its goal")
+
+    def _placed(self, d: Doing) -> None:
+        choice = d.choice
+        self.tree.set_done(choice.node, self.name)
+        if choice.step is not None:
+            self.step = choice.step + 1
+        self.truth("placed", choice)
+
+    async def _withdraw(self, d: Doing, exc: Interrupted) -> None:
+        """Stop the behavior: say so, let go of it in the person's tree, and bring the hand back to rest.
+        A scripted step is attempted once; an object left for another reason is not chosen again for a while."""
+        choice = d.choice
+        d.phase = Phase.WITHDRAWING
+        log.info("%s stops %s: %s", self.name, choice.object, exc)
+        self.truth("conceded" if exc.conceded else "idle", choice)
+        if self.tree.behaviors[choice.node].working_by == self.name:
+            self.tree.clear_working(choice.node, self.name)
+        if choice.step is not None:
+            self.step = choice.step + 1
+        elif not exc.conceded:
+            self.taken.setdefault(choice.node, self.sim_time)
+        await self.retract()
 
     async def live(self) -> int:
         """The person's whole run: until the task is complete (0), or they give up (0 in interactive mode).
