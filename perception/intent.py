@@ -12,9 +12,10 @@ implements it robustly for noisy samples arriving at the world-state rate:
 * **Approach rate** ``-d|o - p|/dt = v . u`` (``u``: unit vector hand to object) and **angle** between ``v``
   (evaluated ``lead`` of the way from mid-window to now, trading lag against noise) and ``u``, less the
   object's angular half-width ``asin(r / d)`` (``r``: its horizontal half-size, at least ``object_radius``):
-  the hand closes on a grasp point on the object, not its centre. Objects beyond ``max_angle_deg`` (or behind) are not candidates, and nothing is while the
-  hand's speed is below ``min_speed`` (raised to 4 standard deviations of the velocity noise implied by
-  ``observation_noise``, so a resting hand's jitter is never motion).
+  the hand closes on a grasp point on the object, not its centre. Objects beyond ``max_angle_deg`` (or
+  behind) are not candidates, and nothing is while the hand's speed is below ``min_speed`` (raised to 4
+  standard deviations of the velocity noise implied by ``observation_noise``, so a resting hand's jitter is
+  never motion).
 * **Score** ``(w_approach * n + w_angle * g) / (w_approach + w_angle)``, where ``g`` is ``cos(angle)``
   rescaled to [0, 1] over the admissible cone (so ``margin`` means the same for any ``max_angle_deg``; cos
   is so flat near 0 that objects 10 degrees apart would otherwise differ by 0.015) and the normalised
@@ -39,12 +40,13 @@ implements it robustly for noisy samples arriving at the world-state rate:
 * **Hysteresis.** A sample *supports* its best candidate when it beats the runner-up by ``margin``; a new
   object becomes the intent after ``confirm`` consecutive supporting samples (0.1 s at 30 Hz), so a tie
   (two objects on one ray before the reach decelerates) commits to neither. *Arrival* also supports: the
-  hand within ``contact_radius`` of an object (of its surface, when the caller gives the objects' half-sizes), slowed below half the movement's peak speed. The intent is
-  then *held*: while the hand is within ``contact_radius`` of it (grasping, or carrying it — the held
-  object moves with the hand, and its motion towards the goal is no new intent) it stays at confidence
-  >= 0.9 and nothing else can take over; otherwise, without support, its confidence decays as
-  ``exp(-dt / hold_s)`` and it is dropped after ``hold_s``. A hand at rest from the start yields None,
-  and a pause or a noisy sample never flickers the estimate.
+  hand within ``contact_radius`` of an object (of its surface, when the caller gives the objects'
+  half-sizes), slowed below half the movement's peak speed. The intent is then *held*: while the hand is
+  within ``contact_radius`` of it (grasping, or carrying it — the held object moves with the hand, and its
+  motion towards the goal is no new intent) it stays at confidence >= 0.9 and nothing else can take over;
+  otherwise, without support, its confidence decays as ``exp(-dt / hold_s)`` and it is dropped after
+  ``hold_s``. A hand at rest from the start yields None, and a pause or a noisy sample never flickers the
+  estimate.
 * **Confidence** of a supporting sample: ``score * min(1, (score - runner_up) / (3 * margin))``.
 
 Cost: one 3x3 least-squares solve per sample plus a few (M,)-vector operations over the M objects.
@@ -79,6 +81,39 @@ class IntentEstimate:
     since: float
 
 
+@dataclass(frozen=True, slots=True)
+class _Hand:
+    """The hand as the window's fit has it: position now, velocity, acceleration, speed, and whether it moves."""
+
+    p: Vec
+    v: Vec
+    a: Vec
+    speed: float
+    moving: bool
+
+
+@dataclass(frozen=True, slots=True)
+class _Support:
+    """The object one sample supports, the confidence it gives, and the hand's angle to it (degrees)."""
+
+    object: str
+    confidence: float
+    angle_deg: float
+
+
+def _object_arrays(
+    objects: Mapping[str, ArrayLike] | tuple[tuple[str, ...], ArrayLike], extents: ArrayLike | None,
+) -> tuple[tuple[str, ...], Vec, Vec]:
+    """The objects' names, positions (M, 3) and half-sizes (M, 3; zeros when not given)."""
+    if isinstance(objects, tuple):
+        names, pos = tuple(objects[0]), np.asarray(objects[1], dtype=np.float64).reshape(-1, 3)
+    else:
+        names = tuple(objects)
+        pos = np.array([objects[k] for k in names], dtype=np.float64).reshape(-1, 3)
+    half = np.zeros_like(pos) if extents is None else np.asarray(extents, dtype=np.float64).reshape(-1, 3)
+    return names, pos, half
+
+
 def noisy(hand: ArrayLike, sigma: float, rng: np.random.Generator) -> Vec:
     """The hand position(s) as a tracker observes them: isotropic Gaussian noise of ``sigma`` metres per axis."""
     h = np.asarray(hand, dtype=np.float64)
@@ -88,14 +123,18 @@ def noisy(hand: ArrayLike, sigma: float, rng: np.random.Generator) -> Vec:
 
 
 def min_jerk(tau: ArrayLike) -> Vec:
-    """Minimum-jerk progress ``s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5`` for normalised time ``tau`` (clipped to [0, 1])."""
+    """Minimum-jerk progress ``s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5`` for normalised time ``tau`` (clipped
+    to [0, 1])."""
     x = np.clip(np.asarray(tau, dtype=np.float64), 0.0, 1.0)
     return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
 
 
-def reach_path(start: ArrayLike, goal: ArrayLike, tau: ArrayLike, bulge: float = 0.0, lateral: ArrayLike | None = None) -> Vec:
+def reach_path(
+    start: ArrayLike, goal: ArrayLike, tau: ArrayLike, bulge: float = 0.0, lateral: ArrayLike | None = None,
+) -> Vec:
     """Hand positions (N, 3) of a minimum-jerk reach from ``start`` to ``goal`` at normalised times ``tau``, bowed
-    sideways by ``bulge`` times its length at mid-reach (``4 s (1 - s)`` profile) along ``lateral`` (default: horizontal)."""
+    sideways by ``bulge`` times its length at mid-reach (``4 s (1 - s)`` profile) along ``lateral`` (default:
+    horizontal)."""
     p0, p1 = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)
     s = min_jerk(tau)[:, None]
     chord = p1 - p0
@@ -271,18 +310,30 @@ class IntentTracker:
         ``(names, (M, 3) array)``) and optionally their half-sizes ``extents`` (M, 3): then contact and arrival are
         judged from the object's surface, not its centre (a hand grasps a tall object well above its centre).
         Returns the intent held after it, or None."""
-        if isinstance(objects, tuple):
-            names, pos = tuple(objects[0]), np.asarray(objects[1], dtype=np.float64).reshape(-1, 3)
-        else:
-            names = tuple(objects)
-            pos = np.array([objects[k] for k in names], dtype=np.float64).reshape(-1, 3)
-        half = np.zeros_like(pos) if extents is None else np.asarray(extents, dtype=np.float64).reshape(-1, 3)
+        names, pos, half = _object_arrays(objects, extents)
         self._push(float(t), np.asarray(hand, dtype=np.float64).reshape(3))
         if self._n < self.min_samples:
             if self._onset is None:
                 self._onset = self._p[: self._n].mean(axis=0)
             return None
+        h = self._motion()
+        index = {k: i for i, k in enumerate(names)}
+        gap = np.linalg.norm(np.maximum(np.abs(pos - h.p) - half, 0.0), axis=1) if len(names) else np.zeros(0)
+        cur_i = index.get(self._current) if self._current is not None else None
+        # a held object in reach is being grasped or carried: nothing else can become the intent meanwhile
+        in_contact = cur_i is not None and float(gap[cur_i]) <= self.contact_radius
+        support = None if in_contact or not len(names) else self._support(h, names, pos, half, gap)
+        self._confirm(t, support)
+        self._hold(t, index, in_contact)
+        if self._current is None:
+            return None
+        angle = support.angle_deg if support is not None else 0.0
+        if support is None or support.object != self._current:
+            angle = self._angle_to(pos[index[self._current]] - h.p, h, angle)
+        return self._estimate(t, self._current, h.speed, angle)
 
+    def _motion(self) -> _Hand:
+        """Fit the window, and follow whether the hand moves, where its reach began and the movement's peak speed."""
         p, v, a, _, sd_v = self._fit()
         speed = float(np.linalg.norm(v))
         moving = speed > max(self.params.min_speed, 4.0 * sd_v)
@@ -292,52 +343,55 @@ class IntentTracker:
             self._peak = 0.0  # a new movement
         self._moving = moving
         self._peak = max(self._peak, speed) if moving else self._peak
+        return _Hand(p, v, a, speed, moving)
 
-        index = {k: i for i, k in enumerate(names)}
-        cur_i = index.get(self._current) if self._current is not None else None
-        gap = np.linalg.norm(np.maximum(np.abs(pos - p) - half, 0.0), axis=1) if len(names) else np.zeros(0)
-        in_contact = cur_i is not None and float(gap[cur_i]) <= self.contact_radius
-        # a held object in reach is being grasped or carried: nothing else can become the intent meanwhile
-
-        winner: str | None = None
-        angle = 0.0
-        near = None
-        if len(names) and not in_contact:
-            k = int(np.argmin(gap))
-            near = k if gap[k] <= self.contact_radius else None
-        if near is not None and self._peak > 0 and speed < 0.5 * self._peak:
+    def _support(self, h: _Hand, names: tuple[str, ...], pos: Vec, half: Vec, gap: Vec) -> _Support | None:
+        """The object this sample supports, if any: the one the hand arrived at, else the best-scored candidate
+        when it beats the runner-up by ``margin``."""
+        k = int(np.argmin(gap))
+        if gap[k] <= self.contact_radius and self._peak > 0 and h.speed < 0.5 * self._peak:
             # arrival: the hand slowed down at an object after moving; that is the strongest evidence there is
-            winner, conf = names[near], 0.9
-        elif moving and len(names) and not in_contact:
-            radii = np.maximum(self.object_radius, half[:, :2].max(axis=1))
-            score, cos, _ = self.scores(p, v, a, pos, radii)
-            if len(score) > 1:
-                top2 = np.argpartition(-score, 1)[:2]
-                i, j = (top2[0], top2[1]) if score[top2[0]] >= score[top2[1]] else (top2[1], top2[0])
-                second = max(float(score[j]), 0.0)
-            else:
-                i, second = 0, 0.0
-            best = float(score[i])
-            if best > 0 and best - second >= self.margin:
-                winner = names[i]
-                angle = math.degrees(math.acos(min(1.0, float(cos[i]))))
-                conf = best * min(1.0, (best - second) / (3.0 * self.margin))
-        if winner is not None:
-            if winner == self._current:
-                self._conf = conf
-                self._last_support = t
-                self._pending, self._pending_count = None, 0
-            else:
-                if winner == self._pending:
-                    self._pending_count += 1
-                else:
-                    self._pending, self._pending_count, self._pending_since = winner, 1, t
-                if self._pending_count >= self.confirm:
-                    self._current, self._since = winner, self._pending_since
-                    self._conf, self._last_support = conf, t
-                    self._pending, self._pending_count = None, 0
+            return _Support(names[k], 0.9, 0.0)
+        if not h.moving:
+            return None
+        radii = np.maximum(self.object_radius, half[:, :2].max(axis=1))
+        score, cos, _ = self.scores(h.p, h.v, h.a, pos, radii)
+        if len(score) > 1:
+            top2 = np.argpartition(-score, 1)[:2]
+            i, j = (top2[0], top2[1]) if score[top2[0]] >= score[top2[1]] else (top2[1], top2[0])
+            second = max(float(score[j]), 0.0)
         else:
+            i, second = 0, 0.0
+        best = float(score[i])
+        if best > 0 and best - second >= self.margin:
+            angle = math.degrees(math.acos(min(1.0, float(cos[i]))))
+            return _Support(names[i], best * min(1.0, (best - second) / (3.0 * self.margin)), angle)
+        return None
+
+    def _confirm(self, t: float, support: _Support | None) -> None:
+        """Hysteresis: support keeps the current intent up; another object takes over after ``confirm`` samples
+        in a row support it."""
+        if support is None:
             self._pending, self._pending_count = None, 0
+            return
+        winner, conf = support.object, support.confidence
+        if winner == self._current:
+            self._conf = conf
+            self._last_support = t
+            self._pending, self._pending_count = None, 0
+            return
+        if winner == self._pending:
+            self._pending_count += 1
+        else:
+            self._pending, self._pending_count, self._pending_since = winner, 1, t
+        if self._pending_count >= self.confirm:
+            self._current, self._since = winner, self._pending_since
+            self._conf, self._last_support = conf, t
+            self._pending, self._pending_count = None, 0
+
+    def _hold(self, t: float, index: Mapping[str, int], in_contact: bool) -> None:
+        """Keep the intent while the hand is on its object; drop it when the object is gone or after ``hold_s``
+        without support."""
         if self._current is not None and self._current not in index:
             self._current = None
         if self._current is not None and in_contact:
@@ -345,15 +399,14 @@ class IntentTracker:
             self._conf = max(self._conf, 0.9)
         if self._current is not None and t - self._last_support > self.hold_s:
             self._current = None
-        if self._current is None:
-            return None
-        ci = index[self._current]
-        if winner != self._current:
-            dvec = pos[ci] - p
-            dn = float(np.linalg.norm(dvec))
-            if dn > 1e-9 and speed > 1e-9:
-                angle = math.degrees(math.acos(max(-1.0, min(1.0, float(dvec @ v) / (dn * speed)))))
-        return self._estimate(t, self._current, speed, angle)
+
+    @staticmethod
+    def _angle_to(direction: Vec, h: _Hand, otherwise: float) -> float:
+        """Degrees between the hand's motion and ``direction``; ``otherwise`` when either is too short to say."""
+        dn = float(np.linalg.norm(direction))
+        if dn > 1e-9 and h.speed > 1e-9:
+            return math.degrees(math.acos(max(-1.0, min(1.0, float(direction @ h.v) / (dn * h.speed)))))
+        return otherwise
 
     def _estimate(self, t: float, obj: str, speed: float, angle: float) -> IntentEstimate:
         decay = math.exp(-max(0.0, t - self._last_support) / self.hold_s)
