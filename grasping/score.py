@@ -11,6 +11,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from bus.messages import ObjectGrasp, Pose
 from grasping.candidates import HandModel, centre_on_chord, generate_candidates, hand_for, surface_cloud
@@ -18,6 +19,9 @@ from grasping.filters import Reachability, orientation_ok
 from grasping.nominal import frame_quat, quat_to_matrix
 from grasping.quality import grasp_quality
 from scenarios.schema import GripperSpec
+
+Floats = NDArray[np.float64]
+Mask = NDArray[np.bool_]
 
 UP = np.array([0.0, 0.0, 1.0])
 SAME_POSITION = 0.01
@@ -63,18 +67,18 @@ class GraspResult:
         )
 
 
-def _pose(position: np.ndarray, rotation: np.ndarray) -> Pose:
+def _pose(position: Floats, rotation: Floats) -> Pose:
     pos = (float(position[0]), float(position[1]), float(position[2]))
     return Pose(position=pos, orientation=frame_quat(rotation[:, 0], rotation[:, 1], rotation[:, 2]))
 
 
-def _frame(base: Pose | None) -> tuple[np.ndarray, np.ndarray]:
+def _frame(base: Pose | None) -> tuple[Floats, Floats]:
     if base is None:
         return np.eye(3), np.zeros(3)
     return quat_to_matrix(base.orientation), np.asarray(base.position, dtype=float)
 
 
-def _like_any(positions: np.ndarray, approaches: np.ndarray, refused: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+def _like_any(positions: Floats, approaches: Floats, refused: list[tuple[Floats, Floats]]) -> Mask:
     """Which grasps (Kx3 positions, Kx3 approach axes) lie within ``SAME_POSITION`` and ``SAME_APPROACH_COS`` of
     a refused one: the planner would refuse them too, so they are not asked about."""
     if not refused:
@@ -85,8 +89,7 @@ def _like_any(positions: np.ndarray, approaches: np.ndarray, refused: list[tuple
     return (near & (approaches @ approach.T > SAME_APPROACH_COS)).any(axis=1)
 
 
-def _centred(cloud_w: np.ndarray, position: np.ndarray, rotation: np.ndarray, reach: Reachability,
-             hand: HandModel) -> np.ndarray:
+def _centred(cloud_w: Floats, position: Floats, rotation: Floats, reach: Reachability, hand: HandModel) -> Floats:
     """The candidate's centre moved (horizontally) so that the grasp the arm executes (``reach.executed``)
     is centred on the object's chord across its own closing axis (``centre_on_chord``)."""
     ep, er = reach.executed(position[None], rotation[None])
@@ -97,9 +100,70 @@ def _centred(cloud_w: np.ndarray, position: np.ndarray, rotation: np.ndarray, re
     return position + shift
 
 
+@dataclass
+class _Ranked:
+    """The candidates of positive quality in the world frame, best first, with what the cheap filters say of each.
+    Positions and rotations are updated in place as the reachability filter centres and plans them."""
+
+    scores: Floats
+    positions: Floats
+    rotations: Floats
+    order: NDArray[np.intp]
+    oriented: Mask
+    plausible: Mask
+
+    @property
+    def raw(self) -> int:
+        """The best candidate on quality alone."""
+        return int(self.order[0])
+
+
+def _rank(
+    scores: Floats, centres: Floats, rotations: Floats, rb: Floats, tb: Floats, gripper: GripperSpec,
+    reach: Reachability | None,
+) -> _Ranked:
+    rot_w = np.einsum("ij,kjl->kil", rb, rotations)
+    pos_w = centres @ rb.T + tb
+    order = np.argsort(-scores, kind="stable")
+    plausible = reach.within_reach(pos_w, rot_w) if reach is not None else np.ones(len(order), dtype=bool)
+    return _Ranked(scores, pos_w, rot_w, order, orientation_ok(rot_w, gripper), plausible)
+
+
+def _first_oriented(ranked: _Ranked) -> int | None:
+    """Without a reachability filter: the best candidate the gripper's orientation allows."""
+    return next((int(i) for i in ranked.order if ranked.oriented[i]), None)
+
+
+def _first_planned(
+    ranked: _Ranked, reach: Reachability, cloud_w: Floats, hand: HandModel, max_checks: int,
+) -> tuple[int | None, int]:
+    """The best candidate, in order of quality, that is oriented, plausibly in reach, and which the arm's planner
+    plans (centred on the object's chord first, and moved to the grasp as planned); and the IK checks made. At most
+    ``max_checks`` are made, none for a grasp like one the planner refused (this frame or before)."""
+    pos_w, rot_w = ranked.positions, ranked.rotations
+    refused = list(reach.refused())  # this frame's refusals are added to a copy
+    known = _like_any(pos_w, rot_w[:, :, 2], refused)
+    checks = 0
+    for i in ranked.order:
+        if not ranked.oriented[i] or not ranked.plausible[i]:
+            continue
+        if checks >= max_checks:
+            break
+        pos_w[i] = _centred(cloud_w, pos_w[i], rot_w[i], reach, hand)
+        if known[i] or _like_any(pos_w[i:i + 1], rot_w[i:i + 1, :, 2], refused[len(refused) - checks:])[0]:
+            continue
+        checks += 1
+        chosen = reach.planned(pos_w[i], rot_w[i])
+        if chosen is not None:
+            pos_w[i], rot_w[i] = chosen
+            return int(i), checks
+        refused.append((pos_w[i], rot_w[i, :, 2]))
+    return None, checks
+
+
 def score_object(
-    crop_points: np.ndarray,
-    obstacle_points: np.ndarray | None,
+    crop_points: ArrayLike,
+    obstacle_points: ArrayLike | None,
     table_z: float | None,
     gripper: GripperSpec,
     reach: Reachability | None,
@@ -131,54 +195,28 @@ def score_object(
     if len(positive) == 0:
         timings["filters"] = 0.0
         return GraspResult(0.0, 0.0, None, None, 0, False, False, 0, timings)
-    scores = quality.scores[positive]
-    rot_w = np.einsum("ij,kjl->kil", rb, cands.rotations[positive])
-    pos_w = cands.centres[positive] @ rb.T + tb
-    order = np.argsort(-scores, kind="stable")
-    raw = int(order[0])
-    oriented = orientation_ok(rot_w, gripper)
-    plausible = reach.within_reach(pos_w, rot_w) if reach is not None else np.ones(len(order), dtype=bool)
-
-    best: int | None = None
-    any_reachable = reach is None
-    refused = list(reach.refused()) if reach is not None else []  # this frame's refusals are added to a copy
-    known = _like_any(pos_w, rot_w[:, :, 2], refused)
-    checks = 0
-    cloud_w = cloud.points @ rb.T + tb
-    for i in order:
-        if not oriented[i]:
-            continue
-        if reach is None:
-            best = int(i)
-            break
-        if not plausible[i]:
-            continue
-        if checks >= params.max_ik_checks:
-            break
-        pos_w[i] = _centred(cloud_w, pos_w[i], rot_w[i], reach, hand)
-        if known[i] or _like_any(pos_w[i:i + 1], rot_w[i:i + 1, :, 2], refused[len(refused) - checks:])[0]:
-            continue
-        checks += 1
-        chosen = reach.planned(pos_w[i], rot_w[i])
-        if chosen is not None:
-            any_reachable = True
-            best = int(i)
-            pos_w[i], rot_w[i] = chosen
-            break
-        refused.append((pos_w[i], rot_w[i, :, 2]))
-    if best is None and not any_reachable and not oriented.any() and reach is not None and plausible[raw]:
-        checks += 1
-        any_reachable = reach.reachable(pos_w[raw], rot_w[raw])
+    ranked = _rank(quality.scores[positive], cands.centres[positive], cands.rotations[positive], rb, tb, gripper,
+                   reach)
+    raw = ranked.raw
+    if reach is None:
+        best, reachable, checks = _first_oriented(ranked), True, 0
+    else:
+        best, checks = _first_planned(ranked, reach, cloud.points @ rb.T + tb, hand, params.max_ik_checks)
+        reachable = best is not None
+        if best is None and not ranked.oriented.any() and ranked.plausible[raw]:
+            checks += 1  # no grasp the gripper may take: is the object in reach at all?
+            reachable = reach.reachable(ranked.positions[raw], ranked.rotations[raw])
     timings["filters"] = (time.perf_counter() - t3) * 1e3
 
+    pos_w, rot_w, scores = ranked.positions, ranked.rotations, ranked.scores
     return GraspResult(
         score=float(scores[best]) if best is not None else 0.0,
         raw_score=float(scores[raw]),
         grasp=_pose(pos_w[best], rot_w[best]) if best is not None else None,
         raw_grasp=_pose(pos_w[raw], rot_w[raw]),
         candidates=len(positive),
-        reachable=any_reachable,
-        orientation_ok=bool(oriented.any()),
+        reachable=reachable,
+        orientation_ok=bool(ranked.oriented.any()),
         ik_checks=checks,
         timings_ms=timings,
     )
