@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from itertools import pairwise
 
 from scenarios.schema import TaskNode
 
@@ -47,8 +48,8 @@ def working_intervals(events: Iterable[Mapping]) -> list[Interval]:
             open_.setdefault(key, (e["t"], e.get("sim_time")))
         elif key in open_:
             start, sim_start = open_.pop(key)
-            out.append(Interval(e["agent"], e["node"], start, e["t"], e["state"] == "done", sim_start, e.get("sim_time"),
-                                str(e.get("detail", ""))))
+            out.append(Interval(e["agent"], e["node"], start, e["t"], e["state"] == "done", sim_start,
+                                e.get("sim_time"), str(e.get("detail", ""))))
     for (agent, node), (start, sim_start) in open_.items():
         out.append(Interval(agent, node, start, INF, False, sim_start, INF))
     return out
@@ -79,6 +80,81 @@ def teammate_rows(events: Iterable[Mapping]) -> list[Mapping]:
     return [e for e in events if "kind" not in e and "/" not in e["agent"]]
 
 
+def _done_twice(done: Mapping[str, list[Interval]]) -> list[Violation]:
+    out: list[Violation] = []
+    for node, finishes in done.items():
+        if len(finishes) > 1:
+            who = ", ".join(f"{iv.agent}@{iv.end:.2f}" for iv in finishes)
+            out.append(Violation("done-twice", f"{node} done {len(finishes)} times ({who})"))
+    return out
+
+
+def _by_node(intervals: Iterable[Interval]) -> dict[str, list[Interval]]:
+    """behavior -> the spans worked on it, in order of start."""
+    by_node: dict[str, list[Interval]] = defaultdict(list)
+    for iv in intervals:
+        by_node[iv.node].append(iv)
+    for spans in by_node.values():
+        spans.sort(key=lambda iv: iv.start)
+    return by_node
+
+
+def _overlaps(by_node: Mapping[str, list[Interval]], people: set[str], person_overlap_s: float) -> list[Violation]:
+    """Two teammates working one behavior at once; with a person, only for longer than a dialog may take."""
+    out: list[Violation] = []
+    for node, spans in by_node.items():
+        for a, b in pairwise(spans):
+            if b.start >= a.end or a.agent == b.agent:
+                continue
+            if not {a.agent, b.agent} & people:
+                out.append(Violation("overlap", f"{node} worked by {a.agent} and {b.agent} at once ({b.start:.2f}s)"))
+            elif (both := _shared_s(a, b)) > person_overlap_s:
+                out.append(Violation("overlap", f"{node} worked by {a.agent} and {b.agent} at once for {both:.2f}s from"
+                                                f" {b.start:.2f}s, longer than a dialog ({person_overlap_s:.2f}s)"))
+    return out
+
+
+@dataclass(frozen=True)
+class _Record:
+    """A run's work per behavior and its completions, read against the task's structure."""
+
+    by_node: Mapping[str, list[Interval]]
+    done: Mapping[str, list[Interval]]
+
+    def first_start(self, n: TaskNode) -> float:
+        return min((iv.start for b in _behaviors(n) for iv in self.by_node.get(b, [])), default=INF)
+
+    def done_at(self, n: TaskNode) -> float:
+        if n.type == "PLACE":
+            return min((iv.end for iv in self.done.get(n.label, [])), default=INF)
+        times = [self.done_at(c) for c in n.children]
+        if n.type == "OR":
+            return min(times)
+        return max(times)
+
+    def then_order(self, n: TaskNode) -> list[Violation]:
+        """Each child of a THEN started only once the one before it was done."""
+        return [
+            Violation("then-order", f"{nxt.label} started before {prev.label} was done (in {n.label})")
+            for prev, nxt in pairwise(n.children) if self.first_start(nxt) < self.done_at(prev)
+        ]
+
+    def or_exclusive(self, n: TaskNode) -> list[Violation]:
+        """At most one alternative of an OR done, and no two of them worked at once."""
+        out: list[Violation] = []
+        finished = [c.label for c in n.children if self.done_at(c) < INF]
+        if len(finished) > 1:
+            out.append(Violation("or-exclusive", f"{n.label}: alternatives {finished} all done"))
+        spans = sorted(
+            ((iv, c.label) for c in n.children for b in _behaviors(c) for iv in self.by_node.get(b, [])),
+            key=lambda x: x[0].start,
+        )
+        for (a, ca), (b, cb) in pairwise(spans):
+            if ca != cb and b.start < a.end:
+                out.append(Violation("or-exclusive", f"{n.label}: {ca} and {cb} worked at once"))
+        return out
+
+
 def check(
     task: TaskNode, events: Iterable[Mapping], *, require_complete: bool = True, people: Iterable[str] = (),
     person_overlap_s: float = INF,
@@ -89,62 +165,18 @@ def check(
     as an overlap only when it lasts longer than ``person_overlap_s`` (the time a dialog may take, in simulated
     seconds, the clock of the person's answer delay and the dialog timeout). Every other rule holds for people too.
     """
-    people = set(people)
-    events = teammate_rows(events)
-    ivs = working_intervals(events)
+    ivs = working_intervals(teammate_rows(events))
     done = completions(ivs)
-    out: list[Violation] = []
+    by_node = _by_node(ivs)
+    record = _Record(by_node, done)
 
-    for node, finishes in done.items():
-        if len(finishes) > 1:
-            who = ", ".join(f"{iv.agent}@{iv.end:.2f}" for iv in finishes)
-            out.append(Violation("done-twice", f"{node} done {len(finishes)} times ({who})"))
-
-    by_node: dict[str, list[Interval]] = defaultdict(list)
-    for iv in ivs:
-        by_node[iv.node].append(iv)
-    for node, spans in by_node.items():
-        spans.sort(key=lambda iv: iv.start)
-        for a, b in zip(spans, spans[1:]):
-            if b.start >= a.end or a.agent == b.agent:
-                continue
-            if not {a.agent, b.agent} & people:
-                out.append(Violation("overlap", f"{node} worked by {a.agent} and {b.agent} at once ({b.start:.2f}s)"))
-            elif (both := _shared_s(a, b)) > person_overlap_s:
-                out.append(Violation("overlap", f"{node} worked by {a.agent} and {b.agent} at once for {both:.2f}s"
-                                                f" from {b.start:.2f}s, longer than a dialog ({person_overlap_s:.2f}s)"))
-
-    def first_start(n: TaskNode) -> float:
-        return min((iv.start for b in _behaviors(n) for iv in by_node.get(b, [])), default=INF)
-
-    def done_at(n: TaskNode) -> float:
-        if n.type == "PLACE":
-            return min((iv.end for iv in done.get(n.label, [])), default=INF)
-        times = [done_at(c) for c in n.children]
-        if n.type == "OR":
-            return min(times)
-        return max(times)
-
-    for path, n in task.walk():
+    out = _done_twice(done) + _overlaps(by_node, set(people), person_overlap_s)
+    for _, n in task.walk():
         if n.type == "THEN":
-            for prev, nxt in zip(n.children, n.children[1:]):
-                if first_start(nxt) < done_at(prev):
-                    out.append(
-                        Violation("then-order", f"{nxt.label} started before {prev.label} was done (in {n.label})")
-                    )
+            out += record.then_order(n)
         elif n.type == "OR":
-            finished = [c.label for c in n.children if done_at(c) < INF]
-            if len(finished) > 1:
-                out.append(Violation("or-exclusive", f"{n.label}: alternatives {finished} all done"))
-            spans = sorted(
-                ((iv, c.label) for c in n.children for b in _behaviors(c) for iv in by_node.get(b, [])),
-                key=lambda x: x[0].start,
-            )
-            for (a, ca), (b, cb) in zip(spans, spans[1:]):
-                if ca != cb and b.start < a.end:
-                    out.append(Violation("or-exclusive", f"{n.label}: {ca} and {cb} worked at once"))
-
-    if require_complete and done_at(task) == INF:
+            out += record.or_exclusive(n)
+    if require_complete and record.done_at(task) == INF:
         missing = [b for b in _behaviors(task) if b not in done]
         out.append(Violation("incomplete", f"task not done; behaviors never done: {missing}"))
     return out
