@@ -204,7 +204,7 @@ def test_frame_encoding_round_trip_and_malformed(frames: dict[str, Frame]) -> No
     bad.append(struct.pack("<I", len(wrong)) + wrong + payload[4 + head_len:])
     bad_utf8 = b"\xff" * 8
     bad.append(struct.pack("<I", len(bad_utf8)) + bad_utf8)
-    for i, junk in enumerate(bad):
+    for junk in bad:
         with pytest.raises(ValueError):
             decode_frame(junk)
     with pytest.raises(ValueError):
@@ -224,7 +224,8 @@ async def test_world_server_publishes_camera_frames() -> None:
         frames: list[tuple[float, CameraHeader]] = []
         states: list[float] = []
         bus.open()
-        bus.subscribe_raw(f"{bus.keys.prefix}/camera/*", decode_frame, lambda f, _k: frames.append((time.monotonic(), f[0])))
+        bus.subscribe_raw(f"{bus.keys.prefix}/camera/*", decode_frame,
+                          lambda f, _k: frames.append((time.monotonic(), f[0])))
         bus.subscribe(bus.keys.world_state(), WorldState, lambda _m, _k: states.append(time.monotonic()))
         deadline = time.monotonic() + 30
         while not frames and time.monotonic() < deadline:
@@ -266,7 +267,9 @@ def test_a_cameras_depth_noise_comes_from_the_scenario_and_the_seed(scene: Scene
     noisy = CameraSpec(noise=DepthNoiseSpec(sigma0=0.002, sigma2=0.002, dropout=0.02))
     assert [r.noise for r in camera_rigs({"pr2": CameraSpec(), "baxter": CameraSpec()})] == [None, None]
     _, depth, _ = render_head_camera(scene, "pr2", 1, 0.0)
-    runs = [camera_rigs({"pr2": noisy}, seed)[0].noise.apply(depth, 3.0) for seed in (4, 4, 5)]
+    rigs = [camera_rigs({"pr2": noisy}, seed)[0] for seed in (4, 4, 5)]
+    assert all(r.noise is not None for r in rigs)
+    runs = [r.noise.apply(depth, 3.0) for r in rigs if r.noise is not None]
     seen = (depth > 0) & (depth < 2.9)
     assert np.array_equal(runs[0], runs[1]) and not np.array_equal(runs[0], runs[2])
     lost = seen & (runs[0] == 0)
@@ -281,7 +284,8 @@ def test_a_resting_object_hidden_behind_something_keeps_the_grasp_of_its_better_
     by centimetres, so the grasp module must keep the grasp it found in the full view; once the cup moves, the
     poorer view counts again."""
     from bus.messages import Pose
-    from grasping.module import Frame as ModuleFrame, GraspScorer
+    from grasping.module import Frame as ModuleFrame
+    from grasping.module import GraspScorer
 
     scene = fresh_scene
     cid = scene.client
@@ -304,17 +308,19 @@ def test_a_resting_object_hidden_behind_something_keeps_the_grasp_of_its_better_
     assert hidden.grasp == full.grasp and hidden.score == full.score
 
     (x, y, z), orn = poses["cup"]
-    tipped = world.model_copy(update={"objects": {**world.objects, "cup": Pose(position=(x, y, z), orientation=(0.7071068, 0, 0, 0.7071068))}})
+    on_its_side = Pose(position=(x, y, z), orientation=(0.7071068, 0, 0, 0.7071068))
+    tipped = world.model_copy(update={"objects": {**world.objects, "cup": on_its_side}})
     assert score(3, tipped).grasp != full.grasp  # tipped where it stood: what is seen now is all there is
-    moved = world.model_copy(update={"objects": {**world.objects, "cup": Pose(position=(x + 0.05, y, z), orientation=orn)}})
+    aside = Pose(position=(x + 0.05, y, z), orientation=orn)
+    moved = world.model_copy(update={"objects": {**world.objects, "cup": aside}})
     assert score(4, moved).grasp != full.grasp
 
 
 def test_a_view_a_parked_arm_hides_a_fifth_of_is_not_trusted_for_a_resting_object() -> None:
     """An arm parked above its last goal hides 15-40 % of a neighbouring object: for an object at rest a view
-    with under ``OCCLUDED`` of its best view's points keeps the better view's grasp; a view nearly as full counts."""
+    missing a fifth or more of its best view's points keeps the better view's grasp; a view nearly as full counts."""
     from bus.messages import ObjectGrasp, Pose
-    from grasping.module import OCCLUDED, GraspScorer
+    from grasping.module import GraspScorer
 
     scorer = GraspScorer(SCENARIO, "baxter", reach=None, seed=3)
     at = np.array([0.1, 0.2, 0.67])
@@ -322,6 +328,7 @@ def test_a_view_a_parked_arm_hides_a_fifth_of_is_not_trusted_for_a_resting_objec
                        objects={"cup": Pose(position=tuple(at), orientation=(0, 0, 0, 1))})
     assert not scorer._hidden("cup", 400, at, world)  # the best view so far
     scorer.last["cup"] = ObjectGrasp(object="cup", score=90.0)
-    assert OCCLUDED >= 0.8
-    assert scorer._hidden("cup", 320, at, world)  # a fifth hidden
-    assert not scorer._hidden("cup", int(400 * OCCLUDED) + 10, at, world)
+    for hidden in (0.2, 0.3, 0.4):
+        assert scorer._hidden("cup", int(400 * (1 - hidden)), at, world), hidden
+    assert not scorer._hidden("cup", 380, at, world)  # 5 % fewer points: noise, not an arm in the way
+    assert not scorer._hidden("cup", 400, at, world)  # as full as the best view
