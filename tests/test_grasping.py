@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from bus.messages import Pose
-from grasping.candidates import centre_on_chord, generate_candidates, hand_for, surface_cloud
+from grasping.candidates import GraspCandidates, centre_on_chord, generate_candidates, hand_for, surface_cloud
 from grasping.filters import Reachability, chain, orientation_ok
 from grasping.nominal import quat_to_matrix
 from grasping.primitives import sample_box, sample_cylinder, sample_object, sample_sphere
@@ -91,7 +91,8 @@ def test_orientation_predicate() -> None:
     tilt = np.deg2rad(30.0)
     pitched = SIDEWAYS_R @ np.array([[np.cos(tilt), 0, np.sin(tilt)], [0, 1, 0], [-np.sin(tilt), 0, np.cos(tilt)]])
     assert orientation_ok(pitched[None], SIDEWAYS).tolist() == [False]
-    assert chain(np.array([50.0, 60.0, 70.0]), np.array([True, False, True]), np.array([True, True, False])).tolist() == [50.0, 0.0, 0.0]
+    kept = chain(np.array([50.0, 60.0, 70.0]), np.array([True, False, True]), np.array([True, True, False]))
+    assert kept.tolist() == [50.0, 0.0, 0.0]
 
 
 @pytest.mark.timeout(20)
@@ -135,7 +136,7 @@ def test_the_reach_bound_keeps_every_pose_the_arm_reaches(ik: IKSolver) -> None:
 
     reach = Reachability(ik, "pr2")
     rng = _rng(7)
-    poses = [ik.fk("pr2", rng.uniform(LOWER, UPPER)) for _ in range(500)]
+    poses = [ik.fk("pr2", rng.uniform(LOWER, UPPER).tolist()) for _ in range(500)]
     positions = np.array([pos for pos, _ in poses])
     rotations = np.array([quat_to_matrix(orn) for _, orn in poses])
     assert reach.within_reach(positions, rotations).all()
@@ -169,6 +170,7 @@ def test_the_score_is_the_best_filtered_grasp_not_the_first_feasible() -> None:
     assert filtered.ik_checks == 2
     assert 0 < filtered.score <= filtered.raw_score
     assert filtered.grasp != filtered.raw_grasp
+    assert plain.grasp is not None and filtered.grasp is not None
     np.testing.assert_allclose(stub.asked[0], plain.grasp.position)
     np.testing.assert_allclose(stub.asked[1], filtered.grasp.position)
 
@@ -222,12 +224,18 @@ def test_table_and_obstacles_reject_hands() -> None:
     cloud = surface_cloud(pts)
     free = generate_candidates(cloud, hand, _rng(1))
     on_table = generate_candidates(cloud, hand, _rng(1), table_z=TABLE)
-    assert on_table.rejected.get("below table", 0) > 0 or len(on_table) < len(free)
     box_c, box_h = hand.boxes()
-    low = on_table.centres[:, 2] + np.min(
-        box_c @ on_table.rotations[:, 2, :].T - (np.abs(on_table.rotations[:, 2, :]) @ box_h.T).T, axis=0
-    )
-    assert np.all(low >= TABLE)
+
+    def lowest(c: GraspCandidates) -> np.ndarray:
+        approach = c.rotations[:, 2, :]
+        return c.centres[:, 2] + np.min(box_c @ approach.T - (np.abs(approach) @ box_h.T).T, axis=0)
+
+    assert np.any(lowest(free) < TABLE)  # without the table, hands reach under its top
+    assert "below table" not in free.rejected
+    # the same hands are tried with the table: each one is kept or rejected, and the table rejects some
+    assert len(on_table) + sum(on_table.rejected.values()) == len(free) + sum(free.rejected.values())
+    assert on_table.rejected["below table"] > 0 and len(on_table) < len(free)
+    assert np.all(lowest(on_table) >= TABLE)
     wall, _ = sample_box((0.01, 0.2, 0.2), 3000, _rng())
     crowded = generate_candidates(cloud, hand, _rng(1), obstacles=wall + np.array([0.045, 0.0, TABLE + 0.1]))
     assert crowded.rejected.get("collides with obstacle", 0) > 0 and len(crowded) < len(free)
@@ -240,8 +248,11 @@ def test_pose_round_trip_of_best_grasp() -> None:
     local = score_object(pts, None, None, ANY_65, None, _rng(1))
     moved = score_object(pts, None, None, ANY_65, None, _rng(1), base=base)
     r = quat_to_matrix(base.orientation)
-    np.testing.assert_allclose(np.asarray(moved.grasp.position), r @ np.asarray(local.grasp.position) + base.position, atol=1e-9)
-    np.testing.assert_allclose(quat_to_matrix(moved.grasp.orientation), r @ quat_to_matrix(local.grasp.orientation), atol=1e-9)
+    assert moved.grasp is not None and local.grasp is not None
+    at = r @ np.asarray(local.grasp.position) + np.asarray(base.position)
+    np.testing.assert_allclose(np.asarray(moved.grasp.position), at, atol=1e-9)
+    np.testing.assert_allclose(quat_to_matrix(moved.grasp.orientation), r @ quat_to_matrix(local.grasp.orientation),
+                               atol=1e-9)
 
 
 @pytest.mark.timeout(90)
@@ -294,6 +305,7 @@ async def test_grasp_module_process_scores_the_latest_camera_frame(router, route
         g = msg.objects[name]
         assert g.score > 30.0 and g.grasp is not None and g.reachable and g.orientation_ok, g
         assert abs(quat_to_matrix(g.grasp.orientation)[2, 2]) < 0.35
+        assert g.position is not None
         assert np.linalg.norm(np.asarray(g.position[:2]) - np.asarray(SCENARIO.objects[name].start)) < 0.03
 
     proc.send_signal(signal.SIGTERM)
@@ -361,8 +373,8 @@ def test_the_executed_grasp_is_centred_on_the_object_it_perceived(ik: IKSolver) 
         scene = build_scene(SCENARIO, client)
         objects = {n: Pose(position=pos, orientation=orn) for n, b in scene.objects.items()
                    for pos, orn in [p.getBasePositionAndOrientation(b, physicsClientId=client)]}
-        state = WorldState(seq=1, sim_time=0.0, objects=objects, effectors={
-            n: EffectorState(pose=Pose(position=(0, 0, 1), orientation=(0, 0, 0, 1)), busy=False) for n in scene.robots})
+        parked = EffectorState(pose=Pose(position=(0, 0, 1), orientation=(0, 0, 0, 1)), busy=False)
+        state = WorldState(seq=1, sim_time=0.0, objects=objects, effectors={n: parked for n in scene.robots})
         team = SCENARIO.robot("pr2")
         scorer = GraspScorer(SCENARIO, "pr2", Reachability(ik, "pr2"), seed=1)
         for i in range(2):
@@ -370,6 +382,7 @@ def test_the_executed_grasp_is_centred_on_the_object_it_perceived(ik: IKSolver) 
         published = {n: g for n, g in scores.objects.items() if g.score > 0 and g.grasp is not None}
         assert {"cup", "sugar"} <= set(published), scores.objects
         for name, g in published.items():
+            assert g.grasp is not None
             pos, rot = snap_poses(np.asarray([g.grasp.position]), quat_to_matrix(g.grasp.orientation)[None],
                                   team.gripper, team.base, SCENARIO.world.table_top)
             axis = np.asarray(objects[name].position)
