@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from agents.invariants import check, working_intervals
-from tests.conftest import processes_with
 from scenarios.schema import SHIPPED, load_scenario
+from tests.conftest import processes_with
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALL = ROOT / "tests" / "scenarios" / "failed-action-small.yaml"  # the shipped failed-action, three objects
@@ -22,8 +22,10 @@ SMALL = ROOT / "tests" / "scenarios" / "failed-action-small.yaml"  # the shipped
 def _run(tmp_path: Path, *args: str) -> tuple[subprocess.CompletedProcess, Path, str]:
     team = "e2e" + uuid.uuid4().hex[:8]
     out = tmp_path / "run"
-    r = subprocess.run([sys.executable, "-m", "cli", "run", *args, "--out", str(out), "--team", team, "--timeout", "240"],
-                       cwd=ROOT, capture_output=True, text=True, timeout=280)
+    r = subprocess.run(
+        [sys.executable, "-m", "cli", "run", *args, "--out", str(out), "--team", team, "--timeout", "240"],
+        cwd=ROOT, capture_output=True, text=True, timeout=280,
+    )
     return r, out, team
 
 
@@ -77,7 +79,8 @@ def test_compare_failed_action_distance_fails_and_recovers_grasp_score_avoids(tm
     assert check(task, by_distance, require_complete=False) == []
     tries = [(iv.agent, iv.finished) for iv in working_intervals(by_distance) if iv.node == "PLACE-sandwich"]
     assert tries[0] == ("pr2", False) and "baxter" in {agent for agent, _ in tries[1:]}, tries  # handed over
-    failed = [e for e in by_distance if e["agent"] == "pr2" and e["node"] == "PLACE-sandwich" and "failed" in e.get("detail", "")]
+    failed = [e for e in by_distance
+              if e["agent"] == "pr2" and e["node"] == "PLACE-sandwich" and "failed" in e.get("detail", "")]
     assert failed and "too wide" in failed[0]["detail"], failed
 
     with_grasp = _events(out / "distance-and-grasp")

@@ -19,7 +19,8 @@ def serve() -> TaskTree:
 
 def drinks() -> TaskTree:
     """AND(PLACE-plate, OR(PLACE-tea, THEN(PLACE-milk, PLACE-coffee)))."""
-    return TaskTree(AndNode("root", place("plate"), OrNode("drink", place("tea"), ThenNode("latte", place("milk"), place("coffee")))))
+    latte = ThenNode("latte", place("milk"), place("coffee"))
+    return TaskTree(AndNode("root", place("plate"), OrNode("drink", place("tea"), latte)))
 
 
 def test_intent_makes_the_node_working_and_a_new_one_releases_it() -> None:
@@ -96,7 +97,8 @@ def test_or_alternative_is_excluded() -> None:
     assert m.answer_claim("PLACE-tea") == (False, "excluded")  # the done alternative still excludes it
     m2 = HumanModel("bob", drinks())
     m2.on_intent("PLACE-tea", 0.0)
-    assert m2.answer_claim("PLACE-milk") == (False, "excluded") and m2.answer_claim("PLACE-coffee") == (False, "excluded")
+    assert m2.answer_claim("PLACE-milk") == (False, "excluded")
+    assert m2.answer_claim("PLACE-coffee") == (False, "excluded")
     m2.on_idle()
     assert m2.answer_claim("PLACE-milk") == (True, "free")
 

@@ -5,7 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.human_policy import answer, blocked, carry_path, choose, clearance_lift, min_jerk, reach_path, reaction_delay
+from agents.human_policy import (
+    Choice,
+    answer,
+    blocked,
+    carry_path,
+    choose,
+    clearance_lift,
+    min_jerk,
+    reach_path,
+    reaction_delay,
+)
 from agents.tree import TaskTree
 from scenarios.schema import HumanPolicy, HumanStep, TaskNode
 
@@ -94,6 +104,13 @@ def test_min_jerk_and_reaction_time() -> None:
     assert min(delays) >= 0 and 0.7 < float(np.mean(delays)) < 0.9
 
 
+def pick(tree: TaskTree, policy: HumanPolicy, taken: set[str], rng: np.random.Generator, step: int = 0) -> Choice:
+    """``choose``'s choice, which must be one."""
+    c = choose(tree, policy, taken, rng, step=step)
+    assert c is not None, "nothing chosen"
+    return c
+
+
 def test_choose_respects_then_order_and_working_robots() -> None:
     tree, rng = _tree(), np.random.default_rng(0)
     for _ in range(20):
@@ -101,19 +118,19 @@ def test_choose_respects_then_order_and_working_robots() -> None:
         assert c is not None and c.node in ("PLACE-burger", "PLACE-cup") and c.step is None
     assert blocked(tree, "PLACE-teapot") == "order"
     tree.set_working("PLACE-burger", "baxter")
-    assert choose(tree, HumanPolicy(), set(), rng).node == "PLACE-cup"
+    assert pick(tree, HumanPolicy(), set(), rng).node == "PLACE-cup"
     assert choose(tree, HumanPolicy(), {"PLACE-cup"}, rng) is None, "nothing left: wait"
     tree.set_done("PLACE-burger", "baxter")
     tree.set_done("PLACE-cup", "pr2")
-    assert {choose(tree, HumanPolicy(), set(), rng).node for _ in range(20)} == {"PLACE-teapot", "PLACE-sugar"}
+    assert {pick(tree, HumanPolicy(), set(), rng).node for _ in range(20)} == {"PLACE-teapot", "PLACE-sugar"}
 
 
 def test_choose_follows_preferences() -> None:
     tree, rng = _tree(), np.random.default_rng(0)
     policy = HumanPolicy(preferences=["sugar", "cup", "burger"])
-    assert choose(tree, policy, set(), rng).node == "PLACE-cup", "sugar not yet allowed; next preference"
+    assert pick(tree, policy, set(), rng).node == "PLACE-cup", "sugar not yet allowed; next preference"
     tree.set_working("PLACE-cup", "pr2")
-    assert choose(tree, policy, set(), rng).node == "PLACE-burger"
+    assert pick(tree, policy, set(), rng).node == "PLACE-burger"
 
 
 def test_choose_follows_the_script_first() -> None:
@@ -122,18 +139,18 @@ def test_choose_follows_the_script_first() -> None:
         HumanStep(object="cup", answer="concede"), HumanStep(object="teapot", wait_s=1.5, answer="continue"),
     ])
     tree.set_working("PLACE-cup", "pr2")
-    first = choose(tree, policy, set(), rng)
+    first = pick(tree, policy, set(), rng)
     assert (first.node, first.step) == ("PLACE-cup", 0), "scripted steps are deliberate, even against a robot"
-    skipped = choose(tree, policy, {"PLACE-cup"}, rng)
+    skipped = pick(tree, policy, {"PLACE-cup"}, rng)
     assert skipped.node == "PLACE-burger" and skipped.step is None, "teapot must wait for THEN; burger meanwhile"
     tree.set_working("PLACE-burger", "baxter")
     assert choose(tree, policy, {"PLACE-cup"}, rng, step=1) is None
     tree.set_done("PLACE-burger", "baxter")
     tree.set_done("PLACE-cup", "pr2")
-    later = choose(tree, policy, set(), rng, step=1)
+    later = pick(tree, policy, set(), rng, step=1)
     assert (later.node, later.step, later.wait_s) == ("PLACE-teapot", 1, 1.5)
     tree.set_done("PLACE-teapot", "baxter")
-    assert choose(tree, policy, set(), rng, step=1).node == "PLACE-sugar", "done step skipped, script exhausted"
+    assert pick(tree, policy, set(), rng, step=1).node == "PLACE-sugar", "done step skipped, script exhausted"
 
 
 def test_choose_skips_excluded_alternatives() -> None:

@@ -24,7 +24,8 @@ SPEED = "5"
 
 def _scenario(tmp_path: Path, objects: list[str], script: list[dict] | None, name: str) -> Path:
     specs = {
-        "cup": {"shape": "cylinder", "size": [0.06, 0.06, 0.09], "mass": 0.2, "start": [0.05, 0.18], "goal": [0.32, 0.08]},
+        "cup": {"shape": "cylinder", "size": [0.06, 0.06, 0.09], "mass": 0.2, "start": [0.05, 0.18],
+                "goal": [0.32, 0.08]},
         "sugar": {"shape": "cylinder", "size": [0.055, 0.055, 0.08], "mass": 0.15, "start": [0.08, -0.08],
                   "goal": [0.32, -0.08]},
     }
@@ -192,7 +193,7 @@ async def test_interactive_person_chooses_from_stdin(tmp_path: Path, procs: Proc
             for s in w.states:
                 if "human" in s.hands:
                     h, c = s.hands["human"].position, s.objects["cup"].position
-                    if sum((a - b) ** 2 for a, b in zip(h, c)) ** 0.5 < 0.08:
+                    if sum((a - b) ** 2 for a, b in zip(h, c, strict=True)) ** 0.5 < 0.08:
                         return True
             return False
 

@@ -3,6 +3,8 @@ two objects on one ray, and a reach that changes target midway. Seeded; figures 
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
@@ -30,7 +32,7 @@ def tracker(sigma: float = 0.005) -> IntentTracker:
 
 
 def play(tr: IntentTracker, times: np.ndarray, hand: np.ndarray, objects) -> list[IntentEstimate | None]:
-    return [tr.observe(float(t), h, objects) for t, h in zip(times, hand)]
+    return [tr.observe(float(t), h, objects) for t, h in zip(times, hand, strict=True)]
 
 
 def trial(start, goal, duration, *, bulge=0.0, lateral=None, sigma=0.0, rng=None, rest=0.5, settle=0.0):
@@ -59,7 +61,7 @@ def settled_from(got: list[str | None], want: str, times: np.ndarray, upto: int)
 
 
 def changes(got: list[str | None]) -> int:
-    return sum(1 for a, b in zip(got, got[1:]) if a != b)
+    return sum(1 for a, b in pairwise(got) if a != b)
 
 
 # ---------------------------------------------------------------------------------------------- straight reaches
@@ -84,7 +86,7 @@ def test_estimate_fields_and_array_inputs() -> None:
     names_ = tuple(LAYOUT)
     pos = np.stack([LAYOUT[k] for k in names_])
     times, hand, pre, n = trial(START, LAYOUT["cup"] + LIFT, 1.0)
-    ests = [tr.observe(float(t), h, (names_, pos)) for t, h in zip(times, hand)]
+    ests = [tr.observe(float(t), h, (names_, pos)) for t, h in zip(times, hand, strict=True)]
     e = ests[pre + n - 1]
     assert isinstance(e, IntentEstimate) and e.object == "cup"
     assert 0.0 <= e.confidence <= 1.0 and e.speed >= 0.0 and 0.0 <= e.angle_deg <= 180.0
@@ -119,8 +121,8 @@ def test_noisy_reaches_to_the_layout(sigma: float) -> None:
     for target in LAYOUT:
         for _ in range(5):
             tr = tracker(sigma)
-            times, hand, pre, n = trial(START, LAYOUT[target] + LIFT, rng.uniform(0.8, 1.5), bulge=rng.uniform(-0.12, 0.12),
-                                        sigma=sigma, rng=rng)
+            times, hand, pre, n = trial(START, LAYOUT[target] + LIFT, rng.uniform(0.8, 1.5),
+                                        bulge=rng.uniform(-0.12, 0.12), sigma=sigma, rng=rng)
             got = names(play(tr, times, hand, LAYOUT))
             assert got[pre + n - 1] == target, (target, got)
             assert changes(got) <= 3
@@ -238,7 +240,8 @@ def test_reach_that_changes_target(first: str, second: str) -> None:
     assert first in got[:k_switch], got
     assert got[-1] == second
     k2 = next(i for i in range(len(got) - 1, -1, -1) if got[i] != second) + 1
-    print(f"change of mind {first}->{second}: switched {t[k2] - ts:.2f} s after the new reach began ({(t[k2] - ts) / T2:.0%})")
+    print(f"change of mind {first}->{second}: switched {t[k2] - ts:.2f} s after the new reach began"
+          f" ({(t[k2] - ts) / T2:.0%})")
     assert changes(got) <= 3
 
 

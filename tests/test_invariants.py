@@ -70,7 +70,8 @@ def test_a_person_and_a_robot_may_share_a_behavior_only_for_a_dialog_in_the_worl
                   {"t": 4.5, "sim_time": sim_end, "agent": "human", "node": "PLACE-cup", "state": "inactive"}]
         return [e for e in good_run() if e["node"] != "PLACE-cup"] + robot + person
 
-    assert check(TASK, shared(sim_end=4.0), people={"human"}, person_overlap_s=3.0) == []  # 3.5 s of wall, 1 s simulated
+    # 3.5 s of wall, 1 s simulated
+    assert check(TASK, shared(sim_end=4.0), people={"human"}, person_overlap_s=3.0) == []
     assert [v.kind for v in check(TASK, shared(sim_end=8.0), people={"human"}, person_overlap_s=3.0)] == ["overlap"]
     no_clock = [{k: v for k, v in e.items() if k != "sim_time"} for e in shared(sim_end=4.0)]
     assert [v.kind for v in check(TASK, no_clock, people={"human"}, person_overlap_s=3.0)] == ["overlap"]

@@ -1,4 +1,5 @@
-"""Run outputs from a recorded run: state spans for the timing diagram, the picture, grasp_scores.csv, the compare table."""
+"""Run outputs from a recorded run: state spans for the timing diagram, the picture, grasp_scores.csv, the compare
+table."""
 
 from __future__ import annotations
 
@@ -8,10 +9,10 @@ from pathlib import Path
 import pytest
 
 from agents.compare import attempts, describe, first_scores, table
-from agents.team import RunResult
-from agents.recorder import Recorder
-from agents.timeline import draw, spans, time_range
 from agents.invariants import working_intervals
+from agents.recorder import Recorder
+from agents.team import RunResult
+from agents.timeline import draw, spans, time_range
 from bus.messages import GraspScores, HumanTruth, NodeEvent, ObjectGrasp
 from scenarios.schema import SHIPPED, load_scenario
 
@@ -24,7 +25,8 @@ def ev(agent: str, node: str, state: str, t: float) -> dict:
 
 
 def test_spans_last_until_the_next_change() -> None:
-    events = [ev("pr2", "PLACE-cup", "inactive", 0), ev("pr2", "PLACE-cup", "working", 1), ev("pr2", "PLACE-cup", "done", 3)]
+    events = [ev("pr2", "PLACE-cup", "inactive", 0), ev("pr2", "PLACE-cup", "working", 1),
+              ev("pr2", "PLACE-cup", "done", 3)]
     assert spans(events, "pr2", 50.0)["PLACE-cup"] == [(0, 10, "inactive"), (10, 20, "working"), (30, 20, "done")]
 
 
@@ -40,7 +42,8 @@ def test_timeline_png_has_a_panel_per_teammate_and_run(tmp_path: Path) -> None:
     events = [ev("pr2", "PLACE-cup", "working", 1), ev("baxter", "PLACE-sandwich", "working", 1),
               ev("pr2", "PLACE-cup", "done", 2)]
     one = draw([("distance", events)], ["PLACE-cup", "PLACE-sandwich"], tmp_path / "one.png")
-    two = draw([("distance", events), ("distance-and-grasp", events)], ["PLACE-cup", "PLACE-sandwich"], tmp_path / "two.png")
+    two = draw([("distance", events), ("distance-and-grasp", events)], ["PLACE-cup", "PLACE-sandwich"],
+               tmp_path / "two.png")
     import matplotlib.image as mpimg
 
     h1, w1 = mpimg.imread(one).shape[:2]

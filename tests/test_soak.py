@@ -13,8 +13,8 @@ import pytest
 
 from agents.invariants import check
 from agents.soak import Episode, SoakReport, injected_counts, percentile
-from tests.conftest import processes_with
 from scenarios.schema import load_scenario
+from tests.conftest import processes_with
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALL = Path(__file__).resolve().parent / "scenarios" / "two-robots-small.yaml"
@@ -135,7 +135,8 @@ def test_a_restarted_robot_rejoins_and_redoes_nothing(tmp_path: Path) -> None:
     assert "task complete" in restarted, restarted[-2000:]
     events = [json.loads(line) for line in (ep / "events.jsonl").read_text().splitlines()]
     killed_at = next(e["t"] for e in events if e.get("detail") == "left: liveliness lost")
-    done_before = {e["node"] for e in events if e.get("state") == "done" and e["agent"] == "baxter" and e["t"] < killed_at}
+    done_before = {e["node"] for e in events
+                   if e.get("state") == "done" and e["agent"] == "baxter" and e["t"] < killed_at}
     redone = [e for e in events if e["agent"] == "pr2" and e["t"] > killed_at and e.get("state") == "working"
               and e["node"] in done_before]
     assert redone == []

@@ -44,8 +44,9 @@ def test_reach_becomes_the_persons_working_node_then_placement_marks_it_done() -
                 intents.append(obs.node)
     assert intents and intents[-1] == "PLACE-burger", intents
     assert watch.models["human"].working_on() == "PLACE-burger"
-    assert watch.person_on("PLACE-burger")[0] == "human"
-    placed = []
+    on = watch.person_on("PLACE-burger")
+    assert on is not None and on[0] == "human"
+    placed: list[str] = []
     objects["burger"] = rest("burger", SCENARIO.objects["burger"].goal)
     for k in range(3):
         seq += 1
@@ -71,7 +72,7 @@ def test_object_still_in_the_hand_or_moved_by_a_robot_is_not_placed() -> None:
 
 def test_hand_going_home_past_an_object_is_withdrawing_not_reaching() -> None:
     """After placing the cup the hand returns to its rest over the sugar, which lies on the way: no intent."""
-    from agents.human import HAND_HALF, GRASP_GAP, REACH_MIN_LIFT
+    from agents.human import GRASP_GAP, HAND_HALF, REACH_MIN_LIFT
     from agents.human_policy import clearance_lift, reach_path
 
     policy = SCENARIO.humans[0].policy
@@ -87,11 +88,13 @@ def test_hand_going_home_past_an_object_is_withdrawing_not_reaching() -> None:
         objects = {n: rest(n) for n in SCENARIO.objects}
         objects["cup"] = rest("cup", cup.goal)
         lift = clearance_lift(start[2], home[2], tallest, HAND_HALF, REACH_MIN_LIFT)
-        path, duration = reach_path(start, home, policy.reach_speed, policy.curvature, policy.timing_noise, rng, lift=lift)
+        path, duration = reach_path(start, home, policy.reach_speed, policy.curvature, policy.timing_noise, rng,
+                                    lift=lift)
         times = np.arange(0.0, duration + 0.5, 1 / 30)
         for seq, t in enumerate(times, 1):
             hand = path[min(int(t / duration * (len(path) - 1)), len(path) - 1)]
-            false_intents += [(trial, o.node) for o in watch.observe(state(seq, float(t), hand, objects), set()) if o.node]
+            seen = watch.observe(state(seq, float(t), hand, objects), set())
+            false_intents += [(trial, o.node) for o in seen if o.node]
     assert false_intents == []
 
 
