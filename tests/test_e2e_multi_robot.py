@@ -6,18 +6,41 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import subprocess
 import sys
 import uuid
 from pathlib import Path
 
 import pytest
-from tests.conftest import processes_with
 
 from agents.invariants import check, working_intervals
 from scenarios.schema import SHIPPED, load_scenario
+from tests.conftest import processes_with
 
 ROOT = Path(__file__).resolve().parent.parent
+FRAME_LINE = re.compile(r"frame \d+: (.*) \(\d+ ms")
+
+
+def published_scores(log: Path) -> dict[str, float]:
+    """object -> the highest score a grasp module published for it, from its log's line per frame scored."""
+    best: dict[str, float] = {}
+    for line in FRAME_LINE.finditer(log.read_text()):
+        for item in line.group(1).split(", "):
+            name, score = item.rsplit(" ", 1)
+            best[name] = max(best.get(name, 0.0), float(score))
+    return best
+
+
+def assert_each_went_to_a_robot_that_can_grasp_it(out: Path, rows: list[dict[str, str]], minimum: float) -> None:
+    """Each allocated object's robot scored it at least ``minimum``: in grasp_scores.csv, its score when allocated;
+    where the recorder had not yet heard that robot's grasp module (the cell is empty), the best score its module
+    published, since a robot claims only on a score its module published."""
+    published = {robot: published_scores(out / f"grasp-{robot}.log") for robot in {r["allocated_to"] for r in rows}}
+    for row in rows:
+        robot = row["allocated_to"]
+        score = float(row[robot]) if row[robot] else published[robot].get(row["object"], 0.0)
+        assert score >= minimum, (row, published[robot])
 
 
 @pytest.mark.timeout(300)
@@ -61,7 +84,6 @@ def test_multi_robot_task_completes_and_the_sideways_robot_keeps_off_what_it_can
     for row in rows:
         if row["object"] in ("sandwich", "orange") and row["pr2"]:
             assert float(row["pr2"]) < minimum, row
-        if row[row["allocated_to"]]:  # each object went to a robot that can grasp it (where the recorder had its score)
-            assert float(row[row["allocated_to"]]) >= minimum, row
+    assert_each_went_to_a_robot_that_can_grasp_it(out, rows, minimum)
     assert (out / "timeline.png").stat().st_size > 10_000
     assert processes_with(team) == [], "child processes outlived the run"
