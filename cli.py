@@ -3,24 +3,35 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
+import functools
+import inspect
 import logging
 import sys
 import time
+from collections.abc import Awaitable, Callable
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import TYPE_CHECKING, Annotated, Any, NoReturn, cast, get_type_hints
 
 import typer
 
 from scenarios.schema import FaultSpec, Scenario, ScenarioError, TaskNode, load_scenario, resolve
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help="Human and multi-robot teams on one shared task tree.")
+if TYPE_CHECKING:
+    from bus.config import BusConfig
+    from bus.config import Mode as BusMode
+    from bus.faults import FaultPlan
+    from bus.security import MemberTls
 
-ScenarioArg = Annotated[Optional[str], typer.Argument(help="scenario file, or the name of a shipped scenario")]
-Listen = Annotated[list[str], typer.Option("--listen", help="Zenoh endpoint to listen on (repeatable)")]
-Connect = Annotated[list[str], typer.Option("--connect", help="Zenoh endpoint to connect to (repeatable)")]
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Human and multi-robot teams on one shared task tree.")
+
+ScenarioArg = Annotated[str | None, typer.Argument(help="scenario file, or the name of a shipped scenario")]
+Listen = Annotated[list[str] | None, typer.Option("--listen", help="Zenoh endpoint to listen on (repeatable)")]
+Connect = Annotated[list[str] | None, typer.Option("--connect", help="Zenoh endpoint to connect to (repeatable)")]
 Team = Annotated[str, typer.Option("--team", help="team name; part of every key expression")]
 MetricOpt = Annotated[
-    Optional[str], typer.Option("--metric", help="distance or distance-and-grasp (default: the scenario's)")
+    str | None, typer.Option("--metric", help="distance or distance-and-grasp (default: the scenario's)")
 ]
 METRICS = ("distance", "distance-and-grasp")
 Latency = Annotated[float, typer.Option("--latency", help="added delay on every message published, ms")]
@@ -28,11 +39,100 @@ Jitter = Annotated[float, typer.Option("--jitter", help="uniform jitter around -
 Loss = Annotated[float, typer.Option("--loss", help="probability that a published message is dropped")]
 Dup = Annotated[float, typer.Option("--dup", help="probability that a published message is sent twice")]
 Reorder = Annotated[float, typer.Option("--reorder", help="probability that a message is held back past later ones")]
-FaultKeys = Annotated[list[str], typer.Option(
+FaultKeys = Annotated[list[str] | None, typer.Option(
     "--fault-keys", help="key expressions the faults apply to (repeatable; default: all teammate traffic)")]
-Mode = Annotated[str, typer.Option("--mode", help="Zenoh mode: peer, client, router, or auto (client when only --connect is given, else peer)")]
-TlsDir = Annotated[Optional[Path], typer.Option(
+Mode = Annotated[str, typer.Option(
+    "--mode", help="Zenoh mode: peer, client, router, or auto (client when only --connect is given, else peer)")]
+TlsDir = Annotated[Path | None, typer.Option(
     "--tls", help="certificates directory made by `hrteam certs`: TLS links, only the team's members let in")]
+Verbose = Annotated[bool, typer.Option("--verbose", "-v")]
+
+
+@dataclasses.dataclass(frozen=True)
+class Network:
+    """Where a process joins the bus: the first options of every process command."""
+
+    listen: Listen = None
+    connect: Connect = None
+    team: Team = "team"
+    mode: Mode = "auto"
+
+
+@dataclasses.dataclass(frozen=True)
+class Faults:
+    """The faults to inject into what a process publishes, as every command that starts processes takes them."""
+
+    latency: Latency = 0.0
+    jitter: Jitter = 0.0
+    loss: Loss = 0.0
+    dup: Dup = 0.0
+    reorder: Reorder = 0.0
+    fault_keys: FaultKeys = None
+
+    def plan(self, seed: int, scenario: FaultSpec | None = None) -> FaultPlan:
+        return _faults(self.latency, self.jitter, self.loss, self.dup, self.reorder, self.fault_keys, seed, scenario)
+
+    def args(self) -> list[str]:
+        return fault_args(self.latency, self.jitter, self.loss, self.dup, self.reorder, self.fault_keys)
+
+
+@dataclasses.dataclass(frozen=True)
+class Member:
+    """The last options of every process command: its logging, the faults it injects and its TLS identity."""
+
+    verbose: Verbose = False
+    faults: Faults = Faults()
+    tls: TlsDir = None
+
+
+NETWORK, MEMBER, FAULTS = Network(), Member(), Faults()  # the groups' defaults, as parameter defaults
+
+
+def _is_group(kind: Any) -> bool:
+    return isinstance(kind, type) and dataclasses.is_dataclass(kind)
+
+
+def _options(group: type[Any]) -> list[inspect.Parameter]:
+    """An option group's fields (a nested group's spread in place) as the command parameters typer reads."""
+    params: list[inspect.Parameter] = []
+    hints = get_type_hints(group, include_extras=True)
+    for f in dataclasses.fields(group):
+        kind = hints[f.name]
+        if _is_group(kind):
+            params += _options(kind)
+        else:
+            default = f.default if f.default_factory is dataclasses.MISSING else f.default_factory()
+            params.append(inspect.Parameter(f.name, inspect.Parameter.POSITIONAL_OR_KEYWORD, default=default,
+                                            annotation=kind))
+    return params
+
+
+def _gather(group: type[Any], values: dict[str, Any]) -> Any:
+    """The option group ``group`` made of (and taken out of) the parsed ``values``."""
+    hints = get_type_hints(group, include_extras=True)
+    return group(**{f.name: _gather(hints[f.name], values) if _is_group(hints[f.name]) else values.pop(f.name)
+                    for f in dataclasses.fields(group)})
+
+
+def grouped(command: Callable[..., None]) -> Callable[..., None]:
+    """``command`` with each parameter typed by an option group spread, where it stands, into the group's options:
+    the help and the parsing see the options one by one, the command gets the group."""
+    hints = get_type_hints(command, include_extras=True)
+    groups = {name: kind for name, kind in hints.items() if _is_group(kind)}
+    params: list[inspect.Parameter] = []
+    for param in inspect.signature(command).parameters.values():
+        kind = hints[param.name]
+        params += _options(kind) if param.name in groups else [param.replace(annotation=kind)]
+
+    @functools.wraps(command)
+    def parsed(**values: Any) -> None:
+        for name, group in groups.items():
+            values[name] = _gather(group, values)
+        command(**values)
+
+    parsed.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]  # what typer reads
+    parsed.__annotations__ = {param.name: param.annotation for param in params}
+    return parsed
 
 
 def _load(name: str | None) -> tuple[Scenario, Path]:
@@ -68,10 +168,12 @@ def _logging(verbose: bool = False) -> None:
 TEAM_TRAFFIC = tuple(f"hrteam/*/{k}/**" for k in ("peer", "world", "grasp", "camera", "dialog"))
 
 
-def _faults(latency: float, jitter: float, loss: float, dup: float, reorder: float, keys: list[str], seed: int,
-            scenario: FaultSpec | None = None):
+def _faults(latency: float, jitter: float, loss: float, dup: float, reorder: float, keys: list[str] | None, seed: int,
+            scenario: FaultSpec | None = None) -> FaultPlan:
     """The fault plan from the command line; the scenario's ``faults`` when the command line sets none."""
     from bus.faults import FaultPlan
+
+    keys = list(keys or [])
 
     if scenario is not None and not any((latency, jitter, loss, dup, reorder, keys)):
         latency, jitter, loss, dup, reorder = (scenario.latency_ms, scenario.jitter_ms, scenario.loss, scenario.dup,
@@ -88,13 +190,14 @@ def _faults(latency: float, jitter: float, loss: float, dup: float, reorder: flo
     return FaultPlan(latency, jitter, loss, dup, reorder, tuple(keys) or TEAM_TRAFFIC, seed)
 
 
-def fault_args(latency: float, jitter: float, loss: float, dup: float, reorder: float, keys: list[str]) -> list[str]:
+def fault_args(latency: float, jitter: float, loss: float, dup: float, reorder: float,
+               keys: list[str] | None) -> list[str]:
     """The fault options again, for a child process's command line."""
     args = [f"--latency={latency}", f"--jitter={jitter}", f"--loss={loss}", f"--dup={dup}", f"--reorder={reorder}"]
-    return args + [f"--fault-keys={k}" for k in keys]
+    return args + [f"--fault-keys={k}" for k in keys or []]
 
 
-def _tls(certs: Path | None, member: str, team: str):
+def _tls(certs: Path | None, member: str, team: str) -> MemberTls | None:
     """This member's TLS identity from ``--tls DIR`` (None without it); exit 2 when the directory cannot serve it."""
     if certs is None:
         return None
@@ -114,7 +217,8 @@ def _roster(sc: Scenario):
     return roster_of(sc.name, [t.name for t in sc.teammates], [h.name for h in sc.humans])
 
 
-def _bus(mode: str, listen: list[str], connect: list[str], faults=None, tls=None):
+def _bus(mode: str, listen: list[str] | None, connect: list[str] | None, faults: FaultPlan | None = None,
+         tls: MemberTls | None = None) -> BusConfig:
     from bus.config import BusConfig
     from bus.faults import FaultPlan
 
@@ -123,7 +227,8 @@ def _bus(mode: str, listen: list[str], connect: list[str], faults=None, tls=None
     if mode not in ("peer", "client", "router"):
         typer.echo(f"error: --mode: expected auto, peer, client or router, got {mode!r}", err=True)
         raise typer.Exit(2)
-    return BusConfig(mode=mode, listen=tuple(listen), connect=tuple(connect), faults=faults or FaultPlan(), tls=tls)  # type: ignore[arg-type]
+    return BusConfig(mode=cast("BusMode", mode), listen=tuple(listen or ()), connect=tuple(connect or ()),
+                     faults=faults or FaultPlan(), tls=tls)
 
 
 def _serve(coro_factory) -> int:
@@ -136,7 +241,8 @@ def _serve(coro_factory) -> int:
 def validate(file: Annotated[str, typer.Argument(help="scenario file")]) -> None:
     """Check a scenario file; one line either way, exit 2 when it is malformed."""
     scenario, path = _load(file)
-    typer.echo(f"{path}: ok ({scenario.name}: {len(scenario.behaviors())} behaviors, {len(scenario.teammates)} teammates)")
+    typer.echo(f"{path}: ok ({scenario.name}: {len(scenario.behaviors())} behaviors, "
+               f"{len(scenario.teammates)} teammates)")
 
 
 def _render(node: TaskNode, prefix: str = "", last: bool = True, top: bool = True) -> list[str]:
@@ -158,7 +264,7 @@ def tree(file: ScenarioArg = None) -> None:
 @app.command()
 def scores(
     scenario: ScenarioArg = None,
-    object_: Annotated[Optional[str], typer.Option(
+    object_: Annotated[str | None, typer.Option(
         "--object", help="map where this object would score, over the whole table")] = None,
     step: Annotated[float, typer.Option(help="grid spacing of the map, m")] = 0.1,
     seed: Annotated[int, typer.Option(help="fixes the cameras' depth noise")] = 0,
@@ -186,9 +292,9 @@ def scores(
 @app.command()
 def certs(
     scenario: ScenarioArg = None,
-    out: Annotated[Optional[Path], typer.Option(help="directory to write (default: certs/SCENARIO)")] = None,
-    host: Annotated[list[str], typer.Option(
-        "--host", help="another host name or IP address the certificates are valid for (repeatable)")] = [],
+    out: Annotated[Path | None, typer.Option(help="directory to write (default: certs/SCENARIO)")] = None,
+    host: Annotated[list[str] | None, typer.Option(
+        "--host", help="another host name or IP address the certificates are valid for (repeatable)")] = None,
 ) -> None:
     """Make a test CA and one certificate per member of SCENARIO's team (common name = the member's name), for
     `--tls DIR` on every process; a CA already in DIR is kept."""
@@ -196,6 +302,7 @@ def certs(
 
     sc, _ = _load(scenario)
     out_dir = out or Path("certs") / sc.name
+    host = host or []
     if any(not h.strip() for h in host):
         typer.echo("error: --host: an empty host name", err=True)
         raise typer.Exit(2)
@@ -207,26 +314,23 @@ def certs(
 
 
 @app.command()
+@grouped
 def run(
     scenario: ScenarioArg = None,
     speed: Annotated[float, typer.Option(help="simulated time per wall-clock time; 1 is real time")] = 1.0,
     seed: Annotated[int, typer.Option(help="fixes object noise, human choices and injected faults")] = 0,
-    out: Annotated[Optional[Path], typer.Option(help="output folder (default: a new folder under runs/)")] = None,
+    out: Annotated[Path | None, typer.Option(help="output folder (default: a new folder under runs/)")] = None,
     team: Team = "team",
     timeout: Annotated[float, typer.Option(help="give up after this many wall-clock seconds")] = 900.0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no live progress")] = False,
     metric: MetricOpt = None,
     human: Annotated[
-        list[str], typer.Option("--human", help="NAME=interactive plays that person from this terminal (repeatable)")
-    ] = [],
-    latency: Latency = 0.0,
-    jitter: Jitter = 0.0,
-    loss: Loss = 0.0,
-    dup: Dup = 0.0,
-    reorder: Reorder = 0.0,
-    fault_keys: FaultKeys = [],
+        list[str] | None,
+        typer.Option("--human", help="NAME=interactive plays that person from this terminal (repeatable)"),
+    ] = None,
+    faults: Faults = FAULTS,
     tls: TlsDir = None,
-    port: Annotated[Optional[int], typer.Option(help="the team router's loopback port (default: a free one)")] = None,
+    port: Annotated[int | None, typer.Option(help="the team router's loopback port (default: a free one)")] = None,
 ) -> None:
     """Launch the world server and every teammate of SCENARIO on this machine and run the task to the end."""
     from agents.team import RunOptions, run_team
@@ -234,7 +338,7 @@ def run(
     sc, path = _load(scenario)
     _check_metric(metric)
     interactive: list[str] = []
-    for item in human:
+    for item in human or []:
         who, _, how = item.partition("=")
         if how != "interactive" or who not in {h.name for h in sc.humans}:
             typer.echo(f"error: --human {item!r}: expected NAME=interactive with NAME one of "
@@ -246,16 +350,17 @@ def run(
         raise typer.Exit(2)
     out_dir = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{sc.name}"
     _logging()
-    _faults(latency, jitter, loss, dup, reorder, fault_keys, seed)
-    if tls is not None:
-        missing = sorted(set(_roster(sc).names()) - set(_tls(tls, "launcher", team).roster.names()))
+    faults.plan(seed)
+    launcher = _tls(tls, "launcher", team)
+    if launcher is not None:
+        missing = sorted(set(_roster(sc).names()) - set(launcher.roster.names()))
         if missing:
             typer.echo(f"error: --tls {tls}: no certificates for {missing}; run `hrteam certs {scenario or sc.name} "
                        f"--out {tls}`", err=True)
             raise typer.Exit(2)
-    opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=quiet or bool(interactive), metric=metric,
-                      interactive=tuple(interactive),
-                      fault_args=tuple(fault_args(latency, jitter, loss, dup, reorder, fault_keys)), tls=tls, port=port)
+    opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=quiet or bool(interactive),
+                      metric=metric, interactive=tuple(interactive), fault_args=tuple(faults.args()), tls=tls,
+                      port=port)
     _interruptible()
     try:
         result = asyncio.run(run_team(sc, path, out_dir, opts))
@@ -270,7 +375,7 @@ def compare(
     scenario: ScenarioArg = None,
     speed: Annotated[float, typer.Option(help="simulated time per wall-clock time")] = 10.0,
     seed: Annotated[int, typer.Option()] = 0,
-    out: Annotated[Optional[Path], typer.Option(help="output folder (default: a new folder under runs/)")] = None,
+    out: Annotated[Path | None, typer.Option(help="output folder (default: a new folder under runs/)")] = None,
     team: Team = "team",
     timeout: Annotated[float, typer.Option(help="per run, wall-clock seconds")] = 900.0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no live progress")] = False,
@@ -293,53 +398,46 @@ def compare(
     raise typer.Exit(0 if summaries["distance-and-grasp"]["success"] else 1)
 
 
+def _process(sc: Scenario, net: Network, member: Member, who: str, seed: int,
+             process: Callable[[BusConfig], Awaitable[int]]) -> NoReturn:
+    """Run one process of ``sc`` as ``who`` on the bus the options describe; exit with its exit code."""
+    _logging(member.verbose)
+    cfg = _bus(net.mode, net.listen, net.connect, member.faults.plan(seed, sc.faults), _tls(member.tls, who, net.team))
+    raise typer.Exit(_serve(lambda: process(cfg)))
+
+
+def _one_of(name: str, names: list[str], error: str) -> None:
+    if name not in names:
+        typer.echo(f"error: {error}", err=True)
+        raise typer.Exit(2)
+
+
 @app.command()
+@grouped
 def world(
     scenario: ScenarioArg = None,
-    listen: Listen = [],
-    connect: Connect = [],
-    team: Team = "team",
-    mode: Mode = "auto",
+    net: Network = NETWORK,
     speed: Annotated[float, typer.Option(help="simulated time per wall-clock time")] = 1.0,
     seed: Annotated[int, typer.Option()] = 0,
     gui: Annotated[bool, typer.Option("--gui", help="open a pybullet window where there is a display")] = False,
-    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
-    latency: Latency = 0.0,
-    jitter: Jitter = 0.0,
-    loss: Loss = 0.0,
-    dup: Dup = 0.0,
-    reorder: Reorder = 0.0,
-    fault_keys: FaultKeys = [],
-    tls: TlsDir = None,
+    member: Member = MEMBER,
 ) -> None:
     """Run the pybullet world server alone."""
     from world import server
 
     sc, _ = _load(scenario)
-    _logging(verbose)
-    cfg = _bus(mode, listen, connect, _faults(latency, jitter, loss, dup, reorder, fault_keys, seed, sc.faults),
-               _tls(tls, "world", team))
-    raise typer.Exit(_serve(lambda: server.run(sc, cfg, team, speed=speed, gui=gui, seed=seed)))
+    _process(sc, net, member, "world", seed, lambda cfg: server.run(sc, cfg, net.team, speed=speed, gui=gui, seed=seed))
 
 
 @app.command()
+@grouped
 def robot(
     name: Annotated[str, typer.Argument(help="the teammate's name in the scenario")],
     scenario: ScenarioArg = None,
-    listen: Listen = [],
-    connect: Connect = [],
-    team: Team = "team",
-    mode: Mode = "auto",
+    net: Network = NETWORK,
     metric: MetricOpt = None,
     seed: Annotated[int, typer.Option(help="fixes the robot's observation noise")] = 0,
-    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
-    latency: Latency = 0.0,
-    jitter: Jitter = 0.0,
-    loss: Loss = 0.0,
-    dup: Dup = 0.0,
-    reorder: Reorder = 0.0,
-    fault_keys: FaultKeys = [],
-    tls: TlsDir = None,
+    member: Member = MEMBER,
 ) -> None:
     """Run one robot teammate alone."""
     from agents import robot as robot_process
@@ -347,76 +445,46 @@ def robot(
     sc, _ = _load(scenario)
     _check_metric(metric)
     sc = _with_metric(sc, metric)
-    if name not in {t.name for t in sc.teammates}:
-        typer.echo(f"error: no teammate {name!r} in {sc.name} (have {[t.name for t in sc.teammates]})", err=True)
-        raise typer.Exit(2)
-    _logging(verbose)
-    cfg = _bus(mode, listen, connect, _faults(latency, jitter, loss, dup, reorder, fault_keys, seed, sc.faults),
-               _tls(tls, name, team))
-    raise typer.Exit(_serve(lambda: robot_process.run(sc, name, cfg, team, seed=seed)))
+    robots = [t.name for t in sc.teammates]
+    _one_of(name, robots, f"no teammate {name!r} in {sc.name} (have {robots})")
+    _process(sc, net, member, name, seed, lambda cfg: robot_process.run(sc, name, cfg, net.team, seed=seed))
 
 
 @app.command()
+@grouped
 def human(
     name: Annotated[str, typer.Argument(help="the person's name in the scenario")],
     scenario: ScenarioArg = None,
-    listen: Listen = [],
-    connect: Connect = [],
-    team: Team = "team",
-    mode: Mode = "auto",
+    net: Network = NETWORK,
     seed: Annotated[int, typer.Option(help="fixes the person's choices, timing and answers")] = 0,
     interactive: Annotated[bool, typer.Option("--interactive", help="play this person from the terminal")] = False,
-    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
-    latency: Latency = 0.0,
-    jitter: Jitter = 0.0,
-    loss: Loss = 0.0,
-    dup: Dup = 0.0,
-    reorder: Reorder = 0.0,
-    fault_keys: FaultKeys = [],
-    tls: TlsDir = None,
+    member: Member = MEMBER,
 ) -> None:
     """Run one human teammate alone: simulated by its policy, or played from the terminal."""
     from agents import human as human_process
 
     sc, _ = _load(scenario)
-    if name not in {h.name for h in sc.humans}:
-        typer.echo(f"error: no person {name!r} in {sc.name} (have {[h.name for h in sc.humans]})", err=True)
-        raise typer.Exit(2)
-    _logging(verbose)
-    cfg = _bus(mode, listen, connect, _faults(latency, jitter, loss, dup, reorder, fault_keys, seed, sc.faults),
-               _tls(tls, name, team))
-    raise typer.Exit(_serve(lambda: human_process.run(sc, name, cfg, team, seed=seed, interactive=interactive)))
+    people = [h.name for h in sc.humans]
+    _one_of(name, people, f"no person {name!r} in {sc.name} (have {people})")
+    _process(sc, net, member, name, seed,
+             lambda cfg: human_process.run(sc, name, cfg, net.team, seed=seed, interactive=interactive))
 
 
 @app.command()
+@grouped
 def grasp(
     name: Annotated[str, typer.Argument(help="the robot whose camera this grasp module reads")],
     scenario: ScenarioArg = None,
-    listen: Listen = [],
-    connect: Connect = [],
-    team: Team = "team",
-    mode: Mode = "auto",
+    net: Network = NETWORK,
     seed: Annotated[int, typer.Option()] = 0,
-    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
-    latency: Latency = 0.0,
-    jitter: Jitter = 0.0,
-    loss: Loss = 0.0,
-    dup: Dup = 0.0,
-    reorder: Reorder = 0.0,
-    fault_keys: FaultKeys = [],
-    tls: TlsDir = None,
+    member: Member = MEMBER,
 ) -> None:
     """Run one robot's grasp module alone: camera frames in, per-object filtered grasp scores out."""
     from grasping import module
 
     sc, _ = _load(scenario)
-    if name not in {t.name for t in sc.teammates}:
-        typer.echo(f"error: no teammate {name!r} in {sc.name}", err=True)
-        raise typer.Exit(2)
-    _logging(verbose)
-    cfg = _bus(mode, listen, connect, _faults(latency, jitter, loss, dup, reorder, fault_keys, seed, sc.faults),
-               _tls(tls, f"grasp-{name}", team))
-    raise typer.Exit(_serve(lambda: module.run(sc, name, cfg, team, seed=seed)))
+    _one_of(name, [t.name for t in sc.teammates], f"no teammate {name!r} in {sc.name}")
+    _process(sc, net, member, f"grasp-{name}", seed, lambda cfg: module.run(sc, name, cfg, net.team, seed=seed))
 
 
 def _interruptible() -> None:
@@ -448,24 +516,21 @@ def _kills(items: list[str], sc: Scenario) -> tuple[tuple[str, float], ...]:
 
 
 @app.command()
+@grouped
 def soak(
     scenario: ScenarioArg = None,
     runs: Annotated[int, typer.Option(help="episodes, back to back")] = 10,
     speed: Annotated[float, typer.Option(help="simulated time per wall-clock time")] = 10.0,
     seed: Annotated[int, typer.Option(help="seed of the first episode; episode i runs with seed + i")] = 0,
-    out: Annotated[Optional[Path], typer.Option(help="output folder (default: a new folder under runs/)")] = None,
+    out: Annotated[Path | None, typer.Option(help="output folder (default: a new folder under runs/)")] = None,
     team: Team = "team",
     timeout: Annotated[float, typer.Option(help="per episode, wall-clock seconds; longer counts as a hang")] = 300.0,
     metric: MetricOpt = None,
-    latency: Latency = 0.0,
-    jitter: Jitter = 0.0,
-    loss: Loss = 0.0,
-    dup: Dup = 0.0,
-    reorder: Reorder = 0.0,
-    fault_keys: FaultKeys = [],
-    kill: Annotated[list[str], typer.Option(
-        "--kill", help="TEAMMATE@T: kill -9 that teammate T simulated seconds after it first works on a behavior, every episode (repeatable)")] = [],
-    revive_after: Annotated[Optional[float], typer.Option(
+    faults: Faults = FAULTS,
+    kill: Annotated[list[str] | None, typer.Option("--kill", help="TEAMMATE@T: kill -9 that teammate T simulated "
+                                                   "seconds after it first works on a behavior, every episode "
+                                                   "(repeatable)")] = None,
+    revive_after: Annotated[float | None, typer.Option(
         help="restart each killed teammate this many simulated seconds later (it rejoins mid-task)")] = None,
 ) -> None:
     """Run SCENARIO --runs times under injected faults, check every episode's invariants, print a report.
@@ -479,17 +544,17 @@ def soak(
     if runs < 1 or speed <= 0 or (revive_after is not None and revive_after < 0):
         typer.echo("error: --runs must be >= 1, --speed > 0 and --revive-after >= 0", err=True)
         raise typer.Exit(2)
-    _faults(latency, jitter, loss, dup, reorder, fault_keys, seed)
-    kills = _kills(kill, sc)
+    faults.plan(seed)
+    kills = _kills(kill or [], sc)
     out_dir = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{sc.name}-soak"
     _logging()
-    faults = (f"latency {latency:g}±{jitter:g} ms, loss {loss:g}, dup {dup:g}, reorder {reorder:g}"
-              + (f", kill {', '.join(kill)}" if kill else "")
-              + (f", restart after {revive_after:g} s" if kill and revive_after is not None else ""))
+    said = (f"latency {faults.latency:g}±{faults.jitter:g} ms, loss {faults.loss:g}, dup {faults.dup:g}, "
+            f"reorder {faults.reorder:g}"
+            + (f", kill {', '.join(kill)}" if kill else "")
+            + (f", restart after {revive_after:g} s" if kill and revive_after is not None else ""))
     opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=True, metric=metric, kill=kills,
-                      revive_after=revive_after,
-                      fault_args=tuple(fault_args(latency, jitter, loss, dup, reorder, fault_keys)))
-    report = SoakReport(sc.name, faults)
+                      revive_after=revive_after, fault_args=tuple(faults.args()))
+    report = SoakReport(sc.name, said)
     _interruptible()
     try:
         asyncio.run(run_soak(sc, path, out_dir, runs, opts, report, say=typer.echo))
@@ -507,11 +572,11 @@ def soak(
 @app.command()
 def record(
     scenario: ScenarioArg = None,
-    connect: Connect = [],
+    connect: Connect = None,
     team: Team = "team",
-    out: Annotated[Optional[Path], typer.Option(help="output folder (default: a new folder under runs/)")] = None,
+    out: Annotated[Path | None, typer.Option(help="output folder (default: a new folder under runs/)")] = None,
     tls: TlsDir = None,
-    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+    verbose: Verbose = False,
 ) -> None:
     """Record a team running on other hosts (events.jsonl, summary.json) until its robots have all left."""
     from agents.record import record as run_record
@@ -527,7 +592,7 @@ def record(
 
 
 @app.command()
-def router(listen: Listen = [], team: Team = "team", tls: TlsDir = None) -> None:
+def router(listen: Listen = None, team: Team = "team", tls: TlsDir = None) -> None:
     """Run a Zenoh router that teammates on several machines connect to."""
     from bus.session import Bus
 

@@ -28,7 +28,7 @@ from agents.tree import TaskTree
 from bus.config import BusConfig
 from bus.messages import DialogAnswer, HandCommand, HandResult, HumanTruth, PeerStatus, Question, WorldState
 from agents.peer import apply_status
-from bus.lifecycle import on_signals, unless_world_gone
+from bus.lifecycle import Shell, serve
 from bus.session import Bus
 from scenarios.goals import at_goal, goal_miss, tilt_deg
 from scenarios.schema import HumanSpec, Scenario, load_scenario
@@ -642,37 +642,27 @@ async def run(
     Exit code: 0 complete (or stopped, or an interactive person gave up), 1 the world never showed this hand or
     went silent, EXIT_WORLD_GONE the world server's liveliness went away."""
     spec = scenario.human(name)
-    stop = asyncio.Event()
-    restore_signals = on_signals(stop.set)
-    bus = Bus(bus_config, team)
-    console: Console | None = None
-    human: Human | None = None
-    try:
-        bus.open()
-        if interactive:
-            console = Console(stdin or sys.stdin, stdout or sys.stdout)
-        human = Human(scenario, spec, bus, seed, console)
+
+    async def start(shell: Shell) -> int:
+        shell.on_close(lambda: log.info("%s stopped", name))
+        console = Console(stdin or sys.stdin, stdout or sys.stdout) if interactive else None
+        if console is not None:
+            shell.on_close(console.close)
+        human = Human(scenario, spec, shell.bus, seed, console)
+        shell.on_close(lambda: _drain(human))
         human.robots_wait = robots_wait
         human.connect()
-        living = asyncio.ensure_future(unless_world_gone(bus, human.live(), name))
-        waiting = asyncio.ensure_future(stop.wait())
-        try:
-            done, _ = await asyncio.wait({living, waiting}, return_when=asyncio.FIRST_COMPLETED)
-            code = living.result() if living in done else 0
-        finally:
-            for t in (living, waiting, *human.tasks):
-                t.cancel()
-            await asyncio.gather(living, waiting, *human.tasks, return_exceptions=True)
-        await asyncio.sleep(0.2)  # let the last truth and answers leave
-        return code
-    except asyncio.CancelledError:
-        return 0
-    finally:
-        restore_signals()
-        if console is not None:
-            console.close()
-        bus.close()
-        log.info("%s stopped", name)
+        return await human.live()
+
+    return await Shell(bus_config, team, name, watch_world=True).run(start)
+
+
+async def _drain(human: Human) -> None:
+    """End the person's own tasks, and let the last truth and answers leave before the bus closes."""
+    for t in list(human.tasks):
+        t.cancel()
+    await asyncio.gather(*human.tasks, return_exceptions=True)
+    await asyncio.sleep(0.2)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -693,8 +683,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyError:
         ap.error(f"no human {args.name!r} in {args.scenario} (has {[h.name for h in scenario.humans]})")
     config = BusConfig(listen=tuple(args.listen), connect=tuple(args.connect))
-    return asyncio.run(run(scenario, args.name, config, args.team, seed=args.seed, interactive=args.interactive,
-                           robots_wait=args.robots_wait))
+    return serve(lambda: run(scenario, args.name, config, args.team, seed=args.seed, interactive=args.interactive,
+                             robots_wait=args.robots_wait))
 
 
 if __name__ == "__main__":

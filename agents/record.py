@@ -20,8 +20,8 @@ from pathlib import Path
 from agents.recorder import Recorder
 from agents.team import goal_count
 from bus.config import BusConfig
+from bus.lifecycle import Shell
 from bus.messages import WorldState
-from bus.session import Bus
 from scenarios.schema import Scenario
 
 __all__ = ["record"]
@@ -48,7 +48,6 @@ async def record(sc: Scenario, config: BusConfig, team: str, out: Path, connect_
     """Record one run until the robots have all left, or stdin says how it ended; write events and summary."""
     started = time.time()
     rec = Recorder(out, sc, started)
-    bus = Bus(config, team)
     robots = {t.name for t in sc.teammates}
     seen: set[str] = set()
     gone: set[str] = set()
@@ -68,12 +67,18 @@ async def record(sc: Scenario, config: BusConfig, team: str, out: Path, connect_
             if seen == robots and gone >= robots:
                 all_left.set()
 
-    try:
-        bus.open()
+    def summarise() -> None:
+        rec.close()
+        summary = rec.summary(sc, ended=ended, wall_s=time.time() - started, extra={"recorder": "hrteam record"})
+        rec.write_scores()
+        print(json.dumps({k: summary[k] for k in ("success", "ended", "allocation", "violations")}), flush=True)
+
+    async def start(shell: Shell) -> int:
+        nonlocal ended
+        bus = shell.bus
         rec.listen(bus)
         bus.subscribe(bus.keys.world_state(), WorldState, on_world)
         bus.watch_alive(on_alive)
-        bus.declare_alive("recorder")
         deadline = time.monotonic() + connect_wait
         while bus.peers_connected() == 0:
             if time.monotonic() > deadline:
@@ -97,9 +102,7 @@ async def record(sc: Scenario, config: BusConfig, team: str, out: Path, connect_
             done, total = rec.done_count(), goal_count(sc)
             ended = "complete" if done >= total else f"every robot left with {done}/{total} behaviors done"
         return 0
-    finally:
-        bus.close()
-        rec.close()
-        summary = rec.summary(sc, ended=ended, wall_s=time.time() - started, extra={"recorder": "hrteam record"})
-        rec.write_scores()
-        print(json.dumps({k: summary[k] for k in ("success", "ended", "allocation", "violations")}), flush=True)
+
+    shell = Shell(config, team, "recorder", alive=True)
+    shell.on_close(summarise)  # before the session opens: written even when it cannot
+    return await shell.run(start)

@@ -21,7 +21,7 @@ from agents.tree import TaskTree
 from agents.watch import PersonWatch
 from bus.config import BusConfig
 from bus.faults import FaultPlan
-from bus.lifecycle import unless_world_gone
+from bus.lifecycle import Shell
 from bus.messages import (
     ArmStop,
     DialogAnswer,
@@ -414,17 +414,23 @@ async def _work(robot: RobotTeammate) -> int:
 async def run(
     scenario: Scenario, name: str, bus_config: BusConfig, team: str, faults: FaultPlan | None = None, seed: int = 0
 ) -> int:
-    """Process entry: one bus session, one robot, the session closed on every exit path."""
-    bus = Bus(bus_config, team, faults=faults).open()
-    robot: RobotTeammate | None = None
-    try:
-        robot = RobotTeammate(scenario, name, bus, seed=seed)
+    """Process entry: one robot in the process shell (its bus session closed on every exit path)."""
+
+    async def start(shell: Shell) -> int:
+        robot = RobotTeammate(scenario, name, shell.bus, seed=seed)
+        shell.on_close(lambda: _report_gaps(robot))
         robot.connect()
-        return await unless_world_gone(bus, _work(robot), name)
-    finally:
-        if robot is not None and robot.state_gaps:
-            gaps = sorted(robot.state_gaps)
-            starved = gaps[int(0.95 * (len(gaps) - 1))] > STARVED_GAP_S
-            (log.warning if starved else log.info)("%s: %d world states, simulated gap median %.3fs p95 %.3fs max %.3fs", name, len(gaps) + 1,
-                     gaps[len(gaps) // 2], gaps[int(0.95 * (len(gaps) - 1))], gaps[-1])
-        bus.close()
+        return await _work(robot)
+
+    return await Shell(bus_config, team, name, watch_world=True, faults=faults).run(start)
+
+
+def _report_gaps(robot: RobotTeammate) -> None:
+    """How steadily world states came, at exit: a warning when their gaps starved hand tracking."""
+    if not robot.state_gaps:
+        return
+    gaps = sorted(robot.state_gaps)
+    starved = gaps[int(0.95 * (len(gaps) - 1))] > STARVED_GAP_S
+    (log.warning if starved else log.info)("%s: %d world states, simulated gap median %.3fs p95 %.3fs max %.3fs",
+                                           robot.me, len(gaps) + 1, gaps[len(gaps) // 2],
+                                           gaps[int(0.95 * (len(gaps) - 1))], gaps[-1])

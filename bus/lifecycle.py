@@ -1,11 +1,18 @@
-"""Process lifecycle: SIGTERM and SIGINT end a teammate's coroutine so its bus session closes (Zenoh hangs otherwise)."""
+"""The process shell every teammate process runs in: open the bus, announce liveliness, watch the world, run,
+always close. SIGTERM and SIGINT end the process's coroutine so its bus session closes (Zenoh hangs otherwise)."""
 
 from __future__ import annotations
 
 import asyncio
+import inspect
 import signal
 from collections.abc import Awaitable, Callable
-from typing import Protocol
+from contextlib import AsyncExitStack
+from typing import TYPE_CHECKING, Protocol
+
+if TYPE_CHECKING:
+    from bus.config import BusConfig
+    from bus.faults import FaultPlan
 
 SIGNALS = (signal.SIGTERM, signal.SIGINT)
 
@@ -102,3 +109,46 @@ async def unless_world_gone(
         return working.result()
     print(f"{who}: the world server is gone (no liveliness for {grace:.0f} s); stopping", flush=True)
     return EXIT_WORLD_GONE
+
+
+class Shell:
+    """One process's life on the bus: ``run`` opens the session, announces ``name``'s liveliness (when ``alive``),
+    starts the process's logic and runs it to its exit code (``EXIT_WORLD_GONE`` when ``watch_world`` and the world
+    server goes), and on every exit path runs the logic's teardowns, newest first, then closes the session.
+    Cancellation (a signal, through ``serve``) ends it with exit code 0."""
+
+    def __init__(self, config: BusConfig, team: str, name: str, *, alive: bool = False, watch_world: bool = False,
+                 faults: FaultPlan | None = None) -> None:
+        from bus.session import Bus
+
+        self.name = name
+        self.bus = Bus(config, team, faults=faults)
+        self._alive = alive
+        self._watch_world = watch_world
+        self._teardowns = AsyncExitStack()
+
+    def on_close(self, teardown: Callable[[], object]) -> None:
+        """Call ``teardown`` (awaited if it returns an awaitable) when the process ends, before the bus closes."""
+
+        async def call() -> None:
+            result = teardown()
+            if inspect.isawaitable(result):
+                await result
+
+        self._teardowns.push_async_callback(call)
+
+    async def run(self, start: Callable[[Shell], Awaitable[int]]) -> int:
+        """Run the process whose logic ``start`` sets up (registering its teardowns) and returns as an awaitable."""
+        try:
+            self.bus.open()
+            if self._alive:
+                self.bus.declare_alive(self.name)
+            work = start(self)
+            return await (unless_world_gone(self.bus, work, self.name) if self._watch_world else work)
+        except asyncio.CancelledError:
+            return 0
+        finally:
+            try:
+                await self._teardowns.aclose()
+            finally:
+                self.bus.close()

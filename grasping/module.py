@@ -23,7 +23,7 @@ import numpy as np
 
 from bus.config import BusConfig
 from bus.messages import CameraHeader, GraspScores, ObjectGrasp, WorldState, decode_frame
-from bus.lifecycle import serve, unless_world_gone
+from bus.lifecycle import Shell, serve
 from bus.session import Bus
 from grasping.candidates import complete_by_half_turn
 from grasping.filters import Delivery, Reachability
@@ -271,25 +271,19 @@ class GraspModule:
 async def run(scenario: Scenario, robot: str, bus_config: BusConfig, team: str, seed: int = 0) -> int:
     """Serve ``robot``'s grasp scores to ``team`` until cancelled (0) or the world server goes (EXIT_WORLD_GONE);
     the bus session is always closed."""
-    bus = Bus(bus_config, team)
-    worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"grasp-{robot}")
-    ik: IKSolver | None = None
-    try:
-        bus.open()
-        bus.declare_alive(f"grasp-{robot}")
+
+    async def start(shell: Shell) -> int:
+        shell.on_close(lambda: log.info("grasp module for %s stopped", robot))
         ik = IKSolver(scenario, robots=[robot])
-        module = GraspModule(bus, GraspScorer(scenario, robot, Reachability(ik, robot), seed=seed), worker)
+        shell.on_close(ik.close)
+        worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"grasp-{robot}")
+        shell.on_close(lambda: worker.shutdown(wait=True, cancel_futures=True))
+        module = GraspModule(shell.bus, GraspScorer(scenario, robot, Reachability(ik, robot), seed=seed), worker)
         module.connect()
         log.info("grasp module for %s up (%s gripper)", robot, scenario.robot(robot).gripper.orientation)
-        return await unless_world_gone(bus, _serving(module), f"grasp-{robot}")
-    except asyncio.CancelledError:
-        return 0
-    finally:
-        bus.close()
-        worker.shutdown(wait=True, cancel_futures=True)
-        if ik is not None:
-            ik.close()
-        log.info("grasp module for %s stopped", robot)
+        return await _serving(module)
+
+    return await Shell(bus_config, team, f"grasp-{robot}", alive=True, watch_world=True).run(start)
 
 
 async def _serving(module: GraspModule) -> int:

@@ -78,3 +78,49 @@ async def test_the_work_ending_first_gives_its_own_exit_code() -> None:
         return 7
 
     assert await unless_world_gone(live, work(), "pr2", grace=0.3, poll=0.05) == 7
+
+
+async def test_the_shell_runs_the_work_then_its_teardowns_newest_first_then_closes_the_bus() -> None:
+    from bus.config import BusConfig
+    from bus.lifecycle import Shell
+
+    shell = Shell(BusConfig(), "shelltest", "pr2", alive=True)
+    said: list[str] = []
+
+    async def drained() -> None:
+        await asyncio.sleep(0.01)
+        said.append("drained" if shell.bus._session is not None else "drained after close")
+
+    async def start(s: Shell) -> int:
+        s.on_close(lambda: said.append("first registered"))
+        s.on_close(drained)
+        assert "pr2" in (s.bus.alive_now(1.0) or set())
+        return 7
+
+    assert await shell.run(start) == 7
+    assert said == ["drained", "first registered"]
+    assert shell.bus._session is None
+
+
+async def test_the_shell_ends_a_cancelled_process_with_0_and_a_failed_one_with_its_error() -> None:
+    from bus.config import BusConfig
+    from bus.lifecycle import Shell
+
+    closed: list[str] = []
+
+    async def forever(s: Shell) -> int:
+        s.on_close(lambda: closed.append("forever"))
+        return await _forever()
+
+    async def broken(s: Shell) -> int:
+        s.on_close(lambda: closed.append("broken"))
+        raise ValueError("no such robot")
+
+    running = asyncio.ensure_future(Shell(BusConfig(), "shelltest", "a").run(forever))
+    await asyncio.sleep(0.3)
+    running.cancel()
+    assert await running == 0
+    failing = Shell(BusConfig(), "shelltest", "b")
+    with pytest.raises(ValueError, match="no such robot"):
+        await failing.run(broken)
+    assert closed == ["forever", "broken"] and failing.bus._session is None

@@ -27,7 +27,7 @@ from bus.config import BusConfig
 from bus.messages import (
     ArmStop, EffectorState, HandCommand, HandResult, PickPlace, PickPlaceResult, Pose, WorldState, encode_frame,
 )
-from bus.lifecycle import WORLD, on_signals
+from bus.lifecycle import WORLD, Shell, serve
 from bus.session import Bus
 from perception.cloud import SensorNoise
 from scenarios.schema import CameraSpec, DepthNoiseSpec, Scenario, load_scenario
@@ -388,22 +388,20 @@ async def run(
 ) -> int:
     """Serve the world of ``scenario`` to ``team`` until SIGTERM/SIGINT or cancellation; returns 0.
     ``camera_hz`` overrides every robot's head-camera rate (0 turns the cameras off)."""
-    stop = asyncio.Event()
-    restore_signals = on_signals(stop.set)
-    np.random.seed(seed)
-    bus = Bus(bus_config, team)
-    client: int | None = None
-    ik: IKSolver | None = None
-    try:
-        bus.open()
-        bus.declare_alive(WORLD)
+
+    async def start(shell: Shell) -> int:
+        shell.on_close(lambda: log.info("world stopped"))
+        np.random.seed(seed)
         client = _connect(gui)
+        shell.on_close(lambda: _disconnect(client))
         scene = build_scene(scenario, client)
         ik = IKSolver(scene)
+        shell.on_close(ik.close)
         cameras = {
             t.name: t.camera if camera_hz is None else t.camera.model_copy(update={"hz": camera_hz})
             for t in scenario.teammates
         }
+        bus = shell.bus
         server = WorldServer(scene, ik, bus, cameras, track_hz=state_hz, seed=seed)
         bus.subscribe(bus.keys.world_commands(), PickPlace, server.on_command)
         bus.subscribe(bus.keys.world_hands(), HandCommand, server.on_hand)
@@ -413,33 +411,21 @@ async def run(
                  list(server.hands.hands), speed)
         for rig in server.cameras:
             log.info("camera %s: %dx%d at %.2f Hz", rig.robot, rig.spec.width, rig.spec.height, rig.spec.hz)
-        stepping = asyncio.create_task(server.loop(speed, state_hz))
-        waiting = asyncio.create_task(stop.wait())
-        try:
-            done, _ = await asyncio.wait({stepping, waiting}, return_when=asyncio.FIRST_COMPLETED)
-            if stepping in done:
-                stepping.result()
-        finally:
-            for task in (stepping, waiting):
-                task.cancel()
-            await asyncio.gather(stepping, waiting, return_exceptions=True)
-    except asyncio.CancelledError:
+        await server.loop(speed, state_hz)
+        return 0
+
+    return await Shell(bus_config, team, WORLD, alive=True).run(start)
+
+
+def _disconnect(client: int) -> None:
+    try:
+        p.disconnect(client)
+    except p.error:
         pass
-    finally:
-        restore_signals()
-        if ik is not None:
-            ik.close()
-        if client is not None:
-            try:
-                p.disconnect(client)
-            except p.error:
-                pass
-        bus.close()
-        log.info("world stopped")
-    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The world server alone with its test knobs (state and camera rates), for tests that drive it directly."""
     ap = argparse.ArgumentParser(description="hrteam world server")
     ap.add_argument("--scenario", required=True)
     ap.add_argument("--listen", action="append", default=[])
@@ -455,7 +441,7 @@ def main(argv: list[str] | None = None) -> int:
     config = BusConfig(listen=tuple(args.listen), connect=tuple(args.connect))
     if args.camera_hz is not None and not 0 <= args.camera_hz <= 30:
         ap.error("--camera-hz must be in [0, 30]")
-    return asyncio.run(run(
+    return serve(lambda: run(
         scenario, config, args.team, speed=args.speed, gui=args.gui, state_hz=args.state_hz, camera_hz=args.camera_hz,
     ))
 
