@@ -8,7 +8,6 @@ their goals). It never tells the robots its plan: no status, no claims. It moves
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import logging
 import os
@@ -28,7 +27,7 @@ from agents.tree import TaskTree
 from bus.config import BusConfig
 from bus.messages import DialogAnswer, HandCommand, HandResult, HumanTruth, PeerStatus, Question, WorldState
 from agents.peer import apply_status
-from bus.lifecycle import Shell, serve
+from bus.lifecycle import Shell, module_bus, module_parser, serve
 from bus.session import Bus
 from scenarios.goals import at_goal, goal_miss, tilt_deg
 from scenarios.schema import HumanSpec, Scenario, load_scenario
@@ -666,23 +665,19 @@ async def _drain(human: Human) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description="hrteam human teammate (simulated, or played from the terminal)")
-    ap.add_argument("--scenario", required=True)
+    """One person alone, with the knob the ``hrteam human`` command leaves out (``--robots-wait``), for tests."""
+    ap = module_parser("hrteam human teammate (simulated, or played from the terminal)")
     ap.add_argument("--name", required=True)
-    ap.add_argument("--connect", action="append", default=[])
-    ap.add_argument("--listen", action="append", default=[])
-    ap.add_argument("--team", default="default")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--interactive", action="store_true", help="a real person chooses and answers at the terminal")
     ap.add_argument("--robots-wait", type=float, default=ROBOTS_WAIT, help="start without robots after this many s")
     args = ap.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stderr)
+    config = module_bus(args)
     scenario = load_scenario(args.scenario)
     try:
         scenario.human(args.name)
     except KeyError:
         ap.error(f"no human {args.name!r} in {args.scenario} (has {[h.name for h in scenario.humans]})")
-    config = BusConfig(listen=tuple(args.listen), connect=tuple(args.connect))
     return serve(lambda: run(scenario, args.name, config, args.team, seed=args.seed, interactive=args.interactive,
                              robots_wait=args.robots_wait))
 

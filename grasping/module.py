@@ -9,7 +9,6 @@ to the world state, score 0 with no grasp. Scoring runs in a worker thread so th
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 from collections import deque
 from collections.abc import Sequence
@@ -23,7 +22,7 @@ import numpy as np
 
 from bus.config import BusConfig
 from bus.messages import CameraHeader, GraspScores, ObjectGrasp, WorldState, decode_frame
-from bus.lifecycle import Shell, serve
+from bus.lifecycle import Shell, module_bus, module_parser, serve
 from bus.session import Bus
 from grasping.candidates import complete_by_half_turn
 from grasping.filters import Delivery, Reachability
@@ -292,20 +291,15 @@ async def _serving(module: GraspModule) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description="hrteam grasp module: one robot's camera frames in, grasp scores out")
-    ap.add_argument("--scenario", required=True)
+    """One robot's grasp module alone, for tests that feed it frames themselves."""
+    ap = module_parser("hrteam grasp module: one robot's camera frames in, grasp scores out")
     ap.add_argument("--robot", required=True)
-    ap.add_argument("--listen", action="append", default=[])
-    ap.add_argument("--connect", action="append", default=[])
-    ap.add_argument("--team", default="default")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    config = module_bus(args)
     scenario = load_scenario(args.scenario)
     if args.robot not in {t.name for t in scenario.teammates}:
         ap.error(f"no teammate {args.robot!r} in {scenario.name}")
-    config = BusConfig(listen=tuple(args.listen), connect=tuple(args.connect))
-
     return serve(lambda: run(scenario, args.robot, config, args.team, seed=args.seed))
 
 

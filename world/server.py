@@ -11,7 +11,6 @@ then sets out via home, or goes home when the wait is over (``Parked``).
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import itertools
 import logging
@@ -27,7 +26,7 @@ from bus.config import BusConfig
 from bus.messages import (
     ArmStop, EffectorState, HandCommand, HandResult, PickPlace, PickPlaceResult, Pose, WorldState, encode_frame,
 )
-from bus.lifecycle import WORLD, Shell, serve
+from bus.lifecycle import WORLD, Shell, module_bus, module_parser, serve
 from bus.session import Bus
 from perception.cloud import SensorNoise
 from scenarios.schema import CameraSpec, DepthNoiseSpec, Scenario, load_scenario
@@ -426,19 +425,14 @@ def _disconnect(client: int) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """The world server alone with its test knobs (state and camera rates), for tests that drive it directly."""
-    ap = argparse.ArgumentParser(description="hrteam world server")
-    ap.add_argument("--scenario", required=True)
-    ap.add_argument("--listen", action="append", default=[])
-    ap.add_argument("--connect", action="append", default=[])
-    ap.add_argument("--team", default="default")
+    ap = module_parser("hrteam world server")
     ap.add_argument("--speed", type=float, default=1.0)
     ap.add_argument("--state-hz", type=float, default=30.0)
     ap.add_argument("--camera-hz", type=float, default=None, help="override every head camera's rate (0 = off)")
     ap.add_argument("--gui", action="store_true")
     args = ap.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    config = module_bus(args)
     scenario = load_scenario(args.scenario)
-    config = BusConfig(listen=tuple(args.listen), connect=tuple(args.connect))
     if args.camera_hz is not None and not 0 <= args.camera_hz <= 30:
         ap.error("--camera-hz must be in [0, 30]")
     return serve(lambda: run(
