@@ -135,6 +135,12 @@ def grouped(command: Callable[..., None]) -> Callable[..., None]:
     return parsed
 
 
+def command(function: Callable[..., None]) -> Callable[..., None]:
+    """Register ``function`` as an ``hrteam`` command, its option groups spread (``grouped``)."""
+    app.command()(grouped(function))
+    return function
+
+
 def _load(name: str | None) -> tuple[Scenario, Path]:
     path = resolve(name)
     try:
@@ -237,7 +243,7 @@ def _serve(coro_factory) -> int:
     return serve(coro_factory)
 
 
-@app.command()
+@command
 def validate(file: Annotated[str, typer.Argument(help="scenario file")]) -> None:
     """Check a scenario file; one line either way, exit 2 when it is malformed."""
     scenario, path = _load(file)
@@ -254,14 +260,14 @@ def _render(node: TaskNode, prefix: str = "", last: bool = True, top: bool = Tru
     return lines
 
 
-@app.command()
+@command
 def tree(file: ScenarioArg = None) -> None:
     """Print a scenario's task tree."""
     scenario, _ = _load(file)
     typer.echo("\n".join(_render(scenario.task)))
 
 
-@app.command()
+@command
 def scores(
     scenario: ScenarioArg = None,
     object_: Annotated[str | None, typer.Option(
@@ -289,7 +295,7 @@ def scores(
         typer.echo(format_map(sc, object_, xs, ys, survey.score_map(object_, xs, ys)))
 
 
-@app.command()
+@command
 def certs(
     scenario: ScenarioArg = None,
     out: Annotated[Path | None, typer.Option(help="directory to write (default: certs/SCENARIO)")] = None,
@@ -313,8 +319,7 @@ def certs(
                f"certificate and key for {', '.join(roster.names())}")
 
 
-@app.command()
-@grouped
+@command
 def run(
     scenario: ScenarioArg = None,
     speed: Annotated[float, typer.Option(help="simulated time per wall-clock time; 1 is real time")] = 1.0,
@@ -370,7 +375,7 @@ def run(
     raise typer.Exit(result.exit_code)
 
 
-@app.command()
+@command
 def compare(
     scenario: ScenarioArg = None,
     speed: Annotated[float, typer.Option(help="simulated time per wall-clock time")] = 10.0,
@@ -412,8 +417,7 @@ def _one_of(name: str, names: list[str], error: str) -> None:
         raise typer.Exit(2)
 
 
-@app.command()
-@grouped
+@command
 def world(
     scenario: ScenarioArg = None,
     net: Network = NETWORK,
@@ -429,8 +433,7 @@ def world(
     _process(sc, net, member, "world", seed, lambda cfg: server.run(sc, cfg, net.team, speed=speed, gui=gui, seed=seed))
 
 
-@app.command()
-@grouped
+@command
 def robot(
     name: Annotated[str, typer.Argument(help="the teammate's name in the scenario")],
     scenario: ScenarioArg = None,
@@ -450,8 +453,7 @@ def robot(
     _process(sc, net, member, name, seed, lambda cfg: robot_process.run(sc, name, cfg, net.team, seed=seed))
 
 
-@app.command()
-@grouped
+@command
 def human(
     name: Annotated[str, typer.Argument(help="the person's name in the scenario")],
     scenario: ScenarioArg = None,
@@ -470,8 +472,7 @@ def human(
              lambda cfg: human_process.run(sc, name, cfg, net.team, seed=seed, interactive=interactive))
 
 
-@app.command()
-@grouped
+@command
 def grasp(
     name: Annotated[str, typer.Argument(help="the robot whose camera this grasp module reads")],
     scenario: ScenarioArg = None,
@@ -515,8 +516,7 @@ def _kills(items: list[str], sc: Scenario) -> tuple[tuple[str, float], ...]:
     return tuple(out)
 
 
-@app.command()
-@grouped
+@command
 def soak(
     scenario: ScenarioArg = None,
     runs: Annotated[int, typer.Option(help="episodes, back to back")] = 10,
@@ -569,7 +569,7 @@ def soak(
     raise typer.Exit(0 if report.ok else 1)
 
 
-@app.command()
+@command
 def record(
     scenario: ScenarioArg = None,
     connect: Connect = None,
@@ -591,7 +591,7 @@ def record(
     raise typer.Exit(_serve(lambda: run_record(sc, cfg, team, out_dir)))
 
 
-@app.command()
+@command
 def router(listen: Listen = None, team: Team = "team", tls: TlsDir = None) -> None:
     """Run a Zenoh router that teammates on several machines connect to."""
     from bus.session import Bus
