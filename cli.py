@@ -612,4 +612,7 @@ def router(listen: Listen = None, team: Team = "team", tls: TlsDir = None) -> No
 
 
 if __name__ == "__main__":
+    from bus.lifecycle import end_with_launcher
+
+    end_with_launcher()
     app()

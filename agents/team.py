@@ -1,41 +1,33 @@
 """The one-machine launcher: starts the world server and every robot teammate as OS processes and watches them.
 
 The launcher's own bus session is the team's Zenoh router (every child connects to it) and hosts the
-recorder. Every child is ended by its pid on completion, failure, Ctrl-C or the launcher's own death.
+recorder. Every child is ended by its pid on completion, failure, Ctrl-C or the launcher's own death (each child
+asks the kernel for that itself at start-up: ``bus.lifecycle.end_with_launcher``).
 """
 
 from __future__ import annotations
 
 import asyncio
-import ctypes
 import logging
 import os
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
 from agents.recorder import Recorder
-from bus.config import BusConfig, loopback_endpoint
 from agents.robot import EXIT_IMPOSSIBLE
+from bus.config import BusConfig, loopback_endpoint
+from bus.lifecycle import LAUNCHER_ENV
 from bus.messages import WorldState
 from bus.session import Bus
 from scenarios.schema import Scenario
 
 log = logging.getLogger("hrteam.team")
-PR_SET_PDEATHSIG = 1
-
-
-def _die_with_parent() -> None:
-    """In the child, before exec: get SIGTERM when the launcher dies, however it dies."""
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-    except OSError:
-        pass
 
 
 def end_processes(procs: Sequence[subprocess.Popen], grace: float = 5.0) -> None:
@@ -65,15 +57,16 @@ class Children:
     items: list[Child] = field(default_factory=list)
 
     def start(self, name: str, args: list[str], log_path: Path, terminal: bool = False) -> Child:
-        """Start ``hrteam ARGS`` logging to ``log_path``; a ``terminal`` child keeps this terminal for its dialog."""
+        """Start ``hrteam ARGS`` logging to ``log_path``; a ``terminal`` child keeps this terminal for its dialog.
+        No Python runs between fork and exec (this process has Zenoh's threads): the child itself arranges to end
+        with this process, told by ``LAUNCHER_ENV``."""
         log_file = log_path.open("w", encoding="utf-8")
         proc = subprocess.Popen(
             [sys.executable, "-m", "cli", *args],
             stdin=None if terminal else subprocess.DEVNULL,
             stdout=None if terminal else log_file,
             stderr=log_file if terminal else subprocess.STDOUT,
-            preexec_fn=_die_with_parent,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            env={**os.environ, "PYTHONUNBUFFERED": "1", LAUNCHER_ENV: str(os.getpid())},
             cwd=Path(__file__).resolve().parent.parent,
         )
         child = Child(name, proc, log_file)
@@ -147,131 +140,181 @@ def goal_count(scenario: Scenario) -> int:
     return len(scenario.behaviors()) - sum(len(n.children) - 1 for _, n in scenario.task.walk() if n.type == "OR")
 
 
-async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts: RunOptions) -> RunResult:
-    """Launch world, grasp modules and robots; record the run; stop everything; write summary and pictures."""
-    started = time.time()
-    endpoint = loopback_endpoint(opts.port)
-    tls = None
-    if opts.tls is not None:
-        from bus.security import MemberTls, tls_endpoint
+class Launch:
+    """One run of a scenario's team on this machine, in named steps: ``start`` the processes, apply the ``fault
+    schedule`` (planned kills and restarts), ``reap`` the children that ended, ``close`` everything and
+    ``summarise``; ``run`` takes them in turn."""
 
-        tls, endpoint = MemberTls.load(opts.tls, "launcher", opts.team), tls_endpoint(endpoint)
-    bus = Bus(BusConfig(mode="router", listen=(endpoint,), tls=tls), opts.team).open()
-    rec = Recorder(out_dir, scenario, started)
-    children = Children()
-    world_up = asyncio.Event()
-    total = goal_count(scenario)
-    metric = opts.metric or scenario.metric.mode
-    ended = "timeout"
-    crashed: list[str] = []  # robots that died mid-run while others carried on: never silent, never "clean"
-    say = (lambda *_: None) if opts.quiet else (lambda line: print(line, flush=True))
-    try:
+    def __init__(self, scenario: Scenario, scenario_path: Path, out_dir: Path, opts: RunOptions) -> None:
+        self.scenario, self.scenario_path, self.out_dir, self.opts = scenario, scenario_path, out_dir, opts
+        self.started = time.time()
+        self.metric = opts.metric or scenario.metric.mode
+        self.total = goal_count(scenario)
+        self.robot_names = [t.name for t in scenario.teammates]
+        self.children = Children()
+        self.members: list[Child] = []  # the robots and people the run waits for
+        self.killed: list[Child] = []  # members gone while the team carries on: planned kills and crashes
+        self.crashed: list[str] = []  # robots that died mid-run while others carried on: never silent, never "clean"
+        self.member_args: dict[str, list[str]] = {}
+        self.kills = list(opts.kill)
+        self.revivals: list[tuple[float, str]] = []  # (simulated time due, teammate)
+        self.sim = 0.0  # the latest simulated time the world reported
+        self.world_up = asyncio.Event()
+        self.say: Callable[[str], None] = (lambda _line: None) if opts.quiet else (lambda line: print(line, flush=True))
+
+    async def run(self) -> RunResult:
+        """Launch world, grasp modules and robots; record the run; stop everything; write summary and pictures."""
+        endpoint = loopback_endpoint(self.opts.port)
+        tls = None
+        if self.opts.tls is not None:
+            from bus.security import MemberTls, tls_endpoint
+
+            tls, endpoint = MemberTls.load(self.opts.tls, "launcher", self.opts.team), tls_endpoint(endpoint)
+        bus = Bus(BusConfig(mode="router", listen=(endpoint,), tls=tls), self.opts.team).open()
+        rec = Recorder(self.out_dir, self.scenario, self.started)
+        ended = "timeout"
+        try:
+            await self.start(bus, rec, endpoint)
+            ended = await self.watch(rec)
+        except (asyncio.CancelledError, KeyboardInterrupt):
+            ended = "interrupted"
+            raise
+        except RuntimeError as exc:
+            ended = str(exc)
+        finally:
+            summary = await self.close(bus, rec, ended)
+        return self.summarise(summary, ended)
+
+    async def start(self, bus: Bus, rec: Recorder, endpoint: str) -> None:
+        """Record from the bus, then start the world server (and wait for its first state), a grasp module per robot,
+        the robots and the people."""
         rec.listen(bus)
-        sim = [0.0]
-
-        def on_world(msg: WorldState, _key: str) -> None:
-            sim[0] = max(sim[0], msg.sim_time)
-            world_up.set()
-
-        bus.subscribe(bus.keys.world_state(), WorldState, on_world)
+        bus.subscribe(bus.keys.world_state(), WorldState, self._on_world)
         bus.declare_alive("launcher")
+        opts, out_dir, scen = self.opts, self.out_dir, str(self.scenario_path)
         common = ["--connect", endpoint, "--team", opts.team, "--verbose", *opts.fault_args]
         if opts.tls is not None:
             common += ["--tls", str(opts.tls.resolve())]
-        scen = str(scenario_path)
-        world = children.start(
-            "world", ["world", scen, *common, "--speed", str(opts.speed), "--seed", str(opts.seed)], out_dir / "world.log"
-        )
-        await _wait_for(world_up, world, "world server", out_dir / "world.log")
-        robot_names = [t.name for t in scenario.teammates]
+        seed = ["--seed", str(opts.seed)]
+        world = self.children.start("world", ["world", scen, *common, "--speed", str(opts.speed), *seed],
+                                    out_dir / "world.log")
+        await _wait_for(self.world_up, world, "world server", out_dir / "world.log")
         if opts.grasping:
-            for name in robot_names:
-                children.start(f"grasp-{name}", ["grasp", name, scen, *common, "--seed", str(opts.seed)],
-                               out_dir / f"grasp-{name}.log")
-        member_args = {name: ["robot", name, scen, *common, "--metric", metric, "--seed", str(opts.seed)]
-                       for name in robot_names}
-        members = [children.start(name, member_args[name], out_dir / f"{name}.log") for name in robot_names]
-        for h in scenario.humans:
+            for name in self.robot_names:
+                self.children.start(f"grasp-{name}", ["grasp", name, scen, *common, *seed],
+                                    out_dir / f"grasp-{name}.log")
+        for name in self.robot_names:
+            self.member_args[name] = ["robot", name, scen, *common, "--metric", self.metric, *seed]
+            self.members.append(self.children.start(name, self.member_args[name], out_dir / f"{name}.log"))
+        for h in self.scenario.humans:
             play = h.name in opts.interactive
-            args = ["human", h.name, scen, *common, "--seed", str(opts.seed), *(["--interactive"] if play else [])]
-            member_args[h.name] = args
-            members.append(children.start(h.name, args, out_dir / f"{h.name}.log", terminal=play))
-        killed: list[Child] = []
-        kills = list(opts.kill)
-        revivals: list[tuple[float, str]] = []
-        say(f"hrteam: {scenario.name} ({metric}): {len(children.items)} processes started, events in {out_dir}")
+            self.member_args[h.name] = ["human", h.name, scen, *common, *seed, *(["--interactive"] if play else [])]
+            self.members.append(self.children.start(h.name, self.member_args[h.name], out_dir / f"{h.name}.log",
+                                                    terminal=play))
+        self.say(f"hrteam: {self.scenario.name} ({self.metric}): {len(self.children.items)} processes started, "
+                 f"events in {out_dir}")
+
+    def _on_world(self, msg: WorldState, _key: str) -> None:
+        self.sim = max(self.sim, msg.sim_time)
+        self.world_up.set()
+
+    async def watch(self, rec: Recorder) -> str:
+        """Show progress, apply the fault schedule and reap, every 0.1 s, until the run ends; how it ended."""
         last = ""
-        deadline = time.monotonic() + opts.timeout
+        deadline = time.monotonic() + self.opts.timeout
         while True:
-            line = _progress(rec, total, started)
+            line = _progress(rec, self.total, self.started)
             if line.split("|", 1)[1] != last.split("|", 1)[-1]:
-                say(line)
+                self.say(line)
                 last = line
-            for item in list(kills):
-                who, after = item
-                begun = next((e["sim_time"] for e in rec.events if e["agent"] == who and e.get("state") == "working"),
-                             None)
-                into = sim[0] - begun if begun is not None else -1.0
-                victim = next((c for c in members if c.name == who and c.proc.poll() is None), None)
-                if victim is None or into < after:
-                    continue
-                kills.remove(item)
-                at = time.time()
-                victim.proc.send_signal(signal.SIGKILL)
-                victim.proc.wait()
-                rec.on_left(who, at)  # dated by the kill: peers may react to the lost token before the recorder does
-                members.remove(victim)
-                killed.append(victim)
-                say(f"hrteam: killed {who} (pid {victim.proc.pid}) {into:.1f} s (simulated) after it began working")
-                if opts.revive_after is not None:
-                    revivals.append((sim[0] + opts.revive_after, who))
-            for item in [r for r in revivals if sim[0] >= r[0]]:
-                revivals.remove(item)
-                n = sum(c.name == item[1] for c in killed)
-                members.append(children.start(item[1], member_args[item[1]], out_dir / f"{item[1]}-restart{n}.log"))
-                say(f"hrteam: restarted {item[1]} at {sim[0]:.1f} s simulated")
-            dead = [c for c in children.items if c.proc.poll() is not None and c not in killed
-                    and (c.proc.returncode != 0 or c not in members)]
-            for c in dead:
-                others = [r for r in members if r is not c and r.name in robot_names and r.proc.poll() is None]
-                if c in members and c.name in robot_names and c.proc.returncode != EXIT_IMPOSSIBLE and others:
-                    why = _why(c, out_dir)  # a robot crashed: its peers release its claims and finish its work
-                    say(f"hrteam: {why}; the team carries on without it")
-                    rec.on_left(c.name, time.time())
-                    crashed.append(why)
-                    members.remove(c)
-                    killed.append(c)
-                    dead.remove(c)
-            if dead:
-                ended = _why(dead[0], out_dir)
-                break
-            if all(r.proc.poll() == 0 for r in members):
-                ended = "complete"
-                break
+            self.fault_schedule(rec)
+            ended = self.reap(rec)
+            if ended is not None:
+                return ended
             if time.monotonic() > deadline:
-                ended = f"timeout after {opts.timeout:.0f}s"
-                break
+                return f"timeout after {self.opts.timeout:.0f}s"
             await asyncio.sleep(0.1)
-    except (asyncio.CancelledError, KeyboardInterrupt):
-        ended = "interrupted"
-        raise
-    except RuntimeError as exc:
-        ended = str(exc)
-    finally:
-        children.stop_all()
+
+    def fault_schedule(self, rec: Recorder) -> None:
+        """kill -9 each planned victim once it has worked long enough (simulated); restart the killed ones due."""
+        for item in list(self.kills):
+            who, after = item
+            begun = next((e["sim_time"] for e in rec.events if e["agent"] == who and e.get("state") == "working"),
+                         None)
+            into = self.sim - begun if begun is not None else -1.0
+            victim = next((c for c in self.members if c.name == who and c.proc.poll() is None), None)
+            if victim is None or into < after:
+                continue
+            self.kills.remove(item)
+            at = time.time()
+            victim.proc.send_signal(signal.SIGKILL)
+            victim.proc.wait()
+            rec.on_left(who, at)  # dated by the kill: peers may react to the lost token before the recorder does
+            self.members.remove(victim)
+            self.killed.append(victim)
+            self.say(f"hrteam: killed {who} (pid {victim.proc.pid}) {into:.1f} s (simulated) after it began working")
+            if self.opts.revive_after is not None:
+                self.revivals.append((self.sim + self.opts.revive_after, who))
+        for due in [r for r in self.revivals if self.sim >= r[0]]:
+            self.revivals.remove(due)
+            who = due[1]
+            n = sum(c.name == who for c in self.killed)
+            self.members.append(self.children.start(who, self.member_args[who], self.out_dir / f"{who}-restart{n}.log"))
+            self.say(f"hrteam: restarted {who} at {self.sim:.1f} s simulated")
+
+    def reap(self, rec: Recorder) -> str | None:
+        """The children that ended since the last look: a robot that crashed while other robots run is reported and
+        the team carries on without it; any other failure ends the run. How the run ended, or None while it goes on."""
+        dead = [c for c in self.children.items if c.proc.poll() is not None and c not in self.killed
+                and (c.proc.returncode != 0 or c not in self.members)]
+        fatal = [c for c in dead if not self._carry_on_without(c, rec)]
+        if fatal:
+            return _why(fatal[0], self.out_dir)
+        if all(r.proc.poll() == 0 for r in self.members):
+            return "complete"
+        return None
+
+    def _carry_on_without(self, child: Child, rec: Recorder) -> bool:
+        """Whether the team goes on without this dead child: a robot that crashed (rather than found the task
+        impossible) while another robot still runs; its peers release its claims and finish its work."""
+        others = [r for r in self.members if r is not child and r.name in self.robot_names and r.proc.poll() is None]
+        if child not in self.members or child.name not in self.robot_names or not others:
+            return False
+        if child.proc.returncode == EXIT_IMPOSSIBLE:
+            return False
+        why = _why(child, self.out_dir)
+        self.say(f"hrteam: {why}; the team carries on without it")
+        rec.on_left(child.name, time.time())
+        self.crashed.append(why)
+        self.members.remove(child)
+        self.killed.append(child)
+        return True
+
+    async def close(self, bus: Bus, rec: Recorder, ended: str) -> dict:
+        """Stop every child, close the bus and the record; write the summary, grasp scores and timeline."""
+        self.children.stop_all()
         await asyncio.sleep(0.2)
         bus.close()
         rec.close()
         summary = rec.summary(
-            scenario, ended=ended, wall_s=time.time() - started,
-            extra={"metric": metric, "speed": opts.speed, "seed": opts.seed, "crashed": crashed},
+            self.scenario, ended=ended, wall_s=time.time() - self.started,
+            extra={"metric": self.metric, "speed": self.opts.speed, "seed": self.opts.seed, "crashed": self.crashed},
         )
         rec.write_scores()
-        rec.write_timeline(metric)
-    ok = summary["success"]
-    print(f"hrteam: {'success' if ok else 'FAILED'}: {ended}; allocation {summary['allocation']}", flush=True)
-    for why in crashed:
-        print(f"hrteam: crashed mid-run: {why}", flush=True)
-    for v in summary["violations"]:
-        print(f"hrteam: violation: {v}", flush=True)
-    return RunResult(0 if ok else 1, summary, out_dir)
+        rec.write_timeline(self.metric)
+        return summary
+
+    def summarise(self, summary: dict, ended: str) -> RunResult:
+        """Say how the run went: success or not, why, the allocation, every crash and violation."""
+        ok = summary["success"]
+        print(f"hrteam: {'success' if ok else 'FAILED'}: {ended}; allocation {summary['allocation']}", flush=True)
+        for why in self.crashed:
+            print(f"hrteam: crashed mid-run: {why}", flush=True)
+        for v in summary["violations"]:
+            print(f"hrteam: violation: {v}", flush=True)
+        return RunResult(0 if ok else 1, summary, self.out_dir)
+
+
+async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts: RunOptions) -> RunResult:
+    """Launch world, grasp modules and robots; record the run; stop everything; write summary and pictures."""
+    return await Launch(scenario, scenario_path, out_dir, opts).run()

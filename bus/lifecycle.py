@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import ctypes
 import inspect
 import logging
+import os
 import signal
 from collections.abc import Awaitable, Callable
 from contextlib import AsyncExitStack
@@ -17,6 +19,23 @@ if TYPE_CHECKING:
     from bus.faults import FaultPlan
 
 SIGNALS = (signal.SIGTERM, signal.SIGINT)
+LAUNCHER_ENV = "HRTEAM_LAUNCHER_PID"  # set by the launcher for its children: its own pid
+PR_SET_PDEATHSIG = 1
+
+
+def end_with_launcher() -> None:
+    """In a process the launcher started (``LAUNCHER_ENV`` set): have the kernel send SIGTERM when the launcher
+    dies, however it dies (kill -9 included), and end at once if it died before that was arranged. The child does
+    this itself because the launcher, which runs Zenoh's threads, must not run Python between fork and exec."""
+    launcher = os.environ.pop(LAUNCHER_ENV, None)
+    if launcher is None:
+        return
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        return  # not Linux: the launcher still ends its children on every exit it lives through
+    if os.getppid() != int(launcher):
+        signal.raise_signal(signal.SIGTERM)
 
 
 def on_signals(action: Callable[[], object]) -> Callable[[], None]:

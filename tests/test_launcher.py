@@ -1,4 +1,5 @@
-"""The launcher ends every child it started: when a teammate dies, and on Ctrl-C."""
+"""The launcher ends every child it started: when a teammate dies, on Ctrl-C, and when the launcher itself is killed;
+robots that crash together are each reported while a robot that can finish runs on."""
 
 from __future__ import annotations
 
@@ -12,17 +13,19 @@ import uuid
 from pathlib import Path
 
 import pytest
+
 from tests.conftest import processes_with
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 SMALL = str(ROOT / "tests" / "scenarios" / "two-robots-small.yaml")
+THREE = str(ROOT / "tests" / "scenarios" / "three-robots-small.yaml")
 
 
-def _start(tmp_path: Path, team: str) -> subprocess.Popen:
+def _start(tmp_path: Path, team: str, scenario: str = SMALL) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "cli", "run", SMALL, "--speed", "10", "--out", str(tmp_path / "run"),
+        [sys.executable, "-m", "cli", "run", scenario, "--speed", "10", "--out", str(tmp_path / "run"),
          "--team", team, "--timeout", "120"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
@@ -82,3 +85,53 @@ def test_ctrl_c_ends_every_child(tmp_path: Path) -> None:
     time.sleep(0.5)
     assert processes_with(team) == []
     assert (tmp_path / "run" / "summary.json").exists()
+
+
+@pytest.mark.timeout(150)
+def test_two_robots_crashing_in_the_same_instant_are_both_reported_and_the_third_finishes(tmp_path: Path) -> None:
+    """kill -9 of pr2 and baxter at once, while tiago (who can do the whole task alone) works: the launcher sees
+    both gone in one look, reports each, and the run goes on to complete."""
+    team = "twokill" + uuid.uuid4().hex[:8]
+    launcher = _start(tmp_path, team, THREE)
+    try:
+        _wait_for_work(tmp_path, launcher, agent="tiago")
+        victims = [pid for pid, args in processes_with(team)
+                   if any(f" robot {name} " in f" {args} " for name in ("pr2", "baxter"))]
+        assert len(victims) == 2, processes_with(team)
+        for pid in victims:
+            os.kill(pid, signal.SIGKILL)
+        out, err = launcher.communicate(timeout=120)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    assert "hrteam: success: complete" in out and launcher.returncode == 0, out + err
+    for name in ("pr2", "baxter"):
+        assert f"hrteam: crashed mid-run: {name} died (exit -9" in out, out
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["success"] is True and summary["left"] == [], summary  # neither held work when killed
+    assert sorted(why.split()[0] for why in summary["crashed"]) == ["baxter", "pr2"], summary
+    time.sleep(0.5)
+    assert processes_with(team) == []
+
+
+@pytest.mark.timeout(150)
+def test_kill_9_of_the_launcher_ends_every_child(tmp_path: Path) -> None:
+    """The launcher killed outright runs no clean-up of its own: each child, told at start-up, ends with it."""
+    team = "orphan" + uuid.uuid4().hex[:8]
+    launcher = _start(tmp_path, team)
+    try:
+        _wait_for_work(tmp_path, launcher)
+        children = [pid for pid, _ in processes_with(team) if pid != launcher.pid]
+        assert len(children) == 5, processes_with(team)  # world, two grasp modules, two robots
+        launcher.send_signal(signal.SIGKILL)
+        launcher.communicate(timeout=30)
+        deadline = time.monotonic() + 30
+        while processes_with(team) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        left = processes_with(team)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+        for pid, _ in processes_with(team):  # not to leave them to other tests
+            os.kill(pid, signal.SIGKILL)
+    assert left == []
