@@ -67,19 +67,25 @@ def test_a_crashed_robot_is_reported_and_the_team_finishes_without_it(tmp_path: 
     assert processes_with(team) == []
 
 
-@pytest.mark.timeout(150)
-def test_ctrl_c_ends_every_child(tmp_path: Path) -> None:
-    team = "sigint" + uuid.uuid4().hex[:8]
+def _signal_the_launcher(tmp_path: Path, team: str, sig: signal.Signals) -> tuple[subprocess.Popen, str, str]:
+    """A launch signalled ``sig`` once a teammate works (every child then running); the launcher, its output."""
     launcher = _start(tmp_path, team)
     try:
         _wait_for_work(tmp_path, launcher)
         children = [pid for pid, _ in processes_with(team) if pid != launcher.pid]
         assert len(children) == 5, processes_with(team)  # world, two grasp modules, two robots
-        launcher.send_signal(signal.SIGINT)
+        launcher.send_signal(sig)
         out, err = launcher.communicate(timeout=60)
     finally:
         if launcher.poll() is None:
             launcher.kill()
+    return launcher, out, err
+
+
+@pytest.mark.timeout(150)
+def test_ctrl_c_ends_every_child(tmp_path: Path) -> None:
+    team = "sigint" + uuid.uuid4().hex[:8]
+    launcher, out, err = _signal_the_launcher(tmp_path, team, signal.SIGINT)
     assert launcher.returncode == 130, out + err
     assert "Traceback" not in err, err
     time.sleep(0.5)
@@ -118,20 +124,14 @@ def test_two_robots_crashing_in_the_same_instant_are_both_reported_and_the_third
 def test_kill_9_of_the_launcher_ends_every_child(tmp_path: Path) -> None:
     """The launcher killed outright runs no clean-up of its own: each child, told at start-up, ends with it."""
     team = "orphan" + uuid.uuid4().hex[:8]
-    launcher = _start(tmp_path, team)
     try:
-        _wait_for_work(tmp_path, launcher)
-        children = [pid for pid, _ in processes_with(team) if pid != launcher.pid]
-        assert len(children) == 5, processes_with(team)  # world, two grasp modules, two robots
-        launcher.send_signal(signal.SIGKILL)
-        launcher.communicate(timeout=30)
+        launcher, _, _ = _signal_the_launcher(tmp_path, team, signal.SIGKILL)
+        assert launcher.returncode == -signal.SIGKILL
         deadline = time.monotonic() + 30
         while processes_with(team) and time.monotonic() < deadline:
             time.sleep(0.2)
         left = processes_with(team)
     finally:
-        if launcher.poll() is None:
-            launcher.kill()
         for pid, _ in processes_with(team):  # not to leave them to other tests
             os.kill(pid, signal.SIGKILL)
     assert left == []
