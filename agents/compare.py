@@ -76,7 +76,7 @@ def table(
     rows.append(["ended", *(r.summary["ended"] for r, _ in results.values())])
     rows.append(["makespan (sim s)", *(str(r.summary.get("makespan_sim_s")) for r, _ in results.values())])
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
-    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)) for row in rows]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)) for row in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)
 

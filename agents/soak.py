@@ -98,7 +98,8 @@ class SoakReport:
             f"soak {self.scenario}: {n} episodes, faults {self.faults}",
             f"  completed      {done}/{n} ({100.0 * done / n if n else 0:.0f} %)",
             f"  clean failures {sum(e.clean_failure for e in eps)} (the run reported why it could not complete)",
-            f"  hangs/crashes  {len(self.hung)}" + "".join(f"\n    seed {e.seed}: {'; '.join(e.crashed) or e.ended}" for e in self.hung),
+            f"  hangs/crashes  {len(self.hung)}"
+            + "".join(f"\n    seed {e.seed}: {'; '.join(e.crashed) or e.ended}" for e in self.hung),
             f"  makespan       median {statistics.median(spans) if spans else float('nan'):.1f} s, "
             f"p95 {percentile(spans, 0.95):.1f} s (simulated, first claim to last placement, completed episodes)",
             f"  claims lost    {sum(e.claims_lost for e in eps)}",
