@@ -101,8 +101,7 @@ def _options(group: type[Any]) -> list[inspect.Parameter]:
         if _is_group(kind):
             params += _options(kind)
         else:
-            default = f.default if f.default_factory is dataclasses.MISSING else f.default_factory()
-            params.append(inspect.Parameter(f.name, inspect.Parameter.POSITIONAL_OR_KEYWORD, default=default,
+            params.append(inspect.Parameter(f.name, inspect.Parameter.POSITIONAL_OR_KEYWORD, default=f.default,
                                             annotation=kind))
     return params
 
