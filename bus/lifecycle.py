@@ -1,13 +1,41 @@
-"""Process lifecycle: SIGTERM and SIGINT end a teammate's coroutine so its bus session closes (Zenoh hangs otherwise)."""
+"""The process shell every teammate process runs in: open the bus, announce liveliness, watch the world, run,
+always close. SIGTERM and SIGINT end the process's coroutine so its bus session closes (Zenoh hangs otherwise)."""
 
 from __future__ import annotations
 
+import argparse
 import asyncio
+import ctypes
+import inspect
+import logging
+import os
 import signal
 from collections.abc import Awaitable, Callable
-from typing import Protocol
+from contextlib import AsyncExitStack
+from typing import TYPE_CHECKING, Protocol
+
+if TYPE_CHECKING:
+    from bus.config import BusConfig
+    from bus.faults import FaultPlan
 
 SIGNALS = (signal.SIGTERM, signal.SIGINT)
+LAUNCHER_ENV = "HRTEAM_LAUNCHER_PID"  # set by the launcher for its children: its own pid
+PR_SET_PDEATHSIG = 1
+
+
+def end_with_launcher() -> None:
+    """In a process the launcher started (``LAUNCHER_ENV`` set): have the kernel send SIGTERM when the launcher
+    dies, however it dies (kill -9 included), and end at once if it died before that was arranged. The child does
+    this itself because the launcher, which runs Zenoh's threads, must not run Python between fork and exec."""
+    launcher = os.environ.pop(LAUNCHER_ENV, None)
+    if launcher is None:
+        return
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        return  # not Linux: the launcher still ends its children on every exit it lives through
+    if os.getppid() != int(launcher):
+        signal.raise_signal(signal.SIGTERM)
 
 
 def on_signals(action: Callable[[], object]) -> Callable[[], None]:
@@ -26,6 +54,26 @@ def on_signals(action: Callable[[], object]) -> Callable[[], None]:
             loop.remove_signal_handler(sig)
 
     return uninstall
+
+
+def module_parser(description: str) -> argparse.ArgumentParser:
+    """The arguments of a process module's own entry point (``python -m world.server`` and the like, which tests
+    start for knobs the ``hrteam`` commands leave out): a scenario and where to join the bus; the module adds the
+    rest."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--scenario", required=True)
+    parser.add_argument("--listen", action="append", default=[])
+    parser.add_argument("--connect", action="append", default=[])
+    parser.add_argument("--team", default="default")
+    return parser
+
+
+def module_bus(args: argparse.Namespace) -> BusConfig:
+    """The bus a module's own entry point joins, with its logging (INFO, on stderr) set up."""
+    from bus.config import BusConfig
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    return BusConfig(listen=tuple(args.listen), connect=tuple(args.connect))
 
 
 def serve(coro_factory: Callable[[], Awaitable[int]]) -> int:
@@ -102,3 +150,46 @@ async def unless_world_gone(
         return working.result()
     print(f"{who}: the world server is gone (no liveliness for {grace:.0f} s); stopping", flush=True)
     return EXIT_WORLD_GONE
+
+
+class Shell:
+    """One process's life on the bus: ``run`` opens the session, announces ``name``'s liveliness (when ``alive``),
+    starts the process's logic and runs it to its exit code (``EXIT_WORLD_GONE`` when ``watch_world`` and the world
+    server goes), and on every exit path runs the logic's teardowns, newest first, then closes the session.
+    Cancellation (a signal, through ``serve``) ends it with exit code 0."""
+
+    def __init__(self, config: BusConfig, team: str, name: str, *, alive: bool = False, watch_world: bool = False,
+                 faults: FaultPlan | None = None) -> None:
+        from bus.session import Bus
+
+        self.name = name
+        self.bus = Bus(config, team, faults=faults)
+        self._alive = alive
+        self._watch_world = watch_world
+        self._teardowns = AsyncExitStack()
+
+    def on_close(self, teardown: Callable[[], object]) -> None:
+        """Call ``teardown`` (awaited if it returns an awaitable) when the process ends, before the bus closes."""
+
+        async def call() -> None:
+            result = teardown()
+            if inspect.isawaitable(result):
+                await result
+
+        self._teardowns.push_async_callback(call)
+
+    async def run(self, start: Callable[[Shell], Awaitable[int]]) -> int:
+        """Run the process whose logic ``start`` sets up (registering its teardowns) and returns as an awaitable."""
+        try:
+            self.bus.open()
+            if self._alive:
+                self.bus.declare_alive(self.name)
+            work = start(self)
+            return await (unless_world_gone(self.bus, work, self.name) if self._watch_world else work)
+        except asyncio.CancelledError:
+            return 0
+        finally:
+            try:
+                await self._teardowns.aclose()
+            finally:
+                self.bus.close()
