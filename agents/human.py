@@ -22,13 +22,20 @@ from typing import TextIO
 import numpy as np
 
 from agents.human_policy import (
-    Choice, Decision, answer, carry_path, choose, clearance_lift, reach_path, reaction_delay,
+    Choice,
+    Decision,
+    answer,
+    carry_path,
+    choose,
+    clearance_lift,
+    reach_path,
+    reaction_delay,
 )
+from agents.peer import apply_status
 from agents.tree import TaskTree
 from bus.config import BusConfig
-from bus.messages import DialogAnswer, HandCommand, HandResult, HumanTruth, PeerStatus, Question, WorldState
-from agents.peer import apply_status
 from bus.lifecycle import Shell, module_bus, module_parser, serve
+from bus.messages import DialogAnswer, HandCommand, HandResult, HumanTruth, PeerStatus, Question, WorldState
 from bus.session import Bus
 from bus.vocabulary import TruthState
 from scenarios.goals import at_goal, goal_miss, tilt_deg

@@ -10,10 +10,11 @@ from __future__ import annotations
 import asyncio
 import collections
 import itertools
-import math
 import logging
+import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 from agents.metric import activation_potential, distance_metric
 from agents.peer import PeerProtocol, PeerTiming
@@ -204,12 +205,13 @@ class RobotTeammate:
         if g is not None and g.score > 0 and g.grasp is not None:
             position = g.grasp.position
             if g.position is not None:
-                shift = [now - then for now, then in zip(pose.position, g.position)]
+                shift = [now - then for now, then in zip(pose.position, g.position, strict=True)]
                 if math.hypot(*shift) > MOVED_SINCE_FRAME:
-                    position = tuple(q + d for q, d in zip(position, shift))
+                    x, y, z = (q + d for q, d in zip(position, shift, strict=True))
+                    position = (x, y, z)
             finite = all(map(math.isfinite, position))
             if finite and math.dist(position, pose.position) <= GRASP_NEAR:
-                grasp = Pose(position=position, orientation=g.grasp.orientation)  # type: ignore[arg-type]
+                grasp = Pose(position=position, orientation=g.grasp.orientation)
                 return snap_to_gripper(
                     grasp, self.spec.gripper, self.spec.base, self.scenario.world.table_top,
                     box_orientation(self.scenario.objects[obj], pose.orientation),
@@ -286,7 +288,8 @@ class RobotTeammate:
         deadline = time.monotonic() + self.timing.command_timeout
         try:
             while True:
-                done, _ = await asyncio.wait({fut, conflict}, timeout=self.timing.command_resend,
+                waits: set[asyncio.Future[Any]] = {fut, conflict}
+                done, _ = await asyncio.wait(waits, timeout=self.timing.command_resend,
                                              return_when=asyncio.FIRST_COMPLETED)
                 if done or time.monotonic() > deadline:
                     break
@@ -329,7 +332,8 @@ class RobotTeammate:
         decision = fut.result().decision if fut.done() else "continue"
         if not fut.done():  # no answer in time: the person continues, and the record says it was the timeout
             self.bus.publish(self.keys.answer(self.me), DialogAnswer(
-                id=qid, human=human, robot=self.me, node=node, decision="continue", wall_time=time.time(), timed_out=True,
+                id=qid, human=human, robot=self.me, node=node, decision="continue", wall_time=time.time(),
+                timed_out=True,
             ))
         log.info("%s asked %s about %s: %s", self.me, human, node, decision)
         return decision
@@ -369,7 +373,9 @@ class RobotTeammate:
                 result = await self.perform(choice)
                 placed = result.outcome == "placed"
                 if result.outcome == "stopped":
-                    self.peers.finish(choice, False, self.peers.timing.lower_cycles * 5, "stopped: the person continues")
+                    self.peers.finish(
+                        choice, False, self.peers.timing.lower_cycles * 5, "stopped: the person continues",
+                    )
                     progress = time.monotonic()
                     continue
                 self.attempts[choice] = self.attempts.get(choice, 0) + 1

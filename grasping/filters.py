@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Collection, Iterable, Mapping, Sequence
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -51,6 +52,21 @@ def orientation_ok(rotations: np.ndarray, gripper: GripperSpec, up: np.ndarray =
     if gripper.orientation == "top-down":
         return approach_up <= -math.cos(tilt) + 1e-9
     return np.ones(len(rot), dtype=bool)
+
+
+class ArmReach(Protocol):
+    """What ``score_object`` asks of a reachability filter: ``Reachability`` for the grasp alone, ``Delivery`` for
+    the whole pick and place."""
+
+    def executed(self, positions: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def within_reach(self, positions: np.ndarray, rotations: np.ndarray) -> np.ndarray: ...
+
+    def refused(self) -> list[tuple[np.ndarray, np.ndarray]]: ...
+
+    def planned(self, position: ArrayLike, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None: ...
+
+    def reachable(self, position: ArrayLike, rotation: np.ndarray) -> bool: ...
 
 
 class Reachability:

@@ -10,30 +10,30 @@ to the world state, score 0 with no grasp. Scoring runs in a worker thread so th
 from __future__ import annotations
 
 import asyncio
-from collections import deque
-from collections.abc import Sequence
 import logging
 import math
 import time
+from collections import deque
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
 from bus.config import BusConfig
-from bus.messages import CameraHeader, GraspScores, ObjectGrasp, WorldState, decode_frame
 from bus.lifecycle import Shell, module_bus, module_parser, serve
+from bus.messages import CameraHeader, GraspScores, ObjectGrasp, WorldState, decode_frame
 from bus.session import Bus
 from grasping.candidates import complete_by_half_turn
 from grasping.filters import Delivery, Reachability
 from grasping.nominal import box_orientation
-from world.geometry import quat_to_matrix
 from grasping.score import ScoringParams, score_object
 from perception.cloud import depth_to_points
 from perception.crops import Crop, ObjectCrops
 from perception.detect import detect_objects
 from scenarios.goals import at_goal, lifted, rest_height
 from scenarios.schema import Scenario, load_scenario
+from world.geometry import quat_to_matrix
 from world.ik import IKSolver
 
 log = logging.getLogger("hrteam.grasp")
@@ -88,7 +88,8 @@ class GraspScorer:
         self.crops = ObjectCrops(sizes=sizes, seed=seed)
         self.seq = 0
         self.history: dict[str, deque[ObjectGrasp]] = {}
-        self.views: dict[str, tuple[int, np.ndarray, np.ndarray]] = {}  # object -> (points in its best view, where it stood, its up axis)
+        # object -> (points in its best view, where it stood, its up axis)
+        self.views: dict[str, tuple[int, np.ndarray, np.ndarray]] = {}
         self.last: dict[str, ObjectGrasp] = {}
 
     def smoothed(self, name: str, latest: ObjectGrasp) -> ObjectGrasp:

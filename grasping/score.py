@@ -15,10 +15,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from bus.messages import ObjectGrasp, Pose
 from grasping.candidates import HandModel, centre_on_chord, generate_candidates, hand_for, surface_cloud
-from grasping.filters import Reachability, orientation_ok
-from world.geometry import frame_quat, quat_to_matrix
+from grasping.filters import ArmReach, orientation_ok
 from grasping.quality import grasp_quality
 from scenarios.schema import GripperSpec
+from world.geometry import frame_quat, quat_to_matrix
 
 Floats = NDArray[np.float64]
 Mask = NDArray[np.bool_]
@@ -89,7 +89,7 @@ def _like_any(positions: Floats, approaches: Floats, refused: list[tuple[Floats,
     return (near & (approaches @ approach.T > SAME_APPROACH_COS)).any(axis=1)
 
 
-def _centred(cloud_w: Floats, position: Floats, rotation: Floats, reach: Reachability, hand: HandModel) -> Floats:
+def _centred(cloud_w: Floats, position: Floats, rotation: Floats, reach: ArmReach, hand: HandModel) -> Floats:
     """The candidate's centre moved (horizontally) so that the grasp the arm executes (``reach.executed``)
     is centred on the object's chord across its own closing axis (``centre_on_chord``)."""
     ep, er = reach.executed(position[None], rotation[None])
@@ -120,7 +120,7 @@ class _Ranked:
 
 def _rank(
     scores: Floats, centres: Floats, rotations: Floats, rb: Floats, tb: Floats, gripper: GripperSpec,
-    reach: Reachability | None,
+    reach: ArmReach | None,
 ) -> _Ranked:
     rot_w = np.einsum("ij,kjl->kil", rb, rotations)
     pos_w = centres @ rb.T + tb
@@ -135,7 +135,7 @@ def _first_oriented(ranked: _Ranked) -> int | None:
 
 
 def _first_planned(
-    ranked: _Ranked, reach: Reachability, cloud_w: Floats, hand: HandModel, max_checks: int,
+    ranked: _Ranked, reach: ArmReach, cloud_w: Floats, hand: HandModel, max_checks: int,
 ) -> tuple[int | None, int]:
     """The best candidate, in order of quality, that is oriented, plausibly in reach, and which the arm's planner
     plans (centred on the object's chord first, and moved to the grasp as planned); and the IK checks made. At most
@@ -166,7 +166,7 @@ def score_object(
     obstacle_points: ArrayLike | None,
     table_z: float | None,
     gripper: GripperSpec,
-    reach: Reachability | None,
+    reach: ArmReach | None,
     rng: np.random.Generator,
     base: Pose | None = None,
     params: ScoringParams = ScoringParams(),

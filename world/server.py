@@ -23,16 +23,24 @@ import numpy as np
 import pybullet as p
 
 from bus.config import BusConfig
-from bus.messages import (
-    ArmStop, EffectorState, HandCommand, HandResult, PickPlace, PickPlaceResult, Pose, WorldState, encode_frame,
-)
 from bus.lifecycle import WORLD, Shell, module_bus, module_parser, serve
+from bus.messages import (
+    ArmStop,
+    EffectorState,
+    HandCommand,
+    HandResult,
+    PickPlace,
+    PickPlaceResult,
+    Pose,
+    WorldState,
+    encode_frame,
+)
 from bus.session import Bus
 from perception.cloud import SensorNoise
 from scenarios.schema import CameraSpec, DepthNoiseSpec, Scenario, load_scenario
 from world.camera import render_head_camera
-from world.hand import HandController, build_hands
 from world.clearance import holding
+from world.hand import HandController, build_hands
 from world.motion import Arm, ArmMotion, IKSolver, MotionResult
 from world.scene import TIMESTEP, Scene, build_scene
 
@@ -43,7 +51,8 @@ MAX_LAG = 0.25
 CLEARANCE_EVERY = 8  # simulation steps between checks of whether arms must give way
 # An arm does not set out for an object while an arm that goes before it has its hand this close (m) to it.
 NEAR_TARGET = 0.2
-# The hand tracker samples every hand at this simulated rate; each state repeats its last samples (world.hand.TRACK_KEEP).
+# The hand tracker samples every hand at this simulated rate; each state repeats its last samples
+# (world.hand.TRACK_KEEP).
 HAND_TRACK_HZ = 30.0
 # State goes out at ``state_hz`` of simulated time (so hand tracking sees the same samples at any --speed),
 # never slower than ``state_hz`` of wall time and never faster than this.
@@ -124,7 +133,9 @@ class WorldServer:
     def sim_time(self) -> float:
         return self.steps * TIMESTEP
 
-    def _reply(self, cmd: PickPlace, outcome: str, detail: str, pose: Pose | None = None, duration: float = 0.0) -> None:
+    def _reply(
+        self, cmd: PickPlace, outcome: str, detail: str, pose: Pose | None = None, duration: float = 0.0,
+    ) -> None:
         result = PickPlaceResult(
             request_id=cmd.request_id, robot=cmd.robot, object=cmd.object, outcome=outcome,
             detail=detail, object_pose=pose, sim_duration=duration,
@@ -197,7 +208,9 @@ class WorldServer:
         job = self.jobs.get(agent)
         if alive or job is None or job.stopping:
             return
-        log.warning("%s left while executing %s on %s; stopping its arm", agent, job.command.request_id, job.command.object)
+        log.warning(
+            "%s left while executing %s on %s; stopping its arm", agent, job.command.request_id, job.command.object,
+        )
         self._stop(job)
 
     @staticmethod
@@ -231,7 +244,9 @@ class WorldServer:
                     except Exception as exc:  # noqa: BLE001 - one failed motion must not stop the world
                         del self.jobs[robot]
                         log.exception("motion of %s failed", robot)
-                        self._reply(job.command, "failed", f"internal error: {exc}", duration=self.sim_time - job.started)
+                        self._reply(
+                            job.command, "failed", f"internal error: {exc}", duration=self.sim_time - job.started,
+                        )
             p.stepSimulation(physicsClientId=cid)
             self.steps += 1
             if self.hands.hands and self.steps % self.track_every == 0:
@@ -259,11 +274,11 @@ class WorldServer:
         others' planners do not see it, so they wait for it to leave, which it does within ``park_s`` and the way
         home); the others in the order their jobs started."""
         ranks: dict[str, tuple[int, float, int]] = {}
-        for r, job in self.jobs.items():
-            if job.arm.leaving and job.since is not None:
-                ranks[r] = (0, job.since, job.seq)
+        for r, running in self.jobs.items():
+            if running.arm.leaving and running.since is not None:
+                ranks[r] = (0, running.since, running.seq)
             else:
-                ranks[r] = (1, job.started, job.seq)
+                ranks[r] = (1, running.started, running.seq)
         ranks.update({r: (0, parked.since, -1) for r, parked in self.parked.items()})
         if len(ranks) < 2:
             return set()
@@ -291,7 +306,8 @@ class WorldServer:
             self.parked[job.command.robot] = Parked(self.sim_time)
         pose = result.object_pose
         if pose is None and job.command.object in self.scene.objects:
-            pos, orn = p.getBasePositionAndOrientation(self.scene.objects[job.command.object], physicsClientId=self.scene.client)
+            body = self.scene.objects[job.command.object]
+            pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=self.scene.client)
             pose = Pose(position=pos, orientation=orn)
         self._reply(job.command, result.outcome, result.detail, pose, self.sim_time - job.started)
 
