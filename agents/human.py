@@ -40,6 +40,7 @@ from bus.session import Bus
 from bus.vocabulary import TruthState
 from scenarios.goals import at_goal, goal_miss, tilt_deg
 from scenarios.schema import HAND_SIZE, HumanSpec, Scenario, load_scenario
+from world.geometry import half_height
 
 log = logging.getLogger("hrteam.human")
 
@@ -48,20 +49,20 @@ GRASP_GAP = 0.01
 PLACE_GAP = 0.005
 REACH_MIN_LIFT = 0.04
 CARRY_MIN_LIFT = 0.06
-SETTLE_S = 0.15
-TAKEN_HOLD_S = 10.0
+SETTLE_SIM_S = 0.15
+TAKEN_HOLD_SIM_S = 10.0
 DISPLACED = 0.04
 AT_GOAL_Z = 0.02
-WORLD_WAIT = 30.0
-ROBOTS_WAIT = 60.0
-LIVELINESS_GRACE = 0.5
-WORLD_SILENT = 15.0
-ROBOT_ON_PATIENCE_S = 60.0  # simulated s a scripted step waits for a robot to set out for its object (after_robot)
-COMMAND_MARGIN = 60.0
-IDLE_POLL_S = 0.25
+WORLD_WAIT_WALL_S = 30.0
+ROBOTS_WAIT_WALL_S = 60.0
+LIVELINESS_GRACE_WALL_S = 0.5
+WORLD_SILENT_WALL_S = 15.0
+ROBOT_ON_PATIENCE_SIM_S = 60.0  # simulated s a scripted step waits for a robot to set out for its object (after_robot)
+COMMAND_MARGIN_WALL_S = 60.0
+IDLE_POLL_WALL_S = 0.25
 # How long a person's hand waits at an object for a stopping robot to let go of it (simulated seconds).
-LET_GO_WAIT_S = 8.0
-LET_GO_POLL_S = 0.2
+LET_GO_WAIT_SIM_S = 8.0
+LET_GO_POLL_SIM_S = 0.2
 
 
 class GaveUp(Exception):
@@ -179,7 +180,7 @@ class Human:
         self.tree = TaskTree.from_spec(scenario.task)
         self.rng = np.random.default_rng([seed, zlib.crc32(spec.name.encode())])
         self.robots = {t.name for t in scenario.teammates}
-        self.robots_wait = ROBOTS_WAIT
+        self.robots_wait = ROBOTS_WAIT_WALL_S
         self.state: WorldState | None = None
         self.last_state_wall = 0.0
         self.changed = asyncio.Event()
@@ -333,7 +334,9 @@ class Human:
         if stop is not None:
             waits.add(stop)
         try:
-            done, _ = await asyncio.wait(waits, timeout=COMMAND_MARGIN + duration, return_when=asyncio.FIRST_COMPLETED)
+            done, _ = await asyncio.wait(
+                waits, timeout=COMMAND_MARGIN_WALL_S + duration, return_when=asyncio.FIRST_COMPLETED,
+            )
         finally:
             if stop is not None:
                 stop.cancel()
@@ -341,7 +344,7 @@ class Human:
             return fut.result()
         if stop is not None and stop in done:
             return None
-        raise GaveUp(f"the world did not answer hand command {action} within {COMMAND_MARGIN + duration:.0f} s")
+        raise GaveUp(f"the world did not answer hand command {action} within {COMMAND_MARGIN_WALL_S + duration:.0f} s")
 
     def hand(self) -> np.ndarray:
         assert self.state is not None
@@ -353,14 +356,11 @@ class Human:
         for name, pose in self.state.objects.items():
             if name == exclude:
                 continue
-            spec = self.scenario.objects[name]
-            half = (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
-            top = max(top, pose.position[2] + half)
+            top = max(top, pose.position[2] + half_height(self.scenario.objects[name]))
         return top
 
     def _half(self, obj: str) -> float:
-        spec = self.scenario.objects[obj]
-        return (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
+        return half_height(self.scenario.objects[obj])
 
     async def retract(self) -> None:
         """Bring the hand back toward its rest pose, clearing everything on the table."""
@@ -376,15 +376,15 @@ class Human:
         """Wait ``seconds`` of simulated time (the world's clock, whatever its speed)."""
         end = self.sim_time + seconds
         while self.sim_time < end:
-            await self.wait_change(WORLD_SILENT)
+            await self.wait_change(WORLD_SILENT_WALL_S)
 
-    async def robot_on(self, obj: str, patience: float = ROBOT_ON_PATIENCE_S) -> None:
+    async def robot_on(self, obj: str, patience: float = ROBOT_ON_PATIENCE_SIM_S) -> None:
         """Wait until a robot's arm is seen setting out for ``obj`` (the world's effector state), or ``patience``
         simulated seconds: a scripted conflict that does not hang on which process booted first."""
         end = self.sim_time + patience
         while self.sim_time < end and not (
                 self.state is not None and any(e.working_on == obj for e in self.state.effectors.values())):
-            await self.wait_change(WORLD_SILENT)
+            await self.wait_change(WORLD_SILENT_WALL_S)
 
     async def wait_change(self, timeout: float) -> None:
         self.changed.clear()
@@ -392,8 +392,8 @@ class Human:
             await asyncio.wait_for(self.changed.wait(), timeout)
         except TimeoutError:
             pass
-        if time.monotonic() - self.last_state_wall > WORLD_SILENT:
-            raise GaveUp(f"no world state for {WORLD_SILENT:.0f} s")
+        if time.monotonic() - self.last_state_wall > WORLD_SILENT_WALL_S:
+            raise GaveUp(f"no world state for {WORLD_SILENT_WALL_S:.0f} s")
 
     # ------------------------------------------------------------------ questions
     def _on_question(self, msg: Question, _key: str) -> None:
@@ -476,7 +476,7 @@ class Human:
     # ------------------------------------------------------------------ choosing
     def _expire_taken(self) -> None:
         now = self.sim_time
-        for node in [n for n, t in self.taken.items() if now - t > TAKEN_HOLD_S]:
+        for node in [n for n, t in self.taken.items() if now - t > TAKEN_HOLD_SIM_S]:
             if self.tree.behaviors[node].working_by is None:
                 del self.taken[node]
 
@@ -494,7 +494,7 @@ class Human:
             await self.sim_sleep(reaction_delay(self.policy, self.rng))
             choice = choose(self.tree, self.policy, self.taken, self.rng, self.step)
             if choice is None:
-                await self.wait_change(IDLE_POLL_S * 4)
+                await self.wait_change(IDLE_POLL_WALL_S * 4)
                 continue
             if choice.script is not None and choice.script.after_robot:
                 await self.robot_on(choice.object)
@@ -514,7 +514,7 @@ class Human:
         if not options:
             self.console.say("nothing you can do right now; waiting for your teammates...")
             while not self.tree.complete and not [n for n in self.tree.eligible() if n not in self.taken]:
-                await self.wait_change(IDLE_POLL_S * 4)
+                await self.wait_change(IDLE_POLL_WALL_S * 4)
                 self._expire_taken()
             return None
         self.console.say("Which object do you place next?")
@@ -551,7 +551,7 @@ class Human:
             await self._set_down(d)
             self._placed(d)
             d.phase = Phase.RETRACTING
-            await self.sim_sleep(SETTLE_S)
+            await self.sim_sleep(SETTLE_SIM_S)
             await self.retract()
             return True
         except Interrupted as exc:
@@ -580,7 +580,7 @@ class Human:
             d.resumed.clear()
 
     async def _grasp(self, d: Doing) -> None:
-        """Close the hand on the object, waiting up to LET_GO_WAIT_S for a robot that just stopped to let go of it;
+        """Close the hand on the object, waiting up to LET_GO_WAIT_SIM_S for a robot that just stopped to let go of it;
         an object someone else has placed meanwhile is left where it is."""
         obj = d.choice.object
         if self.state is not None:
@@ -597,10 +597,10 @@ class Human:
             if seen is not None and at_goal(self.scenario, obj, seen.position, seen.orientation, z_tol=AT_GOAL_Z):
                 raise Interrupted(f"{obj} already stands at its goal")  # a robot set it down meanwhile
             res = await self.command("grasp", obj=obj)
-            if res is None or res.ok or "handled by a robot" not in res.detail or waited >= LET_GO_WAIT_S:
+            if res is None or res.ok or "handled by a robot" not in res.detail or waited >= LET_GO_WAIT_SIM_S:
                 break
-            await self.sim_sleep(LET_GO_POLL_S)
-            waited += LET_GO_POLL_S
+            await self.sim_sleep(LET_GO_POLL_SIM_S)
+            waited += LET_GO_POLL_SIM_S
         if res is None or not res.ok:
             raise Interrupted(f"could not grasp {obj}: {res.detail if res else 'no answer'}")
 
@@ -609,7 +609,7 @@ class Human:
         node = d.choice.node
         self.tree.set_working(node, self.name)
         self.truth("carrying", d.choice)
-        await self.sim_sleep(SETTLE_S)
+        await self.sim_sleep(SETTLE_SIM_S)
         b = self.tree.behaviors[node]
         if b.done and b.done_by != self.name:
             await self.command("release")
@@ -628,13 +628,13 @@ class Human:
         lift = clearance_lift(hand[2], end[2], self._tallest(obj), below, CARRY_MIN_LIFT)
         path, dur = carry_path(hand, end, p.reach_speed, p.curvature, p.timing_noise, self.rng, lift=lift)
         await self.command("move", path, dur)
-        await self.sim_sleep(SETTLE_S)
+        await self.sim_sleep(SETTLE_SIM_S)
 
     async def _set_down(self, d: Doing) -> None:
         """Let go of the object; one that did not end up upright at its goal (knocked on the way) is not placed."""
         obj = d.choice.object
         await self.command("release")
-        await self.sim_sleep(SETTLE_S)
+        await self.sim_sleep(SETTLE_SIM_S)
         if self.state is not None:
             pose = self.state.objects[obj]
             log.info("%s released %s at %s (tilt %.0f deg), %.1f cm from its goal", self.name, obj,
@@ -667,18 +667,19 @@ class Human:
 
     async def live(self) -> int:
         """The person's whole run: until the task is complete (0), or they give up (0 in interactive mode).
-        A person starts once every robot of the team is seen ready (has said what it is doing), or after ROBOTS_WAIT."""
-        deadline = time.monotonic() + WORLD_WAIT
+        A person starts once every robot of the team is seen ready (has said what it is doing), or after
+        ``robots_wait`` wall seconds."""
+        deadline = time.monotonic() + WORLD_WAIT_WALL_S
         while self.state is None or self.rest is None:
             if time.monotonic() > deadline:
-                log.error("%s: no world state with this hand after %.0f s", self.name, WORLD_WAIT)
+                log.error("%s: no world state with this hand after %.0f s", self.name, WORLD_WAIT_WALL_S)
                 return 1
             self.changed.clear()
             try:
                 await asyncio.wait_for(self.changed.wait(), 0.5)
             except TimeoutError:
                 pass
-        await asyncio.sleep(LIVELINESS_GRACE)
+        await asyncio.sleep(LIVELINESS_GRACE_WALL_S)
         deadline = time.monotonic() + self.robots_wait
         while not self.robots <= set(self.last_status) and time.monotonic() < deadline:
             await asyncio.sleep(0.05)
@@ -706,7 +707,7 @@ class Human:
 
 async def run(
     scenario: Scenario, name: str, bus_config: BusConfig, team: str, seed: int = 0, interactive: bool = False,
-    stdin: TextIO | None = None, stdout: TextIO | None = None, robots_wait: float = ROBOTS_WAIT,
+    stdin: TextIO | None = None, stdout: TextIO | None = None, robots_wait: float = ROBOTS_WAIT_WALL_S,
 ) -> int:
     """Play person ``name`` of ``scenario`` on ``team`` until the task is complete, SIGTERM/SIGINT or giving up
     (starting once every robot is ready, or after ``robots_wait`` seconds).
@@ -742,7 +743,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--name", required=True)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--interactive", action="store_true", help="a real person chooses and answers at the terminal")
-    ap.add_argument("--robots-wait", type=float, default=ROBOTS_WAIT, help="start without robots after this many s")
+    ap.add_argument("--robots-wait", type=float, default=ROBOTS_WAIT_WALL_S, help="start without robots after this many s")
     args = ap.parse_args(argv)
     config = module_bus(args)
     scenario = load_scenario(args.scenario)

@@ -58,8 +58,8 @@ def working_intervals(events: Iterable[Mapping]) -> list[Interval]:
 def _shared_s(a: Interval, b: Interval) -> float:
     """How long two spans overlap, in the world's clock when both carry it (a world that falls behind wall time
     under load stretches every wall-clock span), else in wall time."""
-    if None not in (a.sim_start, a.sim_end, b.sim_start, b.sim_end):
-        return min(a.sim_end, b.sim_end) - max(a.sim_start, b.sim_start)  # type: ignore[type-var, operator]
+    if a.sim_start is not None and a.sim_end is not None and b.sim_start is not None and b.sim_end is not None:
+        return min(a.sim_end, b.sim_end) - max(a.sim_start, b.sim_start)
     return min(a.end, b.end) - max(a.start, b.start)
 
 

@@ -37,7 +37,7 @@ from bus.messages import (
 )
 from bus.session import Bus
 from grasping.nominal import box_orientation, nominal_grasp, snap_to_gripper
-from scenarios.goals import at_goal
+from scenarios.goals import at_goal, rest_height
 from scenarios.schema import Scenario
 
 log = logging.getLogger("hrteam.robot")
@@ -242,7 +242,7 @@ class RobotTeammate:
             return PickPlaceResult(request_id=f"{self.me}-seen", robot=self.me, object=b.object, outcome="placed",
                                    detail="already at its goal", object_pose=pose)
         grasp = self.grasp_for(b.object)
-        goal = (obj.goal[0], obj.goal[1], self.scenario.world.table_top + obj.size[2] / 2)
+        goal = (obj.goal[0], obj.goal[1], rest_height(self.scenario, b.object))
         while True:
             rid = f"{self.me}-{next(self._request_ids)}"
             fut: asyncio.Future[PickPlaceResult] = asyncio.get_running_loop().create_future()
@@ -265,10 +265,11 @@ class RobotTeammate:
 
     async def _hands_clear(self, obj: str) -> None:
         """Before resuming on an object a person has just left to us: wait until every hand is ``HAND_CLEAR``
-        from it and it stands still, at most ``CLEAR_WAIT_S`` simulated seconds (their hand is still withdrawing)."""
+        from it and it stands still, at most ``CLEAR_WAIT_SIM_S`` simulated seconds (their hand is still
+        withdrawing)."""
         start = self._sim_time()
         last = None
-        while self._sim_time() - start < CLEAR_WAIT_S and self.world is not None:
+        while self._sim_time() - start < CLEAR_WAIT_SIM_S and self.world is not None:
             here = self.world.objects[obj].position
             hands = [h.position for h in self.world.hands.values()]
             still = last is not None and math.dist(last, here) < 0.002
@@ -399,9 +400,9 @@ class RobotTeammate:
 EXIT_IMPOSSIBLE = 3
 # A person's hand this far (m) from an object they conceded counts as withdrawn; never waited for longer than that.
 HAND_CLEAR = 0.2
-CLEAR_WAIT_S = 4.0
+CLEAR_WAIT_SIM_S = 4.0
 # World states further apart than this (simulated seconds) starve hand tracking; worth a warning at exit.
-STARVED_GAP_S = 0.1
+STARVED_GAP_SIM_S = 0.1
 
 
 async def _work(robot: RobotTeammate) -> int:
@@ -436,7 +437,7 @@ def _report_gaps(robot: RobotTeammate) -> None:
     if not robot.state_gaps:
         return
     gaps = sorted(robot.state_gaps)
-    starved = gaps[int(0.95 * (len(gaps) - 1))] > STARVED_GAP_S
+    starved = gaps[int(0.95 * (len(gaps) - 1))] > STARVED_GAP_SIM_S
     (log.warning if starved else log.info)("%s: %d world states, simulated gap median %.3fs p95 %.3fs max %.3fs",
                                            robot.me, len(gaps) + 1, gaps[len(gaps) // 2],
                                            gaps[int(0.95 * (len(gaps) - 1))], gaps[-1])

@@ -32,6 +32,7 @@ from grasping.nominal import box_orientation, nominal_grasp, snap_to_gripper  # 
 from perception.cloud import SensorNoise  # noqa: E402
 from scenarios.schema import load_scenario, resolve  # noqa: E402
 from world.camera import render_head_camera  # noqa: E402
+from world.geometry import half_height  # noqa: E402
 from world.ik import IKSolver  # noqa: E402
 from world.motion import ArmMotion, run_to_end  # noqa: E402
 from world.scene import HOME, build_scene, reset_arm  # noqa: E402
@@ -66,7 +67,7 @@ def main() -> None:
     t_start = time.perf_counter()
     for obj in OBJECTS:
         spec = scenario.objects[obj]
-        half = (spec.size[0] if spec.shape == "sphere" else spec.size[2]) / 2
+        half = half_height(spec)
         for trial in range(trials):
             x, y, yaw = rng.uniform(*X), rng.uniform(*Y), rng.uniform(-math.pi, math.pi)
             for robot in scorers:

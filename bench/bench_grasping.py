@@ -24,6 +24,7 @@ from grasping.primitives import sample_object, true_normals  # noqa: E402
 from grasping.quality import PadBand, grasp_quality, pad_quality  # noqa: E402
 from grasping.score import ScoringParams, score_object  # noqa: E402
 from scenarios.schema import GripperSpec, Scenario, load_scenario, resolve  # noqa: E402
+from world.geometry import half_height  # noqa: E402
 from world.ik import IKSolver  # noqa: E402
 
 SIZES = (500, 2000, 8000, 32000)
@@ -34,7 +35,7 @@ TOP = 5
 
 def _crop(scenario: Scenario, name: str, n: int, rng: np.random.Generator, table: float) -> tuple[np.ndarray, tuple]:
     spec = scenario.objects[name]
-    pos = (*spec.start, table + spec.size[2] / 2.0)
+    pos = (*spec.start, table + half_height(spec))
     pts, _ = sample_object(spec, n, rng, pos)
     return pts + rng.normal(0.0, NOISE, pts.shape), pos
 

@@ -37,8 +37,8 @@ from bus.session import Bus  # noqa: E402
 from scenarios.schema import TaskNode  # noqa: E402
 
 TEAMS = (2, 4, 8, 16)
-WORK_S = 0.02
-LINGER_S = 0.5
+WORK_WALL_S = 0.02
+LINGER_WALL_S = 0.5
 KINDS = ("claim", "reply", "status", "event")
 
 
@@ -75,7 +75,7 @@ async def robot(a: argparse.Namespace) -> None:
         kinds[parts[3] if parts[2] == "peer" else parts[2]] += 1
         put(key, payload, reliable=reliable)
 
-    bus.put = counting_put  # type: ignore[method-assign]
+    bus.put = counting_put  # type: ignore[method-assign]  # counts this one bus's messages
     try:
         tree = TaskTree.from_spec(make_task(a.groups, a.width))
         timing = PeerTiming(full_status=a.full_status, join_wait=120)
@@ -117,7 +117,7 @@ async def robot(a: argparse.Namespace) -> None:
         t_complete = time.time()
         cpu_task, sent = cpu_s() - cpu0, bus.faults.counts.sent - sent0
         task_kinds = dict(kinds)
-        await peers.leave(LINGER_S)
+        await peers.leave(LINGER_WALL_S)
         print(json.dumps({
             "name": a.name, "complete": tree.complete, "performed": performed, "t_last": t_last,
             "t_complete": t_complete, "start": start, "cpu_task": cpu_task, "cpu_exit": cpu_s(), "sent": sent,
@@ -285,7 +285,7 @@ if __name__ == "__main__":
     ap.add_argument("--groups", type=int, default=10, help="AND groups in the task's THEN")
     ap.add_argument("--groups-16", type=int, default=10, help="AND groups for teams of 16 and more")
     ap.add_argument("--width", type=int, default=20, help="members per AND group (every fourth an OR of two)")
-    ap.add_argument("--work", type=float, default=WORK_S, help="seconds one behavior takes")
+    ap.add_argument("--work", type=float, default=WORK_WALL_S, help="seconds one behavior takes")
     ap.add_argument("--full-status", type=float, default=PeerTiming().full_status,
                     help="seconds between full status heartbeats (default: the protocol's)")
     ap.add_argument("--child", action="store_true")

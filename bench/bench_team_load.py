@@ -20,7 +20,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 TICK = os.sysconf("SC_CLK_TCK")
-SAMPLE_S = 0.2
+SAMPLE_WALL_S = 0.2
 FRAME = re.compile(r"frame \d+: .*\((\d+) ms, (\d+) plans\)$")
 
 
@@ -84,7 +84,7 @@ def once(scenario: str, speed: float, seed: int) -> tuple[dict[str, float], floa
                     if cpu is not None:
                         role = last[pid][0] if pid in last else _role(pid)
                         last[pid] = (role, cpu)
-                time.sleep(SAMPLE_S)
+                time.sleep(SAMPLE_WALL_S)
         finally:
             if proc.poll() is None:
                 proc.terminate()

@@ -94,11 +94,11 @@ def serve(coro_factory: Callable[[], Awaitable[int]]) -> int:
 
 
 WORLD = "world"  # the world server's liveliness name
-WORLD_GRACE_S = 5.0
+WORLD_GRACE_WALL_S = 5.0
 EXIT_WORLD_GONE = 4
 
 
-POLL_S = 1.0  # how often the world's token is also looked up, in case its going away was never delivered
+WORLD_POLL_WALL_S = 1.0  # how often the world's token is also looked up, in case its going away was never delivered
 
 
 class _Watches(Protocol):
@@ -108,7 +108,7 @@ class _Watches(Protocol):
 
 
 async def unless_world_gone(
-    bus: _Watches, work: Awaitable[int], who: str, grace: float = WORLD_GRACE_S, poll: float = POLL_S,
+    bus: _Watches, work: Awaitable[int], who: str, grace: float = WORLD_GRACE_WALL_S, poll: float = WORLD_POLL_WALL_S,
 ) -> int:
     """Run ``work`` to its exit code, unless the world server's liveliness token, once seen, stays gone for
     ``grace`` seconds: then cancel ``work``, say so on stdout and return ``EXIT_WORLD_GONE``. Nothing a teammate

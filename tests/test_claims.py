@@ -64,7 +64,7 @@ def test_stamp_order_is_clock_then_agent() -> None:
     assert Stamp(3, "a") < Stamp(3, "b")
     assert sorted([Stamp(2, "a"), Stamp(1, "z"), Stamp(2, "A")]) == [Stamp(1, "z"), Stamp(2, "A"), Stamp(2, "a")]
     with pytest.raises(AttributeError):
-        Stamp(1, "a").clock = 2  # type: ignore[misc]
+        Stamp(1, "a").clock = 2  # type: ignore[misc]  # the test: a frozen stamp refuses assignment
 
 
 # ---------------------------------------------------------------------- basic claims

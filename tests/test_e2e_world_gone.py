@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from bus.config import BusConfig, loopback_endpoint
-from bus.lifecycle import EXIT_WORLD_GONE, WORLD_GRACE_S
+from bus.lifecycle import EXIT_WORLD_GONE, WORLD_GRACE_WALL_S
 from bus.messages import PeerStatus
 from bus.session import Bus
 from tests.conftest import Procs, processes_with
@@ -64,7 +64,7 @@ async def test_teammates_end_cleanly_when_the_world_server_dies(procs: Procs, tm
     outs = {n: (tmp_path / f"{n}.out").read_text() for n in members}
     wrong = {n: outs[n][-3000:] for n in members if codes.get(n) != EXIT_WORLD_GONE}
     assert not wrong, (codes, wrong)
-    assert took < WORLD_GRACE_S + 10, took
+    assert took < WORLD_GRACE_WALL_S + 10, took
     for name, out in outs.items():
         assert f"{name}: the world server is gone" in out, out[-1500:]
         assert "Traceback" not in out, out[-3000:]

@@ -68,9 +68,9 @@ def test_state_is_read_only_outside_the_tree() -> None:
     tree = TaskTree(AndNode("a", place("x")))
     b = tree.behaviors["PLACE-x"]
     with pytest.raises(AttributeError):
-        b.done = True  # type: ignore[misc]
+        b.done = True  # type: ignore[misc]  # the test: read-only views refuse assignment
     with pytest.raises(AttributeError):
-        b.working_by = "r1"  # type: ignore[misc]
+        b.working_by = "r1"  # type: ignore[misc]  # as above
 
 
 def test_unknown_or_goal_names_are_key_errors() -> None:

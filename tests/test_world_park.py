@@ -14,13 +14,14 @@ import pytest
 from bus.messages import PickPlace, PickPlaceResult
 from bus.session import Bus
 from grasping.nominal import nominal_grasp
+from scenarios.goals import rest_height
 from scenarios.schema import Scenario, load_scenario, resolve
 from tests.in_process import served_world
 from world.scene import HOME, TIMESTEP
 from world.server import WorldServer
 
 BASE: Scenario = load_scenario(resolve("multi-robot-1"))
-PARK_S = 2.0
+PARK_SIM_S = 2.0
 
 
 class Replies:
@@ -28,7 +29,7 @@ class Replies:
 
     def __init__(self, bus: Bus) -> None:
         self.got: list[PickPlaceResult] = []
-        bus.put = self.put  # type: ignore[method-assign]
+        bus.put = self.put  # type: ignore[method-assign]  # the test double records this one bus's puts
 
     def put(self, key: str, payload: bytes, *, reliable: bool = True) -> None:
         if "/world/reply/" in key:
@@ -42,7 +43,7 @@ def _served(scenario: Scenario) -> Iterator[tuple[WorldServer, Replies]]:
 
 @pytest.fixture
 def served() -> Iterator[tuple[WorldServer, Replies]]:
-    yield from _served(BASE.model_copy(update={"world": BASE.world.model_copy(update={"park_s": PARK_S})}))
+    yield from _served(BASE.model_copy(update={"world": BASE.world.model_copy(update={"park_s": PARK_SIM_S})}))
 
 
 def _command(server: WorldServer, robot: str, obj: str, rid: str) -> None:
@@ -50,7 +51,7 @@ def _command(server: WorldServer, robot: str, obj: str, rid: str) -> None:
     pos, orn = p.getBasePositionAndOrientation(server.scene.objects[obj], physicsClientId=server.scene.client)
     spec, team = scenario.objects[obj], scenario.robot(robot)
     grasp = nominal_grasp(pos, orn, spec, team.gripper, team.base, scenario.world.table_top)
-    goal = (spec.goal[0], spec.goal[1], scenario.world.table_top + spec.size[2] / 2)
+    goal = (spec.goal[0], spec.goal[1], rest_height(scenario, obj))
     server.on_command(PickPlace(request_id=rid, robot=robot, object=obj, grasp=grasp, goal=goal),
                       f"hrteam/parktest/world/command/{robot}")
 
@@ -84,7 +85,7 @@ def test_an_arm_parks_above_what_it_put_down_then_goes_home(served: tuple[WorldS
     assert z > server.scene.table_top + 0.09, "risen above the cup"
     assert float(np.max(np.abs(_joints(server, "baxter") - np.asarray(HOME)))) > 0.3
 
-    server.step(int(PARK_S / TIMESTEP) + 8)
+    server.step(int(PARK_SIM_S / TIMESTEP) + 8)
     assert server.parked["baxter"].homing is not None, "the wait is over: it sets out for home"
     for _ in range(2000):
         if "baxter" not in server.parked:

@@ -16,6 +16,7 @@ from bus.config import BusConfig, loopback_endpoint
 from bus.messages import PickPlace, PickPlaceResult, WorldState
 from bus.session import Bus
 from grasping.nominal import nominal_grasp
+from scenarios.goals import rest_height
 from scenarios.schema import load_scenario, resolve
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -123,7 +124,7 @@ def _command(state: WorldState, robot: str, obj: str, request_id: str) -> PickPl
     spec = SCENARIO.objects[obj]
     pose = state.objects[obj]
     grasp = nominal_grasp(pose.position, pose.orientation, spec, team.gripper, team.base, SCENARIO.world.table_top)
-    goal = (spec.goal[0], spec.goal[1], SCENARIO.world.table_top + spec.size[2] / 2)
+    goal = (spec.goal[0], spec.goal[1], rest_height(SCENARIO, obj))
     return PickPlace(request_id=request_id, robot=robot, object=obj, grasp=grasp, goal=goal)
 
 

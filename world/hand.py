@@ -6,7 +6,7 @@ commanded path smoothly and pushes objects through real contact. ``HandCommand``
 * ``move``: follow ``path`` over ``duration`` simulated seconds. Waypoint ``i`` of ``N`` is due at
   ``duration * i / (N - 1)`` (a single waypoint is reached from the current target at ``duration``); the target
   is interpolated per physics step, so the motion does not depend on the server's ``--speed``. The command
-  completes when time is up and the hand has settled (within ``SETTLE_TOL``, at most ``SETTLE_MAX_S`` more).
+  completes when time is up and the hand has settled (within ``SETTLE_TOL``, at most ``SETTLE_MAX_SIM_S`` more).
   A new ``move`` supersedes a running one (which is answered ``ok=False``, "superseded").
 * ``grasp``: weld ``object`` to the hand where it is, if its surface is within ``GRASP_REACH`` of the hand's.
 * ``release``: remove the weld; the object falls the last few millimetres and rests where the hand put it.
@@ -38,7 +38,7 @@ GRASP_REACH = 0.06
 REST_INSET = 0.15
 REST_HEIGHT = 0.12
 SETTLE_TOL = 0.005
-SETTLE_MAX_S = 0.5
+SETTLE_MAX_SIM_S = 0.5
 # Samples of a hand's track repeated in every world state (0.5 s at 30 Hz): enough to bridge lost or late states.
 TRACK_KEEP = 15
 
@@ -292,7 +292,7 @@ class HandController:
                 hand.target = mv.path[-1].copy()
                 self._pin(hand)
             err = float(np.linalg.norm(actual - hand.target))
-            if err <= SETTLE_TOL or now - mv.settle_from >= SETTLE_MAX_S:
+            if err <= SETTLE_TOL or now - mv.settle_from >= SETTLE_MAX_SIM_S:
                 hand.move = None
                 detail = (f"tracking error max {mv.max_error * 1000:.1f} mm, final {err * 1000:.1f} mm, "
                           f"settled in {(now - mv.settle_from) * 1000:.0f} ms")
