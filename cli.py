@@ -423,13 +423,23 @@ def world(
     speed: Annotated[float, typer.Option(help="simulated time per wall-clock time")] = 1.0,
     seed: Annotated[int, typer.Option()] = 0,
     gui: Annotated[bool, typer.Option("--gui", help="open a pybullet window where there is a display")] = False,
+    state_hz: Annotated[float, typer.Option(
+        "--state-hz", help="world states per simulated second (and at least this many per wall-clock second)")] = 30.0,
+    camera_hz: Annotated[float | None, typer.Option(
+        "--camera-hz", min=0.0, max=30.0,
+        help="every head camera's rate, frames per wall-clock second (default: the scenario's; 0: cameras off)",
+    )] = None,
     member: Member = MEMBER,
 ) -> None:
     """Run the pybullet world server alone."""
     from world import server
 
     sc, _ = _load(scenario)
-    _process(sc, net, member, "world", seed, lambda cfg: server.run(sc, cfg, net.team, speed=speed, gui=gui, seed=seed))
+    if state_hz <= 0:
+        typer.echo(f"error: --state-hz: must be > 0, got {state_hz}", err=True)
+        raise typer.Exit(2)
+    _process(sc, net, member, "world", seed, lambda cfg: server.run(
+        sc, cfg, net.team, speed=speed, gui=gui, state_hz=state_hz, seed=seed, camera_hz=camera_hz))
 
 
 @command
@@ -459,6 +469,10 @@ def human(
     net: Network = NETWORK,
     seed: Annotated[int, typer.Option(help="fixes the person's choices, timing and answers")] = 0,
     interactive: Annotated[bool, typer.Option("--interactive", help="play this person from the terminal")] = False,
+    robots_wait: Annotated[float | None, typer.Option(
+        "--robots-wait", min=0.0,
+        help="wall-clock seconds to wait for every robot to be ready before starting anyway "
+             "(default: ROBOTS_WAIT_WALL_S in agents/human.py)")] = None,
     member: Member = MEMBER,
 ) -> None:
     """Run one human teammate alone: simulated by its policy, or played from the terminal."""
@@ -467,8 +481,9 @@ def human(
     sc, _ = _load(scenario)
     people = [h.name for h in sc.humans]
     _one_of(name, people, f"no person {name!r} in {sc.name} (have {people})")
-    _process(sc, net, member, name, seed,
-             lambda cfg: human_process.run(sc, name, cfg, net.team, seed=seed, interactive=interactive))
+    wait_s = human_process.ROBOTS_WAIT_WALL_S if robots_wait is None else robots_wait
+    _process(sc, net, member, name, seed, lambda cfg: human_process.run(
+        sc, name, cfg, net.team, seed=seed, interactive=interactive, robots_wait=wait_s))
 
 
 @command

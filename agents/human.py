@@ -34,12 +34,12 @@ from agents.human_policy import (
 from agents.peer import apply_status
 from agents.tree import TaskTree
 from bus.config import BusConfig
-from bus.lifecycle import Shell, module_bus, module_parser, serve
+from bus.lifecycle import Shell
 from bus.messages import DialogAnswer, HandCommand, HandResult, HumanTruth, PeerStatus, Question, WorldState
 from bus.session import Bus
 from bus.vocabulary import TruthState
 from scenarios.goals import at_goal, goal_miss, tilt_deg
-from scenarios.schema import HAND_SIZE, HumanSpec, Scenario, load_scenario
+from scenarios.schema import HAND_SIZE, HumanSpec, Scenario
 from world.geometry import half_height
 
 log = logging.getLogger("hrteam.human")
@@ -735,25 +735,3 @@ async def _drain(human: Human) -> None:
         t.cancel()
     await asyncio.gather(*human.tasks, return_exceptions=True)
     await asyncio.sleep(0.2)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """One person alone, with the knob the ``hrteam human`` command leaves out (``--robots-wait``), for tests."""
-    ap = module_parser("hrteam human teammate (simulated, or played from the terminal)")
-    ap.add_argument("--name", required=True)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--interactive", action="store_true", help="a real person chooses and answers at the terminal")
-    ap.add_argument("--robots-wait", type=float, default=ROBOTS_WAIT_WALL_S, help="start without robots after this many s")
-    args = ap.parse_args(argv)
-    config = module_bus(args)
-    scenario = load_scenario(args.scenario)
-    try:
-        scenario.human(args.name)
-    except KeyError:
-        ap.error(f"no human {args.name!r} in {args.scenario} (has {[h.name for h in scenario.humans]})")
-    return serve(lambda: run(scenario, args.name, config, args.team, seed=args.seed, interactive=args.interactive,
-                             robots_wait=args.robots_wait))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

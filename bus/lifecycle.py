@@ -3,11 +3,9 @@ always close. SIGTERM and SIGINT end the process's coroutine so its bus session 
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import ctypes
 import inspect
-import logging
 import os
 import signal
 from collections.abc import Awaitable, Callable
@@ -54,26 +52,6 @@ def on_signals(action: Callable[[], object]) -> Callable[[], None]:
             loop.remove_signal_handler(sig)
 
     return uninstall
-
-
-def module_parser(description: str) -> argparse.ArgumentParser:
-    """The arguments of a process module's own entry point (``python -m world.server`` and the like, which tests
-    start for knobs the ``hrteam`` commands leave out): a scenario and where to join the bus; the module adds the
-    rest."""
-    parser = argparse.ArgumentParser(description=description)
-    parser.add_argument("--scenario", required=True)
-    parser.add_argument("--listen", action="append", default=[])
-    parser.add_argument("--connect", action="append", default=[])
-    parser.add_argument("--team", default="default")
-    return parser
-
-
-def module_bus(args: argparse.Namespace) -> BusConfig:
-    """The bus a module's own entry point joins, with its logging (INFO, on stderr) set up."""
-    from bus.config import BusConfig
-
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    return BusConfig(listen=tuple(args.listen), connect=tuple(args.connect))
 
 
 def serve(coro_factory: Callable[[], Awaitable[int]]) -> int:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bus.config import BusConfig
-from bus.lifecycle import Shell, module_bus, module_parser, serve
+from bus.lifecycle import Shell
 from bus.messages import CameraHeader, GraspScores, ObjectGrasp, WorldState, decode_frame
 from bus.session import Bus
 from grasping.candidates import complete_by_half_turn
@@ -32,7 +32,7 @@ from perception.cloud import depth_to_points
 from perception.crops import Crop, ObjectCrops
 from perception.detect import detect_objects
 from scenarios.goals import at_goal, lifted, rest_height
-from scenarios.schema import Scenario, load_scenario
+from scenarios.schema import Scenario
 from world.geometry import quat_to_matrix
 from world.ik import IKSolver
 
@@ -290,20 +290,3 @@ async def run(scenario: Scenario, robot: str, bus_config: BusConfig, team: str, 
 async def _serving(module: GraspModule) -> int:
     await module.serve()
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """One robot's grasp module alone, for tests that feed it frames themselves."""
-    ap = module_parser("hrteam grasp module: one robot's camera frames in, grasp scores out")
-    ap.add_argument("--robot", required=True)
-    ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(argv)
-    config = module_bus(args)
-    scenario = load_scenario(args.scenario)
-    if args.robot not in {t.name for t in scenario.teammates}:
-        ap.error(f"no teammate {args.robot!r} in {scenario.name}")
-    return serve(lambda: run(scenario, args.robot, config, args.team, seed=args.seed))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -278,8 +278,7 @@ async def test_grasp_module_process_scores_the_latest_camera_frame(router, route
     router.subscribe(router.keys.grasp_scores("pr2"), GraspScores, lambda msg, _key: received.append(msg))
     router.watch_alive(lambda agent, up: alive.add(agent) if up else alive.discard(agent))
     proc = procs.python(
-        "-m", "grasping.module", "--scenario", str(resolve("multi-robot-1")), "--robot", "pr2",
-        "--connect", router_endpoint, "--team", "test",
+        "-m", "cli", "grasp", "pr2", str(resolve("multi-robot-1")), "--connect", router_endpoint, "--team", "test",
     )
     loop = asyncio.get_running_loop()
     deadline = loop.time() + 60

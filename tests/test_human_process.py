@@ -106,10 +106,10 @@ def _listening(endpoint: str, timeout: float) -> None:
 def _start(procs: Procs, scenario: Path, team: str, interactive: bool = False) -> tuple[Watch, subprocess.Popen]:
     """The world and the person (connected to the world, listening itself), then the test's peer connected to both."""
     endpoint, mine = loopback_endpoint(), loopback_endpoint()
-    procs.python("-m", "world.server", "--scenario", str(scenario), "--listen", endpoint, "--team", team,
+    procs.python("-m", "cli", "world", str(scenario), "--listen", endpoint, "--team", team,
                  "--speed", SPEED, "--camera-hz", "0", stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     _listening(endpoint, 20)
-    args = ["-m", "agents.human", "--scenario", str(scenario), "--name", "human", "--connect", endpoint,
+    args = ["-m", "cli", "human", "human", str(scenario), "--connect", endpoint,
             "--listen", mine,
             "--team", team, "--seed", "1", "--robots-wait", "0"]
     if interactive:

@@ -215,7 +215,7 @@ def test_frame_encoding_round_trip_and_malformed(frames: dict[str, Frame]) -> No
 async def test_world_server_publishes_camera_frames() -> None:
     endpoint, team, hz = loopback_endpoint(), "camtest", 1.0
     proc = subprocess.Popen(
-        [sys.executable, "-m", "world.server", "--scenario", str(SCENARIO_PATH), "--listen", endpoint,
+        [sys.executable, "-m", "cli", "world", str(SCENARIO_PATH), "--listen", endpoint,
          "--team", team, "--speed", "5", "--camera-hz", str(hz)],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )

@@ -30,7 +30,7 @@ SPEED = 20.0
 def server() -> Iterator[str]:
     endpoint = loopback_endpoint()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "world.server", "--scenario", str(SCENARIO_PATH), "--listen", endpoint,
+        [sys.executable, "-m", "cli", "world", str(SCENARIO_PATH), "--listen", endpoint,
          "--team", TEAM, "--speed", str(SPEED)],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
     )

@@ -23,7 +23,7 @@ import numpy as np
 import pybullet as p
 
 from bus.config import BusConfig
-from bus.lifecycle import WORLD, Shell, module_bus, module_parser, serve
+from bus.lifecycle import WORLD, Shell
 from bus.messages import (
     ArmStop,
     EffectorState,
@@ -37,7 +37,7 @@ from bus.messages import (
 )
 from bus.session import Bus
 from perception.cloud import SensorNoise
-from scenarios.schema import CameraSpec, DepthNoiseSpec, Scenario, load_scenario
+from scenarios.schema import CameraSpec, DepthNoiseSpec, Scenario
 from world.camera import render_head_camera
 from world.clearance import holding
 from world.hand import HandController, build_hands
@@ -437,24 +437,3 @@ def _disconnect(client: int) -> None:
         p.disconnect(client)
     except p.error:
         pass
-
-
-def main(argv: list[str] | None = None) -> int:
-    """The world server alone with its test knobs (state and camera rates), for tests that drive it directly."""
-    ap = module_parser("hrteam world server")
-    ap.add_argument("--speed", type=float, default=1.0)
-    ap.add_argument("--state-hz", type=float, default=30.0)
-    ap.add_argument("--camera-hz", type=float, default=None, help="override every head camera's rate (0 = off)")
-    ap.add_argument("--gui", action="store_true")
-    args = ap.parse_args(argv)
-    config = module_bus(args)
-    scenario = load_scenario(args.scenario)
-    if args.camera_hz is not None and not 0 <= args.camera_hz <= 30:
-        ap.error("--camera-hz must be in [0, 30]")
-    return serve(lambda: run(
-        scenario, config, args.team, speed=args.speed, gui=args.gui, state_hz=args.state_hz, camera_hz=args.camera_hz,
-    ))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
