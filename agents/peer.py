@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from agents.claims import ClaimBook, LamportClock
+from agents.claims import LamportClock
 from agents.protocol import CLOCK_HORIZON, Moment, Outbound, PeerNode, apply_status
 from agents.tree import TaskTree
 from bus.messages import Claim, ClaimReply, NodeEvent, PeerStatus
@@ -62,36 +62,8 @@ class PeerProtocol:
         return self.core.me
 
     @property
-    def tree(self) -> TaskTree:
-        return self.core.tree
-
-    @property
-    def teammates(self) -> set[str]:
-        return self.core.teammates
-
-    @property
-    def people(self) -> frozenset[str]:
-        return self.core.people
-
-    @property
-    def people_alive(self) -> set[str]:
-        return self.core.people_alive
-
-    @property
-    def alive(self) -> set[str]:
-        return self.core.alive
-
-    @property
-    def heard(self) -> set[str]:
-        return self.core.heard
-
-    @property
     def clock(self) -> LamportClock:
         return self.core.clock
-
-    @property
-    def claims(self) -> ClaimBook:
-        return self.core.claims
 
     @property
     def claims_lost(self) -> int:
