@@ -21,6 +21,7 @@ from typing import TextIO
 
 from agents.recorder import Recorder
 from agents.robot import EXIT_IMPOSSIBLE
+from agents.speed import SpeedMeter, busiest, cpu_seconds
 from bus.config import BusConfig, loopback_endpoint
 from bus.lifecycle import LAUNCHER_ENV
 from bus.messages import WorldState
@@ -112,9 +113,20 @@ class RunResult:
     out_dir: Path
 
 
-def _progress(rec: Recorder, total: int, started: float) -> str:
+PROGRESS_EVERY_WALL_S = 10.0  # a progress line at least this often, for the speed, when nothing else changed
+CPU_SAMPLE_WALL_S = 1.0  # how often the children's CPU seconds are read, for naming the busiest
+
+
+def _team_state(rec: Recorder, total: int) -> str:
     working = ", ".join(f"{a}: {n}" for a, n in sorted(rec.working().items())) or "nobody working"
-    return f"[{time.time() - started:6.1f}s] done {rec.done_count()}/{total} | {working}"
+    return f"done {rec.done_count()}/{total} | {working}"
+
+
+def _speed_text(meter: SpeedMeter) -> str:
+    now, overall = meter.recent(), meter.overall()
+    if overall is None:
+        return "speed -"
+    return f"speed {now if now is not None else overall:.1f}x now, {overall:.1f}x overall (asked {meter.asked:g}x)"
 
 
 def _why(child: Child, out_dir: Path) -> str:
@@ -160,6 +172,10 @@ class Launch:
         self.revivals: list[tuple[float, str]] = []  # (simulated time due, teammate)
         self.sim = 0.0  # the latest simulated time the world reported
         self.world_up = asyncio.Event()
+        self.speed = SpeedMeter(asked=opts.speed)
+        self.speed_warning: str | None = None
+        self._cpu: tuple[float, dict[str, float]] = (time.monotonic(), {})
+        self._cpu_before: tuple[float, dict[str, float]] = self._cpu
         self.say: Callable[[str], None] = (lambda _line: None) if opts.quiet else (lambda line: print(line, flush=True))
 
     async def run(self) -> RunResult:
@@ -216,17 +232,19 @@ class Launch:
 
     def _on_world(self, msg: WorldState, _key: str) -> None:
         self.sim = max(self.sim, msg.sim_time)
+        self.speed.observe(time.monotonic(), msg.sim_time)
         self.world_up.set()
 
     async def watch(self, rec: Recorder) -> str:
         """Show progress, apply the fault schedule and reap, every 0.1 s, until the run ends; how it ended."""
-        last = ""
+        last, shown = "", 0.0
         deadline = time.monotonic() + self.opts.timeout
         while True:
-            line = _progress(rec, self.total, self.started)
-            if line.split("|", 1)[1] != last.split("|", 1)[-1]:
-                self.say(line)
-                last = line
+            state, now = _team_state(rec, self.total), time.monotonic()
+            if state != last or now - shown >= PROGRESS_EVERY_WALL_S:
+                self.say(f"[{time.time() - self.started:6.1f}s] {state} | {_speed_text(self.speed)}")
+                last, shown = state, now
+            self.watch_speed(now)
             self.fault_schedule(rec)
             ended = self.reap(rec)
             if ended is not None:
@@ -234,6 +252,20 @@ class Launch:
             if time.monotonic() > deadline:
                 return f"timeout after {self.opts.timeout:.0f}s"
             await asyncio.sleep(0.1)
+
+    def watch_speed(self, now: float) -> None:
+        """Sample the children's CPU; warn once when the world has fallen behind ``--speed``, naming the busiest."""
+        if now - self._cpu[0] >= CPU_SAMPLE_WALL_S:
+            used = {c.name: cpu_seconds(c.proc.pid) for c in self.children.items if c.proc.poll() is None}
+            self._cpu_before, self._cpu = self._cpu, (now, {n: s for n, s in used.items() if s is not None})
+        if not self.speed.warn_due(now):
+            return
+        recent = self.speed.recent() or 0.0
+        top = busiest(self._cpu_before[1], self._cpu[1], self._cpu[0] - self._cpu_before[0])
+        who = f"; the busiest process is {top[0]} at {100 * top[1]:.0f} % of a core" if top else ""
+        self.speed_warning = (f"the world runs at {recent:.1f}x, under {100 * self.speed.slow_ratio:.0f} % of "
+                              f"--speed {self.opts.speed:g}, for {self.speed.slow_for_wall_s:g} s{who}")
+        self.say(f"hrteam: warning: {self.speed_warning}")
 
     def fault_schedule(self, rec: Recorder) -> None:
         """kill -9 each planned victim once it has worked long enough (simulated); restart the killed ones due."""
@@ -298,7 +330,8 @@ class Launch:
         rec.close()
         summary = rec.summary(
             self.scenario, ended=ended, wall_s=time.time() - self.started,
-            extra={"metric": self.metric, "speed": self.opts.speed, "seed": self.opts.seed, "crashed": self.crashed},
+            extra={"metric": self.metric, "speed": self.opts.speed, "speed_achieved": _rounded(self.speed.overall()),
+                   "speed_warning": self.speed_warning, "seed": self.opts.seed, "crashed": self.crashed},
         )
         rec.write_scores()
         rec.write_timeline(self.metric)
@@ -308,11 +341,18 @@ class Launch:
         """Say how the run went: success or not, why, the allocation, every crash and violation."""
         ok = summary["success"]
         print(f"hrteam: {'success' if ok else 'FAILED'}: {ended}; allocation {summary['allocation']}", flush=True)
+        if summary["speed_achieved"] is not None:
+            print(f"hrteam: {self.sim:.1f} s simulated at {summary['speed_achieved']:.2f}x the wall clock "
+                  f"(asked {self.opts.speed:g}x)", flush=True)
         for why in self.crashed:
             print(f"hrteam: crashed mid-run: {why}", flush=True)
         for v in summary["violations"]:
             print(f"hrteam: violation: {v}", flush=True)
         return RunResult(0 if ok else 1, summary, self.out_dir)
+
+
+def _rounded(x: float | None) -> float | None:
+    return round(x, 3) if x is not None else None
 
 
 async def run_team(scenario: Scenario, scenario_path: Path, out_dir: Path, opts: RunOptions) -> RunResult:

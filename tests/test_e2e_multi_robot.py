@@ -74,6 +74,10 @@ def test_multi_robot_task_completes_and_the_sideways_robot_keeps_off_what_it_can
     assert all(iv.end != float("inf") for iv in working_intervals(events)), "a teammate was still working at the end"
     assert summary["makespan_s"] > 0 and isinstance(summary["conflicts"], int)
     assert "done 6/6" in r.stdout
+    # the achieved speed, live and in the summary; the world never runs ahead of --speed
+    assert re.search(r"\| speed \d+\.\dx now, \d+\.\dx overall \(asked 10x\)", r.stdout), r.stdout[-2000:]
+    assert 0 < summary["speed_achieved"] <= 10 * 1.05, summary
+    assert "x the wall clock (asked 10x)" in r.stdout
 
     pr2_tried = {iv.node for iv in working_intervals(events) if iv.agent == "pr2"}
     assert not pr2_tried & {"PLACE-sandwich", "PLACE-orange"}, pr2_tried
