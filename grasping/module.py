@@ -14,7 +14,7 @@ import logging
 import math
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -22,15 +22,16 @@ import numpy as np
 
 from bus.config import BusConfig
 from bus.lifecycle import Shell
-from bus.messages import CameraHeader, GraspScores, ObjectGrasp, WorldState, decode_frame
+from bus.messages import CameraHeader, GraspScores, ObjectGrasp, Pose, WorldState, decode_frame
 from bus.session import Bus
 from grasping.candidates import complete_by_half_turn
 from grasping.filters import Delivery, Reachability
 from grasping.nominal import box_orientation
+from grasping.rescoring import Reach, Rescoring, Surroundings
 from grasping.score import ScoringParams, score_object
 from perception.cloud import depth_to_points
 from perception.crops import Crop, ObjectCrops
-from perception.detect import detect_objects
+from perception.detect import detect_objects, visible_pixels
 from scenarios.goals import at_goal, lifted, rest_height
 from scenarios.schema import Scenario
 from world.geometry import quat_to_matrix
@@ -91,6 +92,16 @@ class GraspScorer:
         # object -> (points in its best view, where it stood, its up axis)
         self.views: dict[str, tuple[int, np.ndarray, np.ndarray]] = {}
         self.last: dict[str, ObjectGrasp] = {}
+        bx, by, _ = scenario.robot(robot).base
+        shoulder = self.reach.shoulder if self.reach is not None else np.array([bx, by, scenario.world.table_top])
+        self.rescoring = Rescoring(
+            reach={n: Reach(sizes[n], np.array([s.goal[0], s.goal[1], rest_height(scenario, n)]), shoulder)
+                   for n, s in scenario.objects.items()},
+            radii=sizes,
+        )
+        self.kept: dict[str, ObjectGrasp] = {}  # each object's result as last scored (what ``Rescoring`` keeps)
+        self.layouts: dict[str, tuple[int, ...]] = {}  # the planner's obstacle layout each was last checked in
+        self.skipped = 0  # objects whose kept result was published instead of scoring them again
 
     def smoothed(self, name: str, latest: ObjectGrasp) -> ObjectGrasp:
         """The median filtered score of the object's last few frames (single noisy frames flip marginal grasps),
@@ -140,7 +151,10 @@ class GraspScorer:
 
     def _kept(self, name: str, world: WorldState | None) -> ObjectGrasp:
         """The grasp found in the object's better view, if the arm's planner still plans it; else score 0."""
-        kept = self.last[name]
+        return self._kept_result(self.last[name], name, world)
+
+    def _kept_result(self, kept: ObjectGrasp, name: str, world: WorldState | None) -> ObjectGrasp:
+        """``kept`` if the arm's planner still plans its grasp as the table stands now; else score 0."""
         where = kept.position if kept.position is not None else kept.grasp.position if kept.grasp is not None else None
         delivery = self._delivery(name, np.asarray(where, dtype=float), world) if where is not None else None
         if kept.grasp is None or kept.score <= 0 or delivery is None:
@@ -167,48 +181,106 @@ class GraspScorer:
             if name in self.scenario.objects and at_goal(self.scenario, name, pose.position, pose.orientation)
         }
 
-    def score_frame(
-        self, frame: Frame, world: WorldState | None = None, only: Sequence[str] | None = None
-    ) -> GraspScores:
-        """Score every object of the scenario (or those named in ``only``) in one camera frame."""
-        h = frame.header
-        t0 = time.perf_counter()
-        points, index = depth_to_points(frame.depth, h.view_matrix, h.proj_matrix, h.near, h.far)
-        detections = detect_objects(points, index, frame.seg, h.labels)
-        crops = self.crops.update(points, index, frame.seg, detections, h.base.position, h.base.orientation)
-        held, placed = self._held(world), self._placed(world)
+    def _surroundings(self, name: str, world: WorldState, pixels: Mapping[str, int]) -> Surroundings | None:
+        """What ``name``'s score depends on in this frame (``grasping.rescoring``), None if the world has not it."""
+        pose = world.objects.get(name)
+        if pose is None:
+            return None
+        others = {n: np.asarray(o.position, dtype=float) for n, o in world.objects.items()
+                  if n != name and n in self.scenario.objects}
+        placed = self.reach.placed if self.reach is not None else others
+        return Surroundings(
+            position=np.asarray(pose.position, dtype=float), up=quat_to_matrix(pose.orientation)[:, 2],
+            pixels=pixels.get(name, 0), others=others,
+            obstacles={n: np.asarray(at, dtype=float) for n, at in placed.items() if n != name},
+            arms={n: np.asarray(e.pose.position, dtype=float) for n, e in world.effectors.items()},
+        )
+
+    def _place_obstacles(self, world: WorldState | None) -> None:
         if self.reach is not None and world is not None:
             # an object in a hand, or one an arm has set out for, stands at its goal: a put-down planned now must
             # not meet it there later
             working = {e.working_on for e in world.effectors.values() if e.working_on is not None}
             self.reach.place_obstacles({n: (o.position, o.orientation) for n, o in world.objects.items()
                                         if n in self.scenario.objects}, carried_at_goal=True, working_on=working)
+
+    def _still(self, name: str, now: Surroundings | None, world: WorldState | None) -> ObjectGrasp | None:
+        """The kept result of ``name`` if nothing it depends on changed since it was scored (``Rescoring``); its
+        kept grasp re-checked against the planner if the layout of obstacles changed (far from its arm's way)."""
+        kept = self.kept.get(name)
+        if now is None or kept is None or self.rescoring.due(name, now) is not None:
+            return None
+        if self.reach is not None and self.layouts.get(name) != self.reach.layout and kept.score > 0:
+            rechecked = self._kept_result(kept, name, world)
+            if rechecked.score <= 0:
+                return None
+            self.layouts[name] = self.reach.layout
+        self.skipped += 1
+        return kept
+
+    def _crops(self, frame: Frame) -> dict[str, Crop]:
+        h = frame.header
+        points, index = depth_to_points(frame.depth, h.view_matrix, h.proj_matrix, h.near, h.far)
+        detections = detect_objects(points, index, frame.seg, h.labels)
+        return self.crops.update(points, index, frame.seg, detections, h.base.position, h.base.orientation)
+
+    def _score_one(self, name: str, crop: Crop | None, held: bool, world: WorldState | None,
+                   base: Pose) -> ObjectGrasp:
+        """Today's full scoring of one object from its crop (or 0, or the better view's grasp)."""
+        seen = len(crop.points) if crop is not None else 0
+        centre = crop.to_world(crop.centre[None])[0] if crop is not None else None
+        if not held and self._hidden(name, seen, centre, world):
+            return self._kept(name, world)
+        if crop is None or centre is None or seen < MIN_CROP_POINTS or held:
+            return ObjectGrasp(object=name, score=0.0)
+        cloud = complete_by_half_turn(crop.points) if self.complete else crop.points
+        result = score_object(
+            cloud, crop.obstacles, table_height(crop), self.gripper, self._delivery(name, centre, world),
+            self.rng, base=base, params=self.params,
+        )
+        latest = result.message(name, (float(centre[0]), float(centre[1]), float(centre[2])))
+        self.last[name] = self.smoothed(name, latest)
+        return self.last[name]
+
+    def score_frame(
+        self, frame: Frame, world: WorldState | None = None, only: Sequence[str] | None = None
+    ) -> GraspScores:
+        """Score every object of the scenario (or those named in ``only``) in one camera frame; with a world state,
+        an object nothing it depends on has moved for since it was scored keeps its result (``Rescoring``), and a
+        frame in which no object needs scoring is not turned into a cloud at all."""
+        h = frame.header
+        t0 = time.perf_counter()
+        held, placed = self._held(world), self._placed(world)
+        self._place_obstacles(world)
+        names = list(self.scenario.objects if only is None else only)
+        pixels = visible_pixels(frame.depth, frame.seg, h.labels, h.near, h.far) if world is not None else {}
         objects: dict[str, ObjectGrasp] = {}
-        for name in self.scenario.objects if only is None else only:
-            if name in placed:
-                objects[name] = ObjectGrasp(object=name, score=0.0)
+        now: dict[str, Surroundings | None] = {}
+        for name in names:
+            if name in placed or name in held:
+                self.rescoring.forget(name)
+                self.kept.pop(name, None)
+                if name in placed:
+                    objects[name] = ObjectGrasp(object=name, score=0.0)
                 continue
-            crop = crops.get(name)
-            seen = len(crop.points) if crop is not None else 0
-            centre = crop.to_world(crop.centre[None])[0] if crop is not None else None
-            if name not in held and self._hidden(name, seen, centre, world):
-                objects[name] = self._kept(name, world)
-                continue
-            if crop is None or centre is None or seen < MIN_CROP_POINTS or name in held:
-                objects[name] = ObjectGrasp(object=name, score=0.0)
-                continue
-            cloud = complete_by_half_turn(crop.points) if self.complete else crop.points
-            result = score_object(
-                cloud, crop.obstacles, table_height(crop), self.gripper, self._delivery(name, centre, world),
-                self.rng, base=h.base, params=self.params,
-            )
-            latest = result.message(name, (float(centre[0]), float(centre[1]), float(centre[2])))
-            objects[name] = self.last[name] = self.smoothed(name, latest)
+            now[name] = self._surroundings(name, world, pixels) if world is not None else None
+            still = self._still(name, now[name], world)
+            if still is not None:
+                objects[name] = still
+        due = [n for n in names if n not in objects]
+        crops = self._crops(frame) if any(n not in held for n in due) else {}
+        for name in due:
+            objects[name] = self._score_one(name, crops.get(name), name in held, world, h.base)
+            seen = now.get(name)
+            if seen is not None:
+                self.rescoring.scored(name, seen)
+                self.kept[name] = objects[name]
+                self.layouts[name] = self.reach.layout if self.reach is not None else ()
         self.seq += 1
         latency = (time.time() - h.wall_time) * 1e3 if h.wall_time > 0 else (time.perf_counter() - t0) * 1e3
         return GraspScores(
             robot=self.robot, seq=self.seq, frame_seq=h.seq, sim_time=h.sim_time, latency_ms=max(0.0, latency),
-            objects=objects,
+            objects={n: objects[n] for n in names},
         )
 
 

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from perception.cloud import FAR_MARGIN
+
 MIN_POINTS = 30
 
 
@@ -70,3 +72,16 @@ def detect_objects(
             n, centroid, mn, mx = stats[body]
             out[name] = Detection(name, body, True, n, (mn + mx) / 2.0, centroid, mn, mx)
     return out
+
+
+def visible_pixels(
+    depth: np.ndarray, seg: np.ndarray, labels: Mapping[str, str], near: float, far: float
+) -> dict[str, int]:
+    """How many valid depth pixels (as ``perception.cloud.depth_to_points`` keeps them) show each labelled object:
+    ``Detection.pixels`` without building the cloud, for a module deciding whether a frame is worth building."""
+    d = np.asarray(depth).ravel()
+    valid = np.isfinite(d) & (d >= near) & (d < far * (1.0 - FAR_MARGIN))
+    ids = np.asarray(seg).ravel()[valid].astype(np.int64)
+    ids = ids[ids >= 0]
+    counts = np.bincount(ids) if len(ids) else np.zeros(0, dtype=np.int64)
+    return {name: int(counts[int(key)]) if int(key) < len(counts) else 0 for key, name in labels.items()}
