@@ -21,7 +21,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 TICK = os.sysconf("SC_CLK_TCK")
-WARMUP_WALL_S = 15.0
+WARMUP_WALL_S = 180.0  # at most this long for the module to come up and settle (a loaded machine is slow)
+SETTLED_FRAMES = 6
 SAMPLE_WALL_S = 0.5
 
 
@@ -58,31 +59,44 @@ def _is_grasp(pid: int) -> bool:
     return b"cli" in words and b"grasp" in words
 
 
-def still(root: Path, scenario: str, robot: str, speed: float, seconds: float, port: int) -> float:
-    """One grasp module's CPU share (of one core) while the world stands still."""
-    endpoint = f"tcp/127.0.0.1:{port}"
-    team = f"bench-still-{os.getpid()}"
-    common = ["--team", team]
-    world = subprocess.Popen([sys.executable, "-m", "cli", "world", scenario, "--listen", endpoint, "--speed",
-                              str(speed), *common], cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    grasp = subprocess.Popen([sys.executable, "-m", "cli", "grasp", robot, scenario, "--connect", endpoint, *common],
-                             cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+def _frames(log: Path) -> int:
     try:
-        time.sleep(WARMUP_WALL_S)
-        c0, t0 = _cpu_s(grasp.pid), time.perf_counter()
-        time.sleep(seconds)
-        c1, t1 = _cpu_s(grasp.pid), time.perf_counter()
-        if c0 is None or c1 is None or grasp.poll() is not None or world.poll() is not None:
-            raise RuntimeError("the world or the grasp module ended early")
-        return (c1 - c0) / (t1 - t0)
-    finally:
-        for proc in (grasp, world):
-            proc.terminate()
-        for proc in (grasp, world):
-            try:
-                proc.wait(15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        return sum(1 for line in log.read_text(errors="replace").splitlines() if " frame " in line and " ms, " in line)
+    except OSError:
+        return 0
+
+
+def still(root: Path, scenario: str, robot: str, speed: float, seconds: float, port: int) -> tuple[float, float]:
+    """One grasp module's CPU share (of one core) while the world stands still, and its CPU seconds per frame
+    scored (the share at one frame a second, whatever the machine's load lets through). The window starts once
+    the module has published ``SETTLED_FRAMES`` frames (up, and past its first full scorings)."""
+    endpoint = f"tcp/127.0.0.1:{port}"
+    common = ["--team", f"bench-still-{os.getpid()}-{port}"]
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "grasp.log"
+        world = subprocess.Popen([sys.executable, "-m", "cli", "world", scenario, "--listen", endpoint, "--speed",
+                                  str(speed), *common], cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        with log.open("w") as out:
+            grasp = subprocess.Popen([sys.executable, "-m", "cli", "grasp", robot, scenario, "--connect", endpoint,
+                                      "-v", *common], cwd=root, stdout=out, stderr=out)
+        try:
+            deadline = time.perf_counter() + WARMUP_WALL_S
+            while _frames(log) < SETTLED_FRAMES and time.perf_counter() < deadline:
+                time.sleep(SAMPLE_WALL_S)
+            c0, f0, t0 = _cpu_s(grasp.pid), _frames(log), time.perf_counter()
+            time.sleep(seconds)
+            c1, f1, t1 = _cpu_s(grasp.pid), _frames(log), time.perf_counter()
+            if c0 is None or c1 is None or grasp.poll() is not None or world.poll() is not None or f1 <= f0:
+                raise RuntimeError("the world or the grasp module ended early, or no frame was scored")
+            return (c1 - c0) / (t1 - t0), (c1 - c0) / (f1 - f0)
+        finally:
+            for proc in (grasp, world):
+                proc.terminate()
+            for proc in (grasp, world):
+                try:
+                    proc.wait(15)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
 
 
 def run(root: Path, scenario: str, speed: float, seed: int) -> tuple[float | None, list[float]]:
@@ -126,10 +140,12 @@ def main() -> None:
     root = args.root.resolve()
     print(f"tree {root}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     if args.still_s > 0:
-        shares = [still(root, "paper-1", "pr2", args.speed, args.still_s, args.port + i)
-                  for i in range(args.still_runs)]
-        print(f"  still table (paper-1, pr2's module, --speed {args.speed:g}): median"
-              f" {100 * statistics.median(shares):.1f} % of a core ({', '.join(f'{100 * s:.1f}' for s in shares)})")
+        got = [still(root, "paper-1", "pr2", args.speed, args.still_s, args.port + i) for i in range(args.still_runs)]
+        shares, per_frame = [g[0] for g in got], [g[1] for g in got]
+        print(f"  still table (paper-1, pr2's module, --speed {args.speed:g}, camera 1 Hz): median"
+              f" {100 * statistics.median(shares):.1f} % of a core ({', '.join(f'{100 * s:.1f}' for s in shares)});"
+              f" CPU per frame median {1e3 * statistics.median(per_frame):.0f} ms"
+              f" ({', '.join(f'{1e3 * s:.0f}' for s in per_frame)})")
     for scenario in args.scenarios:
         speeds, cpus = [], []
         for i in range(args.runs):

@@ -21,7 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 TICK = os.sysconf("SC_CLK_TCK")
 SAMPLE_WALL_S = 0.2
-FRAME = re.compile(r"frame \d+: .*\((\d+) ms, (\d+) plans\)$")
+FRAME = re.compile(r"frame \d+: .*\((\d+) ms, (\d+) plans(?:, \d+ kept)?\)$")
 
 
 def _children() -> dict[int, list[int]]:

@@ -297,6 +297,7 @@ class GraspModule:
         self.dropped = 0
         self.published = 0
         self.planned = 0
+        self.kept = 0  # the scorer's ``skipped`` when last logged
 
     def connect(self) -> None:
         robot = self.scorer.robot
@@ -334,11 +335,12 @@ class GraspModule:
             self.published += 1
             planned = self.scorer.reach.plans_made if self.scorer.reach is not None else 0
             log.info(
-                "frame %d: %s (%.0f ms, %d plans)", frame.header.seq,
+                "frame %d: %s (%.0f ms, %d plans, %d kept)", frame.header.seq,
                 ", ".join(f"{n} {g.score:.0f}" for n, g in scores.objects.items()), scores.latency_ms,
-                planned - self.planned,
+                planned - self.planned, self.scorer.skipped - self.kept,
             )
             self.planned = planned
+            self.kept = self.scorer.skipped
 
 
 async def run(scenario: Scenario, robot: str, bus_config: BusConfig, team: str, seed: int = 0) -> int:
