@@ -20,18 +20,14 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-TICK = os.sysconf("SC_CLK_TCK")
+sys.path.insert(0, str(ROOT))
+
+from agents.speed import cpu_seconds  # noqa: E402
+
 WARMUP_WALL_S = 180.0  # at most this long for the module to come up and settle (a loaded machine is slow)
 SETTLED_FRAMES = 6
 SAMPLE_WALL_S = 0.5
 
-
-def _cpu_s(pid: int) -> float | None:
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return None
-    return (int(fields[11]) + int(fields[12])) / TICK
 
 
 def _descendants(root: int) -> list[int]:
@@ -83,9 +79,9 @@ def still(root: Path, scenario: str, robot: str, speed: float, seconds: float, p
             deadline = time.perf_counter() + WARMUP_WALL_S
             while _frames(log) < SETTLED_FRAMES and time.perf_counter() < deadline:
                 time.sleep(SAMPLE_WALL_S)
-            c0, f0, t0 = _cpu_s(grasp.pid), _frames(log), time.perf_counter()
+            c0, f0, t0 = cpu_seconds(grasp.pid), _frames(log), time.perf_counter()
             time.sleep(seconds)
-            c1, f1, t1 = _cpu_s(grasp.pid), _frames(log), time.perf_counter()
+            c1, f1, t1 = cpu_seconds(grasp.pid), _frames(log), time.perf_counter()
             if c0 is None or c1 is None or grasp.poll() is not None or world.poll() is not None or f1 <= f0:
                 raise RuntimeError("the world or the grasp module ended early, or no frame was scored")
             return (c1 - c0) / (t1 - t0), (c1 - c0) / (f1 - f0)
@@ -112,7 +108,7 @@ def run(root: Path, scenario: str, speed: float, seed: int) -> tuple[float | Non
                 now = time.perf_counter()
                 for pid in _descendants(proc.pid):
                     if pid in seen or _is_grasp(pid):
-                        cpu = _cpu_s(pid)
+                        cpu = cpu_seconds(pid)
                         if cpu is not None:
                             first = seen.get(pid, (cpu, now, cpu))
                             seen[pid] = (first[0], first[1], cpu)

@@ -19,7 +19,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-TICK = os.sysconf("SC_CLK_TCK")
+sys.path.insert(0, str(ROOT))
+
+from agents.speed import cpu_seconds  # noqa: E402
+
 SAMPLE_WALL_S = 0.2
 FRAME = re.compile(r"frame \d+: .*\((\d+) ms, (\d+) plans(?:, \d+ kept)?\)$")
 
@@ -47,13 +50,6 @@ def _descendants(root: int) -> list[int]:
     return out
 
 
-def _cpu_s(pid: int) -> float | None:
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return None
-    return (int(fields[11]) + int(fields[12])) / TICK
-
 
 def _role(pid: int) -> str:
     try:
@@ -80,7 +76,7 @@ def once(scenario: str, speed: float, seed: int) -> tuple[dict[str, float], floa
         try:
             while proc.poll() is None:
                 for pid in _descendants(proc.pid):
-                    cpu = _cpu_s(pid)
+                    cpu = cpu_seconds(pid)
                     if cpu is not None:
                         role = last[pid][0] if pid in last else _role(pid)
                         last[pid] = (role, cpu)
