@@ -22,29 +22,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from agents.speed import cpu_seconds  # noqa: E402
+from agents.speed import cpu_seconds, descendants  # noqa: E402
 
 WARMUP_WALL_S = 180.0  # at most this long for the module to come up and settle (a loaded machine is slow)
 SETTLED_FRAMES = 6
 SAMPLE_WALL_S = 0.5
 
 
-
-def _descendants(root: int) -> list[int]:
-    tree: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                ppid = int(Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()[1])
-            except OSError:
-                continue
-            tree.setdefault(ppid, []).append(int(entry))
-    out, todo = [], [root]
-    while todo:
-        pid = todo.pop()
-        out.append(pid)
-        todo.extend(tree.get(pid, []))
-    return out
 
 
 def _is_grasp(pid: int) -> bool:
@@ -106,7 +90,7 @@ def run(root: Path, scenario: str, speed: float, seed: int) -> tuple[float | Non
         try:
             while proc.poll() is None:
                 now = time.perf_counter()
-                for pid in _descendants(proc.pid):
+                for pid in descendants(proc.pid):
                     if pid in seen or _is_grasp(pid):
                         cpu = cpu_seconds(pid)
                         if cpu is not None:

@@ -21,33 +21,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from agents.speed import cpu_seconds  # noqa: E402
+from agents.speed import cpu_seconds, descendants  # noqa: E402
 
 SAMPLE_WALL_S = 0.2
 FRAME = re.compile(r"frame \d+: .*\((\d+) ms, (\d+) plans(?:, \d+ kept)?\)$")
 
-
-def _children() -> dict[int, list[int]]:
-    tree: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            stat = Path(f"/proc/{entry}/stat").read_text()
-        except OSError:
-            continue
-        ppid = int(stat.rsplit(")", 1)[1].split()[1])
-        tree.setdefault(ppid, []).append(int(entry))
-    return tree
-
-
-def _descendants(root: int) -> list[int]:
-    tree, out, todo = _children(), [], [root]
-    while todo:
-        pid = todo.pop()
-        out.append(pid)
-        todo.extend(tree.get(pid, []))
-    return out
 
 
 
@@ -75,7 +53,7 @@ def once(scenario: str, speed: float, seed: int) -> tuple[dict[str, float], floa
         last: dict[int, tuple[str, float]] = {}
         try:
             while proc.poll() is None:
-                for pid in _descendants(proc.pid):
+                for pid in descendants(proc.pid):
                     cpu = cpu_seconds(pid)
                     if cpu is not None:
                         role = last[pid][0] if pid in last else _role(pid)

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import os
+import subprocess
 
 import pytest
 
-from agents.speed import SpeedMeter, busiest, cpu_seconds
+from agents.speed import SpeedMeter, busiest, cpu_seconds, descendants
 
 
 def _feed(meter: SpeedMeter, rate: float, wall_from: float, wall_to: float, sim_from: float = 0.0) -> float:
@@ -65,3 +66,14 @@ def test_cpu_seconds_reads_this_process() -> None:
     after = cpu_seconds(os.getpid())
     assert after is not None and after > before
     assert cpu_seconds(2**22 + 12345) is None  # no such pid
+
+
+def test_descendants_include_a_child_and_not_the_parent() -> None:
+    child = subprocess.Popen(["sleep", "30"])
+    try:
+        below = descendants(os.getpid())
+        assert below[0] == os.getpid() and child.pid in below
+        assert os.getppid() not in below
+    finally:
+        child.kill()
+        child.wait()
