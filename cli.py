@@ -425,10 +425,6 @@ def world(
     gui: Annotated[bool, typer.Option("--gui", help="open a pybullet window where there is a display")] = False,
     state_hz: Annotated[float, typer.Option(
         "--state-hz", help="world states per simulated second (and at least this many per wall-clock second)")] = 30.0,
-    camera_hz: Annotated[float | None, typer.Option(
-        "--camera-hz", min=0.0, max=30.0,
-        help="every head camera's rate, frames per wall-clock second (default: the scenario's; 0: cameras off)",
-    )] = None,
     member: Member = MEMBER,
 ) -> None:
     """Run the pybullet world server alone."""
@@ -439,7 +435,7 @@ def world(
         typer.echo(f"error: --state-hz: must be > 0, got {state_hz}", err=True)
         raise typer.Exit(2)
     _process(sc, net, member, "world", seed, lambda cfg: server.run(
-        sc, cfg, net.team, speed=speed, gui=gui, state_hz=state_hz, seed=seed, camera_hz=camera_hz))
+        sc, cfg, net.team, speed=speed, gui=gui, state_hz=state_hz, seed=seed))
 
 
 @command
@@ -492,6 +488,13 @@ def grasp(
     scenario: ScenarioArg = None,
     net: Network = NETWORK,
     seed: Annotated[int, typer.Option()] = 0,
+    camera: Annotated[str, typer.Option(
+        "--camera", help="sim: render the robot's head camera here from the world's states; bus: frames from "
+                         "the bus (a real camera)")] = "sim",
+    camera_hz: Annotated[float | None, typer.Option(
+        "--camera-hz", min=0.0, max=30.0,
+        help="the simulated camera's rate, frames per simulated second at most (default: the scenario's; 0: off)",
+    )] = None,
     member: Member = MEMBER,
 ) -> None:
     """Run one robot's grasp module alone: camera frames in, per-object filtered grasp scores out."""
@@ -499,7 +502,9 @@ def grasp(
 
     sc, _ = _load(scenario)
     _one_of(name, [t.name for t in sc.teammates], f"no teammate {name!r} in {sc.name}")
-    _process(sc, net, member, f"grasp-{name}", seed, lambda cfg: module.run(sc, name, cfg, net.team, seed=seed))
+    _one_of(camera, ["sim", "bus"], f"--camera: must be sim or bus, got {camera!r}")
+    _process(sc, net, member, f"grasp-{name}", seed, lambda cfg: module.run(
+        sc, name, cfg, net.team, seed=seed, camera=camera, camera_hz=camera_hz))
 
 
 def _interruptible() -> None:

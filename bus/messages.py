@@ -35,12 +35,14 @@ class Pose(Message):
 
 
 class EffectorState(Message):
-    """An arm's end effector (the grasp frame between the fingertips), whether it is executing a command, and
-    the object that command is taking to its goal (none while the arm stops: it puts the object back)."""
+    """An arm's end effector (the grasp frame between the fingertips), whether it is executing a command, the
+    object that command is taking to its goal (none while the arm stops: it puts the object back), and its joint
+    positions (arm joints then fingers, rad and m), from which a simulated camera draws the arm."""
 
     pose: Pose
     busy: bool = False
     working_on: Name | None = None
+    joints: Annotated[list[Finite], Field(max_length=32)] = Field(default_factory=list)
 
 
 class HandSample(Message):

@@ -250,8 +250,8 @@ def grants(member: Member, keys: Keys) -> Grants:
                       token=k.alive(me))
     if member.role == "world":
         return Grants(
-            writes=(k.world_state(), k.world_replies(), k.world_hand_replies(), k.cameras()),
-            reads=(k.world_commands(), k.world_hands(), k.world_stops(), *alive),
+            writes=(k.world_state(), k.world_replies(), k.world_hand_replies()),
+            reads=(k.world_commands(), k.world_hands(), k.world_stops(), k.grasp_scores_all(), *alive),
             token=k.alive(me))
     return Grants(writes=(k.everything(),), reads=(k.everything(),), token=k.alive(me))
 

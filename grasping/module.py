@@ -1,7 +1,11 @@
 """The grasp-module process of one robot: its head-camera frames in, per-object filtered grasp scores out.
 
-For the latest camera frame (frames that arrive while a frame is being scored are dropped, the newest kept)
-it builds the cloud, detects and crops every object (``perception``), completes each single-view crop by
+In simulation the module renders its robot's head camera itself (``HeadCamera``, from the world's states:
+``world.mirror``) whenever it is ready for a frame, at most ``hz`` frames per simulated second, and not at all while
+nothing has moved since its last frame (its scores are then republished for the newer time, which is what the
+world paces simulated time by: ``world.pacing``). With ``camera="bus"`` it takes frames from ``keys.camera``
+instead (a real camera; frames that arrive while one is being scored are dropped, the newest kept).
+For each frame it builds the cloud, detects and crops every object (``perception``), completes each single-view crop by
 symmetry, scores it with ``grasping.score`` (this robot's gripper and IK reachability) and publishes
 ``GraspScores`` on ``keys.grasp_scores(robot)``; objects not seen, or held up in the air by an arm according
 to the world state, score 0 with no grasp. Scoring runs in a worker thread so the bus stays responsive.
@@ -14,7 +18,7 @@ import logging
 import math
 import time
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -29,13 +33,15 @@ from grasping.filters import Delivery, Reachability
 from grasping.nominal import box_orientation
 from grasping.rescoring import Reach, Rescoring, Surroundings
 from grasping.score import ScoringParams, score_object
-from perception.cloud import depth_to_points
+from perception.cloud import SensorNoise, depth_to_points
 from perception.crops import Crop, ObjectCrops
 from perception.detect import detect_objects, visible_pixels
 from scenarios.goals import at_goal, lifted, rest_height
-from scenarios.schema import Scenario
+from scenarios.schema import CameraSpec, Scenario
 from world.geometry import quat_to_matrix
 from world.ik import IKSolver
+from world.mirror import STILL, SceneMirror, depth_noise, view_change
+from world.pacing import max_frame_period
 
 log = logging.getLogger("hrteam.grasp")
 
@@ -284,29 +290,69 @@ class GraspScorer:
         )
 
 
-class GraspModule:
-    """The process's bus side: keeps the latest frame and world state, scores one frame at a time, publishes."""
+class HeadCamera:
+    """One robot's simulated head camera, rendered in its grasp module from the world's states: a frame is due
+    ``period`` simulated seconds after the last (``1/hz``, at most ``world.pacing.max_frame_period``), and a due
+    frame of a world in which nothing moved since the last rendered one is ``still`` (not rendered)."""
 
-    def __init__(self, bus: Bus, scorer: GraspScorer, worker: ThreadPoolExecutor) -> None:
+    def __init__(self, scenario: Scenario, robot: str, spec: CameraSpec, seed: int = 0) -> None:
+        self.robot = robot
+        self.spec = spec
+        self.period = min(1.0 / spec.hz, max_frame_period())
+        index = [t.name for t in scenario.teammates].index(robot)
+        self.noise: SensorNoise | None = depth_noise(spec, seed + index)
+        self.mirror = SceneMirror(scenario)
+        self.shown: WorldState | None = None  # the state behind the last rendered frame
+        self.last = -math.inf  # simulated time of the last frame, rendered or still
+        self.seq = 0
+
+    def due(self, state: WorldState) -> bool:
+        return state.sim_time >= self.last + self.period
+
+    def still(self, state: WorldState) -> bool:
+        """Whether nothing has moved in ``state`` since the last rendered frame; a due frame is taken either way."""
+        self.last, self.seq = state.sim_time, self.seq + 1
+        return self.shown is not None and view_change(self.shown, state) < STILL
+
+    def render(self, state: WorldState) -> Frame:
+        self.shown = state
+        return Frame(*self.mirror.render(self.robot, self.seq, state, self.spec, self.noise))
+
+    def close(self) -> None:
+        self.mirror.close()
+
+
+class GraspModule:
+    """The process's bus side: keeps the latest world state (and bus frame), scores one frame at a time, publishes."""
+
+    def __init__(
+        self, bus: Bus, scorer: GraspScorer, worker: ThreadPoolExecutor, camera: HeadCamera | None = None,
+    ) -> None:
         self.bus = bus
         self.scorer = scorer
         self.worker = worker
+        self.camera = camera  # None: frames come on the bus
         self.world: WorldState | None = None
         self.latest: Frame | None = None
         self.pending = asyncio.Event()
         self.dropped = 0
         self.published = 0
+        self.still = 0  # frames of a still world, answered with the last scores
         self.planned = 0
         self.kept = 0  # the scorer's ``skipped`` when last logged
+        self.scores: GraspScores | None = None  # the last published
 
     def connect(self) -> None:
         robot = self.scorer.robot
         self.bus.subscribe(self.bus.keys.world_state(), WorldState, self.on_world)
-        self.bus.subscribe_raw(self.bus.keys.camera(robot), decode_frame, self.on_frame)
+        if self.camera is None:
+            self.bus.subscribe_raw(self.bus.keys.camera(robot), decode_frame, self.on_frame)
 
     def on_world(self, msg: WorldState, _key: str) -> None:
         if self.world is None or msg.seq > self.world.seq or msg.sim_time < self.world.sim_time:
             self.world = msg
+            if self.camera is not None and self.camera.due(msg):
+                self.pending.set()
 
     def on_frame(self, frame: tuple[CameraHeader, np.ndarray, np.ndarray], _key: str) -> None:
         header, depth, seg = frame
@@ -317,25 +363,58 @@ class GraspModule:
         self.latest = Frame(header, depth, seg)
         self.pending.set()
 
-    async def serve(self) -> None:
+    def _rendered(self, state: WorldState) -> GraspScores:
+        """Render the camera in ``state`` and score the frame (in the worker thread: both hold the GIL in C)."""
+        assert self.camera is not None
+        return self.scorer.score_frame(self.camera.render(state), state)
+
+    def _republished(self, state: WorldState) -> GraspScores | None:
+        """The last scores again, for a still world at ``state``'s simulated time; None before any."""
+        if self.scores is None or self.camera is None:
+            return None
+        self.scorer.seq += 1
+        self.still += 1
+        return self.scores.model_copy(update={
+            "seq": self.scorer.seq, "frame_seq": self.camera.seq, "sim_time": state.sim_time, "latency_ms": 0.0})
+
+    async def _scored(self, work: Callable[..., GraspScores], *args: object) -> GraspScores | None:
+        """``work(*args)`` in the worker thread (rendering and scoring hold the GIL in C, not the bus); None when
+        it failed."""
+        try:
+            return await asyncio.get_running_loop().run_in_executor(self.worker, work, *args)
+        except Exception:  # noqa: BLE001 - one frame that cannot be scored must not end this robot's scores
+            self.dropped += 1
+            log.exception("a frame could not be rendered or scored; dropped")
+            return None
+
+    async def _next(self) -> tuple[GraspScores, bool]:
+        """The next scores to publish, and whether they are new (not the last ones again for a still world)."""
         while True:
             await self.pending.wait()
             self.pending.clear()
-            frame, self.latest = self.latest, None
-            if frame is None:
-                continue
-            loop = asyncio.get_running_loop()
-            try:
-                scores = await loop.run_in_executor(self.worker, self.scorer.score_frame, frame, self.world)
-            except Exception:  # noqa: BLE001 - one frame that cannot be scored must not end this robot's scores
-                self.dropped += 1
-                log.exception("frame %d could not be scored; dropped", frame.header.seq)
-                continue
+            scores: GraspScores | None = None
+            if self.camera is None:
+                frame, self.latest = self.latest, None
+                if frame is not None:
+                    scores = await self._scored(self.scorer.score_frame, frame, self.world)
+            elif (state := self.world) is not None and self.camera.due(state):
+                if self.camera.still(state) and (again := self._republished(state)) is not None:
+                    return again, False
+                scores = await self._scored(self._rendered, state)
+            if scores is not None:
+                return scores, True
+
+    async def serve(self) -> None:
+        while True:
+            scores, new = await self._next()
             self.bus.publish(self.bus.keys.grasp_scores(self.scorer.robot), scores)
             self.published += 1
+            self.scores = scores
+            if not new:
+                continue
             planned = self.scorer.reach.plans_made if self.scorer.reach is not None else 0
             log.info(
-                "frame %d: %s (%.0f ms, %d plans, %d kept)", frame.header.seq,
+                "frame %d: %s (%.0f ms, %d plans, %d kept)", scores.frame_seq,
                 ", ".join(f"{n} {g.score:.0f}" for n, g in scores.objects.items()), scores.latency_ms,
                 planned - self.planned, self.scorer.skipped - self.kept,
             )
@@ -343,9 +422,13 @@ class GraspModule:
             self.kept = self.scorer.skipped
 
 
-async def run(scenario: Scenario, robot: str, bus_config: BusConfig, team: str, seed: int = 0) -> int:
+async def run(
+    scenario: Scenario, robot: str, bus_config: BusConfig, team: str, seed: int = 0, camera: str = "sim",
+    camera_hz: float | None = None,
+) -> int:
     """Serve ``robot``'s grasp scores to ``team`` until cancelled (0) or the world server goes (EXIT_WORLD_GONE);
-    the bus session is always closed."""
+    the bus session is always closed. ``camera``: "sim" renders the head camera here (at ``camera_hz`` frames per
+    simulated second, default the scenario's; 0: none), "bus" takes frames from ``keys.camera``."""
 
     async def start(shell: Shell) -> int:
         shell.on_close(lambda: log.info("grasp module for %s stopped", robot))
@@ -353,7 +436,17 @@ async def run(scenario: Scenario, robot: str, bus_config: BusConfig, team: str, 
         shell.on_close(ik.close)
         worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"grasp-{robot}")
         shell.on_close(lambda: worker.shutdown(wait=True, cancel_futures=True))
-        module = GraspModule(shell.bus, GraspScorer(scenario, robot, Reachability(ik, robot), seed=seed), worker)
+        head = None
+        if camera == "sim":
+            spec = scenario.robot(robot).camera
+            spec = spec if camera_hz is None else spec.model_copy(update={"hz": camera_hz})
+            head = HeadCamera(scenario, robot, spec, seed) if spec.hz > 0 else None
+            if head is not None:
+                shell.on_close(head.close)
+                log.info("camera %s: %dx%d, a frame at most every %.2f simulated s", robot, spec.width, spec.height,
+                         head.period)
+        module = GraspModule(shell.bus, GraspScorer(scenario, robot, Reachability(ik, robot), seed=seed), worker,
+                             head)
         module.connect()
         log.info("grasp module for %s up (%s gripper)", robot, scenario.robot(robot).gripper.orientation)
         return await _serving(module)

@@ -111,7 +111,7 @@ class DepthNoiseSpec(Strict):
 
 
 class CameraSpec(Strict):
-    """A robot's head camera: image size, vertical field of view, wall-clock render rate (0 = off), its mount and
+    """A robot's head camera: image size, vertical field of view, frames per simulated second (0 = off), its mount and
     the point it looks at, both in the base frame (x forward, y left, z up from the base at table height), and
     its depth noise (seeded by the world's ``--seed``)."""
 

@@ -24,7 +24,7 @@ def served_world(scenario: Scenario, team: str) -> Iterator[WorldServer]:
     try:
         scene = build_scene(scenario, client)
         ik = IKSolver(scene)
-        yield WorldServer(scene, ik, Bus(BusConfig(), team), cameras={})
+        yield WorldServer(scene, ik, Bus(BusConfig(), team))
     finally:
         if ik is not None:
             ik.close()

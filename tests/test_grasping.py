@@ -279,6 +279,7 @@ async def test_grasp_module_process_scores_the_latest_camera_frame(router, route
     router.watch_alive(lambda agent, up: alive.add(agent) if up else alive.discard(agent))
     proc = procs.python(
         "-m", "cli", "grasp", "pr2", str(resolve("multi-robot-1")), "--connect", router_endpoint, "--team", "test",
+        "--camera", "bus",
     )
     loop = asyncio.get_running_loop()
     deadline = loop.time() + 60

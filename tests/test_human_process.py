@@ -107,7 +107,7 @@ def _start(procs: Procs, scenario: Path, team: str, interactive: bool = False) -
     """The world and the person (connected to the world, listening itself), then the test's peer connected to both."""
     endpoint, mine = loopback_endpoint(), loopback_endpoint()
     procs.python("-m", "cli", "world", str(scenario), "--listen", endpoint, "--team", team,
-                 "--speed", SPEED, "--camera-hz", "0", stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                 "--speed", SPEED, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     _listening(endpoint, 20)
     args = ["-m", "cli", "human", "human", str(scenario), "--connect", endpoint,
             "--listen", mine,

@@ -3,11 +3,7 @@ server publishing frames at its configured rate."""
 
 from __future__ import annotations
 
-import asyncio
 import struct
-import subprocess
-import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -15,9 +11,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from bus.config import BusConfig, loopback_endpoint
 from bus.messages import CameraHeader, WorldState, decode_frame, encode_frame
-from bus.session import Bus
 from perception.cloud import SensorNoise, depth_to_points, from_frame, to_frame
 from perception.crops import ObjectCrops
 from perception.detect import detect_objects
@@ -211,65 +205,17 @@ def test_frame_encoding_round_trip_and_malformed(frames: dict[str, Frame]) -> No
         encode_frame(header, depth[:-1], seg)
 
 
-@pytest.mark.timeout(60)
-async def test_world_server_publishes_camera_frames() -> None:
-    endpoint, team, hz = loopback_endpoint(), "camtest", 1.0
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "cli", "world", str(SCENARIO_PATH), "--listen", endpoint,
-         "--team", team, "--speed", "5", "--camera-hz", str(hz)],
-        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )
-    bus = Bus(BusConfig(connect=(endpoint,)), team)
-    try:
-        frames: list[tuple[float, CameraHeader]] = []
-        states: list[float] = []
-        bus.open()
-        bus.subscribe_raw(f"{bus.keys.prefix}/camera/*", decode_frame,
-                          lambda f, _k: frames.append((time.monotonic(), f[0])))
-        bus.subscribe(bus.keys.world_state(), WorldState, lambda _m, _k: states.append(time.monotonic()))
-        deadline = time.monotonic() + 30
-        while not frames and time.monotonic() < deadline:
-            await asyncio.sleep(0.05)
-        assert frames, "no camera frame within 30 s"
-        start = time.monotonic()
-        await asyncio.sleep(4.0)
-        window = [(t, h) for t, h in frames if t >= start]
-        for robot in ROBOTS:
-            mine = [h for _, h in window if h.robot == robot]
-            assert 3 <= len(mine) <= 5, f"{robot}: {len(mine)} frames in 4 s at {hz} Hz"
-            assert [h.seq for h in mine] == sorted(h.seq for h in mine)
-            assert set(mine[-1].labels.values()) == set(SCENARIO.objects)
-        gaps = np.diff([t for t in states if t >= start])
-        assert len(gaps) > 60 and gaps.max() < 0.4, f"state gaps up to {gaps.max():.3f} s"
-        sims = [h.sim_time for _, h in window if h.robot == ROBOTS[0]]
-        walls = [t for t, h in window if h.robot == ROBOTS[0]]
-        assert 3.0 < (sims[-1] - sims[0]) / (walls[-1] - walls[0]) < 7.0
-        dropped = bus.dropped
-        bus.publish_bytes(bus.keys.camera("pr2"), b"\x10\x00\x00\x00garbage")
-        await asyncio.sleep(0.3)
-        assert bus.dropped == dropped + 1
-        assert proc.poll() is None, "world server died"
-    finally:
-        bus.close()
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
-
-
 def test_a_cameras_depth_noise_comes_from_the_scenario_and_the_seed(scene: Scene) -> None:
-    """The world applies each camera's configured noise, seeded by its --seed; no noise configured, none added."""
+    """Each camera gets its configured noise, seeded by the --seed; no noise configured, none added."""
     from scenarios.schema import CameraSpec, DepthNoiseSpec
-    from world.server import camera_rigs
+    from world.mirror import depth_noise
 
     noisy = CameraSpec(noise=DepthNoiseSpec(sigma0=0.002, sigma2=0.002, dropout=0.02))
-    assert [r.noise for r in camera_rigs({"pr2": CameraSpec(), "baxter": CameraSpec()})] == [None, None]
+    assert depth_noise(CameraSpec(), 0) is None
     _, depth, _ = render_head_camera(scene, "pr2", 1, 0.0)
-    rigs = [camera_rigs({"pr2": noisy}, seed)[0] for seed in (4, 4, 5)]
-    assert all(r.noise is not None for r in rigs)
-    runs = [r.noise.apply(depth, 3.0) for r in rigs if r.noise is not None]
+    noises = [depth_noise(noisy, seed) for seed in (4, 4, 5)]
+    runs = [n.apply(depth, 3.0) for n in noises if n is not None]
+    assert len(runs) == 3
     seen = (depth > 0) & (depth < 2.9)
     assert np.array_equal(runs[0], runs[1]) and not np.array_equal(runs[0], runs[2])
     lost = seen & (runs[0] == 0)

@@ -174,7 +174,7 @@ def test_human_robot_spacing() -> None:
 async def test_arm_stop_halts_a_pick_and_place(procs: Procs) -> None:
     endpoint = loopback_endpoint()
     procs.python("-m", "cli", "world", str(SCENARIO_PATH), "--listen", endpoint, "--team", "stoptest",
-                 "--speed", "5", "--camera-hz", "0", stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                 "--speed", "5", stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     bus = Bus(BusConfig(connect=(endpoint,)), "stoptest").open()
     states: list[WorldState] = []
     replies: list[PickPlaceResult] = []

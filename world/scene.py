@@ -90,11 +90,11 @@ def robot_base(spec: TeammateSpec, table_top: float) -> tuple[Vec3, Quat]:
     return (x, y, table_top), yaw_quaternion(yaw)
 
 
-def load_panda(client: int, position: Vec3, orientation: Quat) -> int:
+def load_panda(client: int, position: Vec3, orientation: Quat, urdf: str = PANDA_URDF) -> int:
     """A fixed-base panda without self collision (link 6 touches the hand in sideways poses otherwise)."""
     p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
     return p.loadURDF(
-        PANDA_URDF, position, orientation, useFixedBase=True,
+        urdf, position, orientation, useFixedBase=True,
         flags=p.URDF_ENABLE_CACHED_GRAPHICS_SHAPES, physicsClientId=client,
     )
 
@@ -138,8 +138,9 @@ def reset_arm(client: int, robot: Robot, joints: tuple[float, ...] = HOME) -> No
     )
 
 
-def build_scene(scenario: Scenario, client: int, settle_steps: int = 60) -> Scene:
-    """Populate an empty pybullet client with the scenario's world and let objects settle on the table."""
+def build_scene(scenario: Scenario, client: int, settle_steps: int = 60, arm_urdf: str = PANDA_URDF) -> Scene:
+    """Populate an empty pybullet client with the scenario's world and let objects settle on the table (the arms
+    from ``arm_urdf``, a panda description)."""
     p.resetSimulation(physicsClientId=client)
     p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
     p.setGravity(0, 0, -9.81, physicsClientId=client)
@@ -172,7 +173,7 @@ def build_scene(scenario: Scenario, client: int, settle_steps: int = 60) -> Scen
 
     for team in scenario.teammates:
         pos, orn = robot_base(team, table_top)
-        body = load_panda(client, pos, orn)
+        body = load_panda(client, pos, orn, arm_urdf)
         for link in FINGER_JOINTS:
             p.changeDynamics(body, link, **FINGER_FRICTION, physicsClientId=client)
         robot = Robot(

@@ -1,8 +1,9 @@
 """The world server process: one pybullet simulation stepped against wall-clock time, exposed over the bus.
 
-It publishes ``WorldState`` at a steady wall-clock rate, renders each robot's head camera at its own
-staggered wall-clock rate (``world.camera``, binary frames on ``keys.camera``), and executes ``PickPlace``
-commands as real arm motion (``world.motion``), several arms at once, replying with what the physics saw.
+It publishes ``WorldState`` (with every arm's joints, from which each grasp module renders its robot's head
+camera: ``world.mirror``) at a steady rate, paces simulated time to the grasp modules' scores
+(``world.pacing``), and executes ``PickPlace`` commands as real arm motion (``world.motion``), several arms at
+once, replying with what the physics saw.
 Each person of the scenario has a hand (``world.hand``) driven by ``HandCommand``s; an ``ArmStop`` halts a
 robot's pick-and-place where it is (fingers open, weld released, a short retreat up) and answers it "stopped".
 With ``world.park_s`` an arm that has finished waits above where it let go for its robot's next command, which
@@ -16,7 +17,7 @@ import itertools
 import logging
 import os
 import time
-from collections.abc import Generator, Mapping
+from collections.abc import Generator
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,21 +28,21 @@ from bus.lifecycle import WORLD, Shell
 from bus.messages import (
     ArmStop,
     EffectorState,
+    GraspScores,
     HandCommand,
     HandResult,
     PickPlace,
     PickPlaceResult,
     Pose,
     WorldState,
-    encode_frame,
 )
+from bus.security import grasp_member
 from bus.session import Bus
-from perception.cloud import SensorNoise
-from scenarios.schema import CameraSpec, DepthNoiseSpec, Scenario
-from world.camera import render_head_camera
+from scenarios.schema import Scenario
 from world.clearance import holding
 from world.hand import HandController, build_hands
 from world.motion import Arm, ArmMotion, IKSolver, MotionResult
+from world.pacing import ScorePacer
 from world.scene import TIMESTEP, Scene, build_scene
 
 log = logging.getLogger("hrteam.world")
@@ -81,36 +82,12 @@ class Parked:
     homing: Generator[None, None, None] | None = None
 
 
-@dataclass
-class CameraRig:
-    """One robot's head camera as the server schedules it: spec, next wall-clock render time, frames sent."""
-
-    robot: str
-    spec: CameraSpec
-    due: float
-    seq: int = 0
-    noise: SensorNoise | None = None  # None: the spec's noise is all zero
-
-    @property
-    def period(self) -> float:
-        return 1.0 / self.spec.hz
-
-
-def camera_rigs(specs: Mapping[str, CameraSpec], seed: int = 0) -> list[CameraRig]:
-    """A rig per camera that renders (hz > 0), each with its depth noise seeded from ``seed``, in robot order."""
-    return [
-        CameraRig(name, spec, 0.0, noise=SensorNoise(spec.noise.sigma0, spec.noise.sigma2, spec.noise.dropout, seed + i)
-                  if spec.noise != DepthNoiseSpec() else None)
-        for i, (name, spec) in enumerate(specs.items()) if spec.hz > 0
-    ]
-
-
 class WorldServer:
     """Owns the simulation, the active motions and the bus traffic of the world process."""
 
     def __init__(
-        self, scene: Scene, ik: IKSolver, bus: Bus, cameras: Mapping[str, CameraSpec] | None = None,
-        track_hz: float = HAND_TRACK_HZ, seed: int = 0,
+        self, scene: Scene, ik: IKSolver, bus: Bus, track_hz: float = HAND_TRACK_HZ,
+        pacer: ScorePacer | None = None,
     ) -> None:
         self.scene = scene
         self.ik = ik
@@ -123,9 +100,8 @@ class WorldServer:
         self.answered: dict[str, PickPlaceResult] = {}
         self.steps = 0
         self.seq = 0
-        specs = cameras if cameras is not None else {name: r.spec.camera for name, r in scene.robots.items()}
-        self.cameras = camera_rigs(specs, seed)
-        self.render_cost = 0.0
+        self.pacer = pacer if pacer is not None else ScorePacer()
+        self.held_by: list[str] = []  # grasp modules the pacer holds simulated time for, as last logged
         self.hands: HandController = build_hands(scene)
         self.track_every = max(1, round(1.0 / (track_hz * TIMESTEP)))
 
@@ -204,7 +180,11 @@ class WorldServer:
 
     def on_alive(self, agent: str, alive: bool) -> None:
         """A robot that died mid-motion leaves its arm to the world: stop it (a held object goes back where it was
-        picked), so the behavior returns to the team with the object somewhere a teammate can take it."""
+        picked), so the behavior returns to the team with the object somewhere a teammate can take it. A grasp
+        module that left is no longer waited for (``world.pacing``)."""
+        module_of = next((r for r in self.scene.robots if grasp_member(r) == agent), None)
+        if module_of is not None and not alive:
+            self.pacer.left(module_of)
         job = self.jobs.get(agent)
         if alive or job is None or job.stopping:
             return
@@ -318,57 +298,49 @@ class WorldServer:
             pos, orn = self.scene.grasp_frame(name)
             job = self.jobs.get(name)
             working_on = job.command.object if job is not None and not job.stopping else None
+            r = self.scene.robots[name]
+            joints = [s[0] for s in p.getJointStates(r.body, [*r.arm_joints, *r.finger_joints],
+                                                      physicsClientId=self.scene.client)]
             effectors[name] = EffectorState(pose=Pose(position=pos, orientation=orn), busy=job is not None,
-                                            working_on=working_on)
+                                            working_on=working_on, joints=joints)
         self.seq += 1
         return WorldState(
             seq=self.seq, sim_time=self.sim_time, objects=objects, effectors=effectors, hands=self.hands.poses(),
             hand_track=self.hands.track(),
         )
 
-    def schedule_cameras(self, start: float) -> None:
-        """Stagger the first renders evenly over one period so that renders of different robots do not bunch."""
-        n = len(self.cameras)
-        for i, rig in enumerate(self.cameras):
-            rig.due = start + rig.period * (i + 0.5) / n
+    def on_scores(self, msg: GraspScores, _key: str) -> None:
+        self.pacer.scored(msg.robot, msg.sim_time, time.monotonic())
 
-    def render_due(self, now: float) -> bool:
-        """Render and publish the most overdue camera, if any is due; at most one per call."""
-        due = [rig for rig in self.cameras if rig.due <= now]
-        if not due:
-            return False
-        rig = min(due, key=lambda r: r.due)
-        t = time.monotonic()
-        try:
-            header, depth, seg = render_head_camera(self.scene, rig.robot, rig.seq, self.sim_time, rig.spec)
-            if rig.noise is not None:
-                depth = rig.noise.apply(depth, header.far)
-            self.bus.publish_bytes(self.bus.keys.camera(rig.robot), encode_frame(header, depth, seg))
-            rig.seq += 1
-        except (p.error, ValueError):  # a failed render must not stop the world
-            log.exception("camera of %s failed; frame skipped", rig.robot)
-        self.render_cost = time.monotonic() - t
-        rig.due += rig.period
-        if rig.due < now:
-            rig.due = now + rig.period
-        return True
+    def _paced(self, target: float, wall: float) -> float:
+        """``target`` held back to what the grasp modules' scores allow (``world.pacing``); says when that starts
+        and stops holding the world, and for whom."""
+        limit = self.pacer.limit(wall)
+        holding = self.pacer.holding(self.sim_time, wall) if limit is not None and target >= limit else []
+        if holding != self.held_by:
+            if holding:
+                log.info("simulated time waits at %.2fs for the grasp scores of %s", self.sim_time, ", ".join(holding))
+            self.held_by = holding
+        return target if limit is None else min(target, limit)
 
     def _publish_state(self) -> None:
         self.bus.publish(self.bus.keys.world_state(), self.state(), reliable=False)
 
     async def loop(self, speed: float, state_hz: float) -> None:
-        """Advance simulated time ``speed`` times as fast as wall time, publishing state at ``state_hz`` and
-        camera frames as they fall due. A render's wall time is caught up in later batches, not skipped."""
+        """Advance simulated time ``speed`` times as fast as wall time (never past what the grasp scores allow),
+        publishing state at ``state_hz``. A lag of up to ``MAX_LAG`` wall seconds is caught up, not skipped."""
         period = 1.0 / min(MAX_STATE_HZ, max(state_hz, state_hz * speed))
         t0 = time.monotonic()
         sim0 = self.sim_time
         next_state = t0
-        self.schedule_cameras(t0)
         while True:
             now = time.monotonic()
-            target = sim0 + (now - t0) * speed
+            free = sim0 + (now - t0) * speed
+            target = self._paced(free, now)
+            if target < free:  # held: time owed while held is not caught up later
+                t0, sim0 = now, max(target, self.sim_time)
             due = int((target - self.sim_time) / TIMESTEP)
-            if due * TIMESTEP > (MAX_LAG + 2.0 * self.render_cost) * speed:
+            if due * TIMESTEP > MAX_LAG * speed:
                 t0, sim0 = now, self.sim_time
                 due = max(1, int(BATCH_WALL * speed / TIMESTEP))
             batch_end = now + BATCH_WALL
@@ -380,11 +352,6 @@ class WorldServer:
             if now >= next_state:
                 self._publish_state()
                 next_state = max(next_state + period, now)
-            if self.render_due(now):
-                now = time.monotonic()
-                if now >= next_state:
-                    self._publish_state()
-                    next_state = max(next_state + period, now)
             wait = min(next_state - now, TIMESTEP / speed if due <= 0 else 0.0)
             await asyncio.sleep(max(0.0, wait))
 
@@ -399,10 +366,9 @@ def _connect(gui: bool) -> int:
 
 async def run(
     scenario: Scenario, bus_config: BusConfig, team: str, speed: float = 1.0, gui: bool = False,
-    state_hz: float = 30.0, seed: int = 0, camera_hz: float | None = None,
+    state_hz: float = 30.0, seed: int = 0,
 ) -> int:
-    """Serve the world of ``scenario`` to ``team`` until SIGTERM/SIGINT or cancellation; returns 0.
-    ``camera_hz`` overrides every robot's head-camera rate (0 turns the cameras off)."""
+    """Serve the world of ``scenario`` to ``team`` until SIGTERM/SIGINT or cancellation; returns 0."""
 
     async def start(shell: Shell) -> int:
         shell.on_close(lambda: log.info("world stopped"))
@@ -412,20 +378,15 @@ async def run(
         scene = build_scene(scenario, client)
         ik = IKSolver(scene)
         shell.on_close(ik.close)
-        cameras = {
-            t.name: t.camera if camera_hz is None else t.camera.model_copy(update={"hz": camera_hz})
-            for t in scenario.teammates
-        }
         bus = shell.bus
-        server = WorldServer(scene, ik, bus, cameras, track_hz=state_hz, seed=seed)
+        server = WorldServer(scene, ik, bus, track_hz=state_hz)
         bus.subscribe(bus.keys.world_commands(), PickPlace, server.on_command)
         bus.subscribe(bus.keys.world_hands(), HandCommand, server.on_hand)
         bus.subscribe(bus.keys.world_stops(), ArmStop, server.on_stop)
+        bus.subscribe(bus.keys.grasp_scores_all(), GraspScores, server.on_scores)
         bus.watch_alive(server.on_alive)
         log.info("world up: %d objects, robots %s, hands %s, speed %.1fx", len(scene.objects), scene.robot_names,
                  list(server.hands.hands), speed)
-        for rig in server.cameras:
-            log.info("camera %s: %dx%d at %.2f Hz", rig.robot, rig.spec.width, rig.spec.height, rig.spec.hz)
         await server.loop(speed, state_hz)
         return 0
 

@@ -1,0 +1,170 @@
+"""The head camera a grasp module renders from the world's states (``world.mirror``), when it renders, and the
+world pacing simulated time to the grasp scores (``world.pacing``), in pure form and with real processes."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from bus.config import BusConfig, loopback_endpoint
+from bus.messages import GraspScores, WorldState
+from bus.session import Bus
+from grasping.module import HeadCamera
+from scenarios.schema import load_scenario, resolve
+from tests.conftest import Procs
+from tests.in_process import served_world
+from world.camera import render_head_camera
+from world.mirror import SceneMirror, view_change
+from world.pacing import SCORE_STALE_SIM_S, ScorePacer, max_frame_period
+from world.server import WorldServer
+
+SCENARIO_PATH = resolve("multi-robot-1")
+SCENARIO = load_scenario(SCENARIO_PATH)
+
+
+@pytest.fixture
+def world() -> Iterator[WorldServer]:
+    with served_world(SCENARIO, "mirror-test") as server:
+        yield server
+
+
+def _bend(server: WorldServer, robot: str, joints: tuple[float, ...]) -> None:
+    r = server.scene.robots[robot]
+    for j, q in zip(r.arm_joints, joints, strict=True):
+        p.resetJointState(r.body, j, q, physicsClientId=server.scene.client)
+
+
+def test_the_mirror_draws_objects_and_arms_where_the_world_has_them(world: WorldServer) -> None:
+    """Posed from a state, the mirror's frame shows each object on the pixels the world's own frame shows it (the
+    arms' collision meshes differ from their visual ones by millimetres, which only the arm's pixels see)."""
+    cup = world.scene.objects["cup"]
+    p.resetBasePositionAndOrientation(cup, (0.45, 0.05, world.scene.table_top + 0.045), (0, 0, 0, 1),
+                                      physicsClientId=world.scene.client)
+    _bend(world, "baxter", (0.6, 0.3, 0.0, -1.8, 0.0, 2.0, 0.785))
+    state = world.state()
+    mirror = SceneMirror(SCENARIO)
+    try:
+        for robot in ("pr2", "baxter"):
+            spec = SCENARIO.robot(robot).camera
+            header, depth, seg = mirror.render(robot, 1, state, spec)
+            _, true_depth, true_seg = render_head_camera(world.scene, robot, 1, 0.0, spec)
+            labels = {int(k): v for k, v in header.labels.items()}
+            mine = np.isin(seg, list(labels))
+            truth = np.isin(true_seg, [world.scene.objects[n] for n in labels.values()])
+            assert truth.sum() > 500
+            assert (mine & truth).sum() / truth.sum() > 0.97, robot
+            both = mine & truth
+            assert np.median(np.abs(depth[both] - true_depth[both])) < 1e-3
+            arm = world.scene.robots["baxter"].body
+            assert ((seg == arm) == (true_seg == arm)).mean() > 0.98, f"{robot} does not see baxter's arm as it is"
+        before = state
+        _bend(world, "baxter", (0.0, -0.5, 0.0, -2.2, 0.0, 1.75, 0.785))
+        after = world.state()
+        assert view_change(before, before) == 0.0 and view_change(before, after) > 0.1
+        _, _, seg_after = mirror.render("pr2", 2, after, SCENARIO.robot("pr2").camera)
+        assert not np.array_equal(seg_after, mirror.render("pr2", 3, before, SCENARIO.robot("pr2").camera)[2])
+    finally:
+        mirror.close()
+
+
+def test_a_head_camera_frames_when_due_and_renders_only_what_moved(world: WorldServer) -> None:
+    spec = SCENARIO.robot("pr2").camera.model_copy(update={"hz": 0.2})  # slower than the pacer allows
+    camera = HeadCamera(SCENARIO, "pr2", spec)
+    try:
+        assert camera.period == max_frame_period() < 5.0
+        world.step(480)  # objects just set down settle for a second
+        state = world.state()
+        assert camera.due(state) and not camera.still(state)
+        camera.render(state)
+        world.step(120)
+        assert not camera.due(world.state())
+        world.step(144)
+        still = world.state()
+        assert camera.due(still) and camera.still(still), "nothing moved, yet the camera would render"
+        world.step(264)
+        _bend(world, "pr2", (0.3, -0.4, 0.0, -2.0, 0.0, 1.75, 0.785))  # (its motors would take it home if stepped)
+        moved = world.state()
+        assert camera.due(moved) and not camera.still(moved)
+    finally:
+        camera.close()
+
+
+def test_the_pacer_holds_the_world_to_the_oldest_engaged_module() -> None:
+    pacer = ScorePacer(stale_sim_s=2.0, hung_wall_s=10.0)
+    assert pacer.limit(0.0) is None
+    pacer.scored("pr2", 5.0, wall=100.0)
+    pacer.scored("baxter", 3.0, wall=100.0)
+    assert pacer.limit(101.0) == 5.0 and pacer.holding(5.0, 101.0) == ["baxter"]
+    pacer.scored("baxter", 2.0, wall=102.0)  # an older frame's scores arriving late do not set it back
+    assert pacer.limit(102.0) == 5.0
+    assert pacer.engaged(111.0) == {"baxter": 3.0}, "a module silent for over 10 s (hung) still holds the world"
+    pacer.scored("pr2", 9.0, wall=111.5)
+    assert pacer.engaged(111.8) == {"baxter": 3.0, "pr2": 9.0}
+    pacer.left("baxter")
+    assert pacer.limit(111.8) == 11.0 and pacer.holding(10.0, 111.8) == []
+    assert pacer.limit(130.0) is None
+    assert SCORE_STALE_SIM_S >= 2 * max_frame_period()
+
+
+@pytest.mark.timeout(120)
+async def test_the_world_waits_for_a_stopped_grasp_module_and_a_still_table_costs_no_render(procs: Procs) -> None:
+    """World and pr2's grasp module as processes: on a still table the module's scores keep coming at one per
+    simulated second from hardly any rendering; SIGSTOP the module and simulated time stops at the staleness bound
+    of its newest scores, until the module's bus lease runs out (a hung module must not stop the team)."""
+    endpoint, team = loopback_endpoint(), "pacetest"
+    log_path = f"/tmp/hrteam-pacetest-{os.getpid()}.log"
+    with open(log_path + ".world", "w") as wout:
+        procs.python("-m", "cli", "world", str(SCENARIO_PATH), "--listen", endpoint, "--team", team, "--speed", "4",
+                     "-v", stdout=wout, stderr=wout)
+    with open(log_path, "w") as out:
+        module = procs.python("-m", "cli", "grasp", "pr2", str(SCENARIO_PATH), "--connect", endpoint, "--team", team,
+                              "-v", stdout=out, stderr=out)
+    bus = Bus(BusConfig(connect=(endpoint,)), team)
+    states: list[tuple[float, float]] = []  # (wall, sim)
+    scores: list[GraspScores] = []
+    try:
+        bus.open()
+        bus.subscribe(bus.keys.world_state(), WorldState, lambda m, _k: states.append((time.monotonic(), m.sim_time)))
+        bus.subscribe(bus.keys.grasp_scores("pr2"), GraspScores, lambda m, _k: scores.append(m))
+
+        async def until(cond, timeout: float, what: str) -> None:  # noqa: ANN001
+            deadline = time.monotonic() + timeout
+            while not cond():
+                assert module.poll() is None, open(log_path).read()[-2000:]
+                assert time.monotonic() < deadline, what
+                await asyncio.sleep(0.05)
+
+        await until(lambda: len(scores) >= 3, 90, "no scores from the grasp module")
+        n0, t0 = len(scores), time.monotonic()
+        await asyncio.sleep(3.0)
+        window = scores[n0:]
+        sims = [m.sim_time for m in window]
+        assert len(window) >= 4 and all(0.9 < b - a < 1.6 for a, b in zip(sims, sims[1:], strict=False)), sims
+        rendered = sum(" frame " in line and " ms, " in line for line in open(log_path))
+        assert rendered < len(scores) / 2, f"{rendered} of {len(scores)} scores rendered on a still table"
+        gaps = np.diff([w for w, _ in states if w >= t0])
+        assert len(gaps) > 30 and gaps.max() < 0.4, f"state gaps up to {gaps.max():.3f} s"
+
+        os.kill(module.pid, signal.SIGSTOP)
+        try:
+            newest = scores[-1].sim_time
+            await asyncio.sleep(1.2)  # less than the bus lease (2 s), after which the module counts as gone
+            held = states[-1][1]
+            assert held <= max(s.sim_time for s in scores) + SCORE_STALE_SIM_S + 0.05
+            assert held >= newest + SCORE_STALE_SIM_S - 0.5, "the world stopped short of the staleness bound"
+            await asyncio.sleep(0.5)
+            assert states[-1][1] == pytest.approx(held, abs=1e-6), "simulated time ran on without fresh scores"
+            await until(lambda: states[-1][1] > held + 2.0, 30, "the world waits for a module gone from the bus")
+        finally:
+            os.kill(module.pid, signal.SIGCONT)
+    finally:
+        bus.close()
+        for path in (log_path, log_path + ".world"):
+            os.unlink(path)
