@@ -16,6 +16,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from agents.feasibility import ObjectPose, Stillness, TableView, Verdict, ZeroClock, judge
 from agents.metric import activation_potential, distance_metric
 from agents.peer import PeerProtocol, PeerTiming
 from agents.tree import TaskTree
@@ -66,7 +67,7 @@ GRASP_NEAR = 0.3
 
 
 class TaskImpossible(Exception):
-    """The task can no longer be completed (an object left the table, or nobody can make progress)."""
+    """The task can no longer be completed (see ``agents.feasibility``), or nobody made progress for too long."""
 
 
 class RobotTeammate:
@@ -108,11 +109,16 @@ class RobotTeammate:
         self.dialogs = 0
         self.running = False
         self.state_gaps: collections.deque[float] = collections.deque(maxlen=20_000)
+        self.zeros = ZeroClock(scenario.metric.min_grasp_score)
+        self.still = Stillness()
+        self._impossible_since: float | None = None
 
     def connect(self) -> None:
         self.bus.subscribe(self.keys.world_state(), WorldState, self._on_world)
         self.bus.subscribe(self.keys.world_reply(self.me), PickPlaceResult, self._on_result)
         self.bus.subscribe(self.keys.grasp_scores(self.me), GraspScores, self._on_grasps)
+        if self.scenario.metric.mode == "distance-and-grasp":  # whether every live robot scores an object 0
+            self.bus.subscribe(self.keys.grasp_scores_all(), GraspScores, self._on_team_grasps)
         self.bus.subscribe(self.keys.answer(self.me), DialogAnswer, self._on_answer)
         self.peers.connect()
 
@@ -120,6 +126,12 @@ class RobotTeammate:
         fut = self._answers.get(msg.id)
         if msg.robot == self.me and fut is not None and not fut.done():
             fut.set_result(msg)
+
+    def _on_team_grasps(self, msg: GraspScores, key: str) -> None:
+        """Any robot's scores (its own module's key only), for judging what no live robot can grasp."""
+        if (msg.robot in self.robots or msg.robot == self.me) and key == self.keys.grasp_scores(msg.robot):
+            scores = {name: g.score for name, g in msg.objects.items()}
+            self.zeros.observe(msg.robot, msg.sim_time, scores, self.scenario.objects)
 
     def _on_grasps(self, msg: GraspScores, _key: str) -> None:
         if msg.robot == self.me and (self.grasps is None or msg.seq > self.grasps.seq or msg.seq == 0):
@@ -132,6 +144,9 @@ class RobotTeammate:
                 self.state_gaps.append(msg.sim_time - self.world.sim_time)
             self.world = msg
             self.world_seen.set()
+            moving = {**{n: p.position for n, p in msg.objects.items()},
+                      **{n: e.pose.position for n, e in msg.effectors.items()}}
+            self.still.observe(msg.sim_time, moving, any(e.busy for e in msg.effectors.values()))
             if self.watch is not None:
                 self._watch_people(msg)
 
@@ -221,15 +236,40 @@ class RobotTeammate:
         spec = self.scenario.objects[obj]
         return nominal_grasp(pose.position, pose.orientation, spec, self.spec.gripper, self.spec.base)
 
+    def feasibility(self) -> Verdict:
+        """Whether the team can still complete the task, from this robot's tree and the latest world and scores."""
+        assert self.world is not None
+        robots = frozenset({self.me} | self.peers.core.alive)
+        if any(b.working_by is not None for b in self.tree.behaviors.values()):
+            self.still.observe(self.world.sim_time, {}, busy=True)
+        view = TableView(
+            objects={n: ObjectPose(p.position, p.orientation) for n, p in self.world.objects.items()},
+            robots=robots,
+            zeroed_for=self.zeros.zeroed_for(robots, self.still.since),
+            people=bool(self.peers.core.people_alive),
+            grasp_mode=self.scenario.metric.mode == "distance-and-grasp",
+        )
+        return judge(self.tree, self.scenario, view)
+
     def check_possible(self) -> None:
-        """Raise TaskImpossible when an object a pending behavior needs has left the table."""
+        """Raise TaskImpossible once the task has been impossible (``feasibility``) for ``IMPOSSIBLE_HOLD_SIM_S``."""
         if self.world is None:
             return
-        floor = self.scenario.world.table_top - 0.1
-        for name, b in self.tree.behaviors.items():
-            pose = self.world.objects.get(b.object)
-            if not b.done and pose is not None and pose.position[2] < floor:
-                raise TaskImpossible(f"{b.object} fell off the table; {name} cannot be done")
+        verdict = self.feasibility()
+        now = self.world.sim_time
+        if verdict.possible:
+            self._impossible_since = None
+            return
+        if self._impossible_since is None:
+            self._impossible_since = now
+        if now - self._impossible_since >= IMPOSSIBLE_HOLD_SIM_S:
+            raise TaskImpossible(f"at {now:.1f} s simulated: {verdict.message()}")
+
+    async def watch_feasibility(self) -> None:
+        """Check every cycle, also while this robot's own arm works: raises TaskImpossible (never returns)."""
+        while True:
+            self.check_possible()
+            await asyncio.sleep(self.timing.cycle)
 
     async def perform(self, node: str) -> PickPlaceResult:
         """Pick and place the behavior's object through the world server; the world's account of what happened."""
@@ -398,6 +438,8 @@ class RobotTeammate:
 
 
 EXIT_IMPOSSIBLE = 3
+# An impossible verdict must hold this long (simulated s) before the robot gives up: a pushed object may right itself.
+IMPOSSIBLE_HOLD_SIM_S = 1.0
 # A person's hand this far (m) from an object they conceded counts as withdrawn; never waited for longer than that.
 HAND_CLEAR = 0.2
 CLEAR_WAIT_SIM_S = 4.0
@@ -408,7 +450,7 @@ STARVED_GAP_SIM_S = 0.1
 async def _work(robot: RobotTeammate) -> int:
     """The robot's part of the task to its exit code: 0 done, EXIT_IMPOSSIBLE when the team cannot finish it."""
     try:
-        await robot.run()
+        await _run_watched(robot)
     except TaskImpossible as exc:
         log.error("%s: giving up: %s", robot.me, exc)
         print(f"{robot.me}: task cannot complete: {exc}", flush=True)
@@ -416,6 +458,23 @@ async def _work(robot: RobotTeammate) -> int:
         return EXIT_IMPOSSIBLE
     log.info("%s: task complete (%d claims lost)", robot.me, robot.peers.claims_lost)
     return 0
+
+
+async def _run_watched(robot: RobotTeammate) -> None:
+    """The update loop raced against the feasibility watch (started once the team has joined)."""
+    work = asyncio.create_task(robot.run())
+    while not robot.running and not work.done():
+        await asyncio.sleep(robot.timing.cycle)
+    watch = asyncio.create_task(robot.watch_feasibility())
+    try:
+        await asyncio.wait({work, watch}, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        for task in (work, watch):
+            task.cancel()
+    failed = watch.exception() if watch.done() and not watch.cancelled() else None
+    if failed is not None:
+        raise failed
+    await work
 
 
 async def run(

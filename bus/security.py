@@ -236,7 +236,7 @@ def grants(member: Member, keys: Keys) -> Grants:
         return Grants(
             writes=(k.status(me), k.claim(me), k.claim_replies_from(me), k.event(me), k.intent(me),
                     k.world_command(me), k.world_stop(me), k.questions(), k.answer(me)),
-            reads=(k.world_state(), k.world_reply(me), k.grasp_scores(me), k.answer(me), k.claims(),
+            reads=(k.world_state(), k.world_reply(me), k.grasp_scores_all(), k.answer(me), k.claims(),
                    k.claim_replies_to(me), k.statuses(), *alive),
             token=k.alive(me))
     if member.role == "human":
