@@ -4,7 +4,7 @@ A pending behavior cannot be done when its object fell off the table, when it li
 can stand an object up; a person can), or, with ``distance-and-grasp``, when every live robot has scored it under
 ``min_grasp_score`` for ``ZEROED_SIM_S`` of a table at rest (a person could still do it). The tree decides what
 that means for the task: a THEN or AND needs every unfinished child possible, an OR one possible alternative (only
-the started one, once one has started). Done behaviors and behaviors someone works on count as possible.
+the started one, once one has started). Done behaviors count as possible, and so do zeroed ones someone works on.
 """
 
 from __future__ import annotations
@@ -96,16 +96,16 @@ def _judge(node: TreeNode, scenario: Scenario, view: TableView) -> list[Blocked]
 def _why_not(b: BehaviorNode, scenario: Scenario, view: TableView) -> str | None:
     """Why nobody on the team can do pending behavior ``b`` now, or None if someone may."""
     pose = view.objects.get(b.object)
-    if b.working_by is not None or pose is None or b.object not in scenario.objects:
+    if pose is None or b.object not in scenario.objects:
         return None
     z = float(pose.position[2])
     if z < scenario.world.table_top - OFF_TABLE_M:
         return "fell off the table"
     if view.people or lifted(scenario, b.object, z):
         return None
-    if not upright(scenario, b.object, pose.orientation):
+    if not upright(scenario, b.object, pose.orientation):  # even while a robot tries: it cannot stand it up
         return f"tipped over ({tilt_deg(pose.orientation):.0f} deg) and no gripper here can stand it up"
-    if view.grasp_mode and not at_goal(scenario, b.object, pose.position, pose.orientation):
+    if view.grasp_mode and b.working_by is None and not at_goal(scenario, b.object, pose.position, pose.orientation):
         zeroed = [view.zeroed_for.get(r, {}).get(b.object) for r in sorted(view.robots)]
         if view.robots and all(t is not None and t >= ZEROED_SIM_S for t in zeroed):
             return (f"has no grasp any live robot can use (scored under {scenario.metric.min_grasp_score:g} by "

@@ -68,12 +68,19 @@ def test_a_person_can_stand_a_tipped_object_up() -> None:
     assert judge(tree(), SCENARIO, TableView(poses(cup=tipped("cup")), ROBOTS, people=True)).possible
 
 
-def test_a_done_or_worked_on_behavior_is_fine_whatever_its_object_looks_like() -> None:
+def test_a_done_behavior_is_fine_whatever_its_object_looks_like() -> None:
     t = tree()
     t.set_done("PLACE-cup", "pr2")
-    t.set_working("PLACE-burger", "baxter")
-    view = TableView(poses(cup=tipped("cup"), burger=tipped("burger")), ROBOTS)
+    view = TableView(poses(cup=tipped("cup"), sugar=tipped("sugar"), apple=off_table("apple")), ROBOTS)
+    assert not judge(t, SCENARIO, view).possible
+    t.set_done("PLACE-sugar", "baxter")
     assert judge(t, SCENARIO, view).possible
+
+
+def test_a_robot_trying_a_tipped_object_cannot_make_it_possible() -> None:
+    t = tree()
+    t.set_working("PLACE-cup", "baxter")
+    assert not judge(t, SCENARIO, TableView(poses(cup=tipped("cup")), ROBOTS)).possible
 
 
 def test_a_tipped_object_held_up_in_a_hand_is_not_judged() -> None:
@@ -127,11 +134,13 @@ def test_zeroed_counts_only_the_live_robots() -> None:
     assert not judge(tree(), GRASPING, view).possible
 
 
-@pytest.mark.parametrize("change", ["distance mode", "person", "done"])
-def test_zeroed_does_not_count_in_distance_mode_with_a_person_or_once_done(change: str) -> None:
+@pytest.mark.parametrize("change", ["distance mode", "person", "done", "working"])
+def test_zeroed_does_not_count_in_distance_mode_with_a_person_once_done_or_while_worked_on(change: str) -> None:
     t = tree()
     if change == "done":
         t.set_done("PLACE-burger", "pr2")
+    if change == "working":  # the world will say how the pick went
+        t.set_working("PLACE-burger", "pr2")
     view = TableView(poses(GRASPING), ROBOTS, zeroed({"pr2": 60.0, "baxter": 60.0}), people=change == "person",
                      grasp_mode=change != "distance mode")
     assert judge(t, GRASPING, view).possible
