@@ -1,10 +1,11 @@
 """Whether the team can still complete its task, judged from one robot's tree and what it sees: no I/O.
 
 A pending behavior cannot be done when its object fell off the table, when it lies tipped over (no gripper here
-can stand an object up; a person can), or, with ``distance-and-grasp``, when every live robot has scored it under
-``min_grasp_score`` for ``ZEROED_SIM_S`` of a table at rest (a person could still do it). The tree decides what
-that means for the task: a THEN or AND needs every unfinished child possible, an OR one possible alternative (only
-the started one, once one has started). Done behaviors count as possible, and so do zeroed ones someone works on.
+can stand an object up; a person can), or when no person is on the team and every live robot either gave up on it
+or, with ``distance-and-grasp``, has scored it under ``min_grasp_score`` for ``ZEROED_SIM_S`` of a table at rest.
+The tree decides what that means for the task: a THEN or AND needs every unfinished child possible, an OR one
+possible alternative (only the started one, once one has started). Done behaviors count as possible, and so does
+anything but a fallen or tipped object while someone works on it.
 """
 
 from __future__ import annotations
@@ -39,12 +40,13 @@ class ObjectPose:
 @dataclass(frozen=True)
 class TableView:
     """What one robot sees: object poses, the live robots (itself included) with the simulated seconds each has
-    scored each object under threshold (robots without scores yet are absent: they might grasp anything), and
-    whether any person is on the team."""
+    scored each object under threshold (robots without scores yet are absent: they might grasp anything) and the
+    behaviors each has given up after its last try (known for itself), and whether any person is on the team."""
 
     objects: Mapping[str, ObjectPose]
     robots: frozenset[str]
     zeroed_for: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+    gave_up: Mapping[str, frozenset[str]] = field(default_factory=dict)
     people: bool = False
     grasp_mode: bool = False
 
@@ -105,11 +107,21 @@ def _why_not(b: BehaviorNode, scenario: Scenario, view: TableView) -> str | None
         return None
     if not upright(scenario, b.object, pose.orientation):  # even while a robot tries: it cannot stand it up
         return f"tipped over ({tilt_deg(pose.orientation):.0f} deg) and no gripper here can stand it up"
-    if view.grasp_mode and b.working_by is None and not at_goal(scenario, b.object, pose.position, pose.orientation):
-        zeroed = [view.zeroed_for.get(r, {}).get(b.object) for r in sorted(view.robots)]
-        if view.robots and all(t is not None and t >= ZEROED_SIM_S for t in zeroed):
-            return (f"has no grasp any live robot can use (scored under {scenario.metric.min_grasp_score:g} by "
-                    f"{', '.join(sorted(view.robots))} for {ZEROED_SIM_S:g} s simulated)")
+    if b.working_by is not None or not view.robots or at_goal(scenario, b.object, pose.position, pose.orientation):
+        return None
+    unable = [_unable(r, b, scenario, view) for r in sorted(view.robots)]
+    if all(unable):
+        return f"is beyond every live robot ({'; '.join(str(u) for u in unable)})"
+    return None
+
+
+def _unable(robot: str, b: BehaviorNode, scenario: Scenario, view: TableView) -> str | None:
+    """Why ``robot`` will not do ``b``: it gave up on it, or (grasp score mode) it has no grasp of its object."""
+    if b.name in view.gave_up.get(robot, frozenset()):
+        return f"{robot} gave up on it"
+    zeroed = view.zeroed_for.get(robot, {}).get(b.object)
+    if view.grasp_mode and zeroed is not None and zeroed >= ZEROED_SIM_S:
+        return f"{robot} scored it under {scenario.metric.min_grasp_score:g} for {ZEROED_SIM_S:g} s simulated"
     return None
 
 

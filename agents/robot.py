@@ -62,6 +62,8 @@ class RobotTiming:
 # The detected centre of a one-view crop is off by a centimetre or two (it leans towards the camera); the
 # grasp is moved with the object only when the object itself has moved since the frame, by more than that.
 MOVED_SINCE_FRAME = 0.03
+# The grasp score (0-100) of an object already at its goal: ``perform`` finds it there and reports it placed.
+FULL_SCORE = 100.0
 # A published grasp farther than this (m) from its object's current position is no grasp of it.
 GRASP_NEAR = 0.3
 
@@ -208,7 +210,11 @@ class RobotTeammate:
             pose = world.objects.get(b.object)
             if pose is not None:
                 distance = distance_metric(effector, pose.position)
-                out[name] = activation_potential(distance, self.grasp_score(b.object), self.scenario.metric)
+                score = self.grasp_score(b.object)
+                if not b.done and at_goal(self.scenario, b.object, pose.position, pose.orientation):
+                    # not scored there, but nothing to grasp: e.g. a teammate placed it and died before saying so
+                    score = FULL_SCORE
+                out[name] = activation_potential(distance, score, self.scenario.metric)
         return out
 
     def grasp_for(self, obj: str) -> Pose:
@@ -246,6 +252,7 @@ class RobotTeammate:
             objects={n: ObjectPose(p.position, p.orientation) for n, p in self.world.objects.items()},
             robots=robots,
             zeroed_for=self.zeros.zeroed_for(robots, self.still.since),
+            gave_up={self.me: frozenset(n for n, k in self.attempts.items() if k >= self.timing.max_attempts)},
             people=bool(self.peers.core.people_alive),
             grasp_mode=self.scenario.metric.mode == "distance-and-grasp",
         )

@@ -24,8 +24,10 @@ ON_ITS_SIDE = (math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4))
 ROBOTS = frozenset({"pr2", "baxter"})
 
 
-def poses(scenario: Scenario = SCENARIO, **changed: tuple[tuple[float, float, float], tuple[float, ...]]
-          ) -> dict[str, ObjectPose]:
+Placed = tuple[tuple[float, float, float], tuple[float, ...]]
+
+
+def poses(scenario: Scenario = SCENARIO, **changed: Placed) -> dict[str, ObjectPose]:
     """Every object standing at its start, but those ``changed`` (name=(position, orientation))."""
     out = {}
     for name, spec in scenario.objects.items():
@@ -124,7 +126,7 @@ def test_zeroed_by_every_live_robot_for_long_enough(seconds: dict[str, float], p
     verdict = judge(tree(), GRASPING, TableView(poses(GRASPING), ROBOTS, zeroed(seconds), grasp_mode=True))
     assert verdict.possible is possible
     if not possible:
-        assert [b.object for b in verdict.blocked] == ["burger"] and "no grasp any live robot" in verdict.message()
+        assert [b.object for b in verdict.blocked] == ["burger"] and "beyond every live robot" in verdict.message()
 
 
 def test_zeroed_counts_only_the_live_robots() -> None:
@@ -144,6 +146,22 @@ def test_zeroed_does_not_count_in_distance_mode_with_a_person_once_done_or_while
     view = TableView(poses(GRASPING), ROBOTS, zeroed({"pr2": 60.0, "baxter": 60.0}), people=change == "person",
                      grasp_mode=change != "distance mode")
     assert judge(t, GRASPING, view).possible
+
+
+def test_what_the_only_live_robot_gave_up_on_is_impossible_without_a_person() -> None:
+    gave_up = {"pr2": frozenset({"PLACE-cup"})}
+    alone = TableView(poses(), frozenset({"pr2"}), gave_up=gave_up)
+    verdict = judge(tree(), SCENARIO, alone)
+    assert not verdict.possible and "cup is beyond every live robot (pr2 gave up on it)" in verdict.message()
+    assert judge(tree(), SCENARIO, TableView(poses(), ROBOTS, gave_up=gave_up)).possible  # baxter may do it
+    assert judge(tree(), SCENARIO, TableView(poses(), frozenset({"pr2"}), gave_up=gave_up, people=True)).possible
+
+
+def test_one_robot_gave_up_and_the_other_has_no_grasp() -> None:
+    view = TableView(poses(GRASPING), ROBOTS, zeroed({"baxter": ZEROED_SIM_S}, "cup"),
+                     gave_up={"pr2": frozenset({"PLACE-cup"})}, grasp_mode=True)
+    verdict = judge(tree(), GRASPING, view)
+    assert not verdict.possible and "pr2 gave up on it" in verdict.message() and "baxter scored it" in verdict.message()
 
 
 def test_an_object_at_its_goal_is_not_judged_zeroed() -> None:
@@ -180,10 +198,11 @@ def test_stillness_is_reset_by_motion_and_work_not_by_jitter() -> None:
     assert still.since == 4.0
 
 
-def world(sim_time: float, seq: int, **changed: tuple[tuple[float, float, float], tuple[float, ...]]) -> WorldState:
+def world(sim_time: float, seq: int, effectors: dict | None = None, **changed: Placed) -> WorldState:
     objects = {n: {"position": list(p.position), "orientation": list(p.orientation)}
-               for n, p in poses(**changed).items()}
-    return WorldState.model_validate({"seq": seq, "sim_time": sim_time, "objects": objects, "effectors": {}})
+               for n, p in poses(SCENARIO, **changed).items()}
+    return WorldState.model_validate({"seq": seq, "sim_time": sim_time, "objects": objects,
+                                      "effectors": effectors or {}})
 
 
 def test_the_robot_gives_up_once_the_verdict_has_held() -> None:
@@ -197,3 +216,14 @@ def test_the_robot_gives_up_once_the_verdict_has_held() -> None:
     robot._on_world(world(2.0 + IMPOSSIBLE_HOLD_SIM_S, 4, cup=tipped("cup")), "k")
     with pytest.raises(TaskImpossible, match=r"at 3\.0 s simulated: cup tipped over"):
         robot.check_possible()
+
+
+def test_an_object_already_at_its_goal_stays_worth_choosing_with_the_grasp_score() -> None:
+    """Its grasp module does not score it there; were its potential 0 the robot would never find it placed and the
+    team would wait for nothing (a teammate killed just after putting it down)."""
+    robot = RobotTeammate(GRASPING, "pr2", Bus(BusConfig(), "feasible"))
+    gx, gy = GRASPING.objects["burger"].goal
+    arm = {"pr2": {"pose": {"position": (0.0, -0.3, 0.9)}}}
+    robot._on_world(world(1.0, 1, arm, burger=((gx, gy, rest_height(GRASPING, "burger")), UPRIGHT)), "k")
+    potentials = robot.potentials()
+    assert potentials["PLACE-burger"] > 0 and potentials["PLACE-cup"] == 0, potentials
