@@ -35,7 +35,7 @@ from world.camera import render_head_camera  # noqa: E402
 from world.geometry import half_height  # noqa: E402
 from world.ik import IKSolver  # noqa: E402
 from world.motion import ArmMotion, run_to_end  # noqa: E402
-from world.scene import HOME, build_scene, reset_arm  # noqa: E402
+from world.scene import HOME, build_scene, reset_arm, restore  # noqa: E402
 
 OBJECTS = ("cup", "teapot", "burger", "sandwich", "apple")
 X, Y = (-0.40, 0.40), (-0.25, 0.25)
@@ -102,7 +102,7 @@ def main() -> None:
                 reason = result.detail.split(";")[0].split("(")[0].strip()
                 why = result.outcome if result.outcome == "placed" else reason
                 outcomes.setdefault((robot, verdict), Counter())[why] += 1
-                p.restoreState(saved, physicsClientId=client)
+                restore(scene, saved)
                 p.removeState(saved, physicsClientId=client)
     world_ik.close()
     module_ik.close()

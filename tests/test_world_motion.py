@@ -13,7 +13,7 @@ from grasping.nominal import nominal_grasp
 from scenarios.goals import at_goal, tilt_deg
 from scenarios.schema import Scenario, load_scenario, resolve
 from world.motion import ArmMotion, IKSolver, MotionResult, pick_and_place, run_to_end
-from world.scene import Scene, build_scene
+from world.scene import Scene, build_scene, restore
 
 SCENARIO: Scenario = load_scenario(resolve("multi-robot-1"))
 ALL = list(SCENARIO.objects)
@@ -147,7 +147,7 @@ def test_a_stopped_arm_puts_a_held_object_back_upright_and_can_start_again(
     start = p.saveState(physicsClientId=scene.client)
     put_back = 0
     for steps in (200, 450, 600, 750):
-        p.restoreState(start, physicsClientId=scene.client)
+        restore(scene, start)
         stopped = _stopped_after(scene, ik, robot, obj, steps)
         assert stopped.outcome in ("stopped", "placed"), stopped
         put_back += "put" in stopped.detail

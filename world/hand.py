@@ -27,7 +27,7 @@ from bus.messages import HandCommand, HandResult, HandSample, Pose
 from scenarios.goals import rest_height, upright
 from scenarios.schema import HAND_SIZE, HumanSpec
 from world.geometry import yaw_quaternion
-from world.scene import Scene
+from world.scene import Scene, wake
 
 HAND_MASS = 0.3
 HAND_FORCE = 50.0
@@ -216,6 +216,7 @@ class HandController:
         op, oo = p.getBasePositionAndOrientation(obj, physicsClientId=self.cid)
         ip, io = p.invertTransform(hp, ho)
         rel_pos, rel_orn = p.multiplyTransforms(ip, io, op, oo)
+        wake(self.cid, obj)
         weld = p.createConstraint(
             hand.body, -1, obj, -1, p.JOINT_FIXED, [0, 0, 0], rel_pos, [0, 0, 0], parentFrameOrientation=rel_orn,
             physicsClientId=self.cid,

@@ -21,7 +21,7 @@ from scenarios.goals import at_goal, upright
 from world.geometry import closing_axis, half_height, tilt_deg, width_along
 from world.ik import SEEDS, IKSolver
 from world.plan import MotionAbort, Site, offset, plan_pick_place, plan_place, pose
-from world.scene import HOME, Robot, Scene
+from world.scene import HOME, Robot, Scene, wake
 
 ARM_FORCES = [87.0] * 4 + [12.0] * 3
 ARM_GAINS = [0.3] * 7
@@ -154,6 +154,7 @@ class ArmMotion(Arm):
         op, oo = p.getBasePositionAndOrientation(self.obj, physicsClientId=self.cid)
         ip, io = p.invertTransform(hp, ho)
         rel_pos, rel_orn = p.multiplyTransforms(ip, io, op, oo)
+        wake(self.cid, self.obj)
         self.weld = p.createConstraint(
             self.robot.body, self.robot.hand_link, self.obj, -1, p.JOINT_FIXED, [0, 0, 0], rel_pos, [0, 0, 0],
             parentFrameOrientation=rel_orn, physicsClientId=self.cid,

@@ -31,6 +31,11 @@ OBJECT_FRICTION = dict(lateralFriction=1.0, spinningFriction=0.001, rollingFrict
 # Fruit is not a billiard ball: real apples and oranges stop within a centimetre or two of where they are set down.
 ROUND_FRICTION = dict(lateralFriction=1.0, spinningFriction=0.01, rollingFriction=0.01)
 FINGER_FRICTION = dict(lateralFriction=1.0, spinningFriction=0.001)
+# An object at rest sleeps (Bullet's deactivation: not simulated until something touches it) once it has moved
+# slower than this (m/s, rad/s) for two simulated seconds: resting objects were half of a step's cost, and a
+# resting one no longer creeps by micrometres a second. Far below Bullet's default (0.22), so that an object
+# sliding or rocking to a stop is simulated to the end.
+SLEEP_THRESHOLD = 0.01
 
 
 @dataclass
@@ -122,6 +127,19 @@ def _object_shape(client: int, spec: ObjectSpec) -> tuple[int, int]:
     return collision_shape(client, spec), vis
 
 
+def wake(client: int, body: int) -> None:
+    """Wake a sleeping object (``SLEEP_THRESHOLD``) that is about to be welded to a hand or moved by hand."""
+    p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_WAKE_UP, physicsClientId=client)
+
+
+def restore(scene: Scene, state: int) -> None:
+    """``p.restoreState`` for a scene whose objects may sleep: restoring does not restore who was awake, and an
+    object left asleep by it may not wake when touched (bullet3 issue 3993), so every object is woken."""
+    p.restoreState(state, physicsClientId=scene.client)
+    for body in scene.objects.values():
+        wake(scene.client, body)
+
+
 def reset_arm(client: int, robot: Robot, joints: tuple[float, ...] = HOME) -> None:
     """Put an arm at ``joints`` with open fingers and hold it there."""
     for j, q in zip(robot.arm_joints, joints, strict=False):
@@ -168,7 +186,8 @@ def build_scene(scenario: Scenario, client: int, settle_steps: int = 60, arm_urd
             physicsClientId=client,
         )
         friction = ROUND_FRICTION if spec.shape == "sphere" else OBJECT_FRICTION
-        p.changeDynamics(body, -1, **friction, physicsClientId=client)
+        p.changeDynamics(body, -1, **friction, activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING,
+                         sleepThreshold=SLEEP_THRESHOLD, physicsClientId=client)
         scene.objects[name] = body
 
     for team in scenario.teammates:
