@@ -5,7 +5,7 @@ can stand an object up; a person can), or when no person is on the team and ever
 or, with ``distance-and-grasp``, has scored it under ``min_grasp_score`` for ``ZEROED_SIM_S`` of a table at rest.
 The tree decides what that means for the task: a THEN or AND needs every unfinished child possible, an OR one
 possible alternative (only the started one, once one has started). Done behaviors count as possible, and so does
-anything but a fallen or tipped object while someone works on it.
+anything but a fallen object, or one lying on its side (``LYING_DEG``), while someone works on it.
 """
 
 from __future__ import annotations
@@ -25,6 +25,9 @@ __all__ = ["OFF_TABLE_M", "STILL_M", "ZEROED_SIM_S", "Blocked", "Stillness", "Ta
 OFF_TABLE_M = 0.1
 # Scored under the threshold by every live robot for this long (simulated s), on a table at rest: nobody can grasp it.
 ZEROED_SIM_S = 4.0
+# A tipped object a teammate works on counts as fallen only beyond this tilt (deg): lying on its side, not leaning
+# in the fingers or against an arm that brushed it (a mug leant 31 degrees while an arm took it, and stood).
+LYING_DEG = 60.0
 # An object or effector that moved less than this (m) holds still: nothing a grasp score depends on changed.
 STILL_M = 0.005
 
@@ -105,8 +108,9 @@ def _why_not(b: BehaviorNode, scenario: Scenario, view: TableView) -> str | None
         return "fell off the table"
     if view.people or lifted(scenario, b.object, z):
         return None
-    if not upright(scenario, b.object, pose.orientation):  # even while a robot tries: it cannot stand it up
-        return f"tipped over ({tilt_deg(pose.orientation):.0f} deg) and no gripper here can stand it up"
+    tilt = tilt_deg(pose.orientation)
+    if not upright(scenario, b.object, pose.orientation) and (b.working_by is None or tilt > LYING_DEG):
+        return f"tipped over ({tilt:.0f} deg) and no gripper here can stand it up"
     if b.working_by is not None or not view.robots or at_goal(scenario, b.object, pose.position, pose.orientation):
         return None
     unable = [_unable(r, b, scenario, view) for r in sorted(view.robots)]

@@ -85,6 +85,19 @@ def test_a_robot_trying_a_tipped_object_cannot_make_it_possible() -> None:
     assert not judge(t, SCENARIO, TableView(poses(cup=tipped("cup")), ROBOTS)).possible
 
 
+def test_an_object_leaning_while_a_robot_takes_it_is_not_fallen() -> None:
+    """Leant 31 degrees in the fingers (or against an arm) it stands again; only lying on its side is fallen."""
+    import math
+
+    x, y = SCENARIO.objects["cup"].start
+    lean = (math.sin(math.radians(31) / 2), 0.0, 0.0, math.cos(math.radians(31) / 2))
+    leaning = ((x, y, SCENARIO.world.table_top + 0.05), lean)
+    t = tree()
+    t.set_working("PLACE-cup", "baxter")
+    assert judge(t, SCENARIO, TableView(poses(cup=leaning), ROBOTS)).possible
+    assert not judge(tree(), SCENARIO, TableView(poses(cup=leaning), ROBOTS)).possible, "left leaning, it is tipped"
+
+
 def test_a_tipped_object_held_up_in_a_hand_is_not_judged() -> None:
     x, y = SCENARIO.objects["cup"].start
     held = ((x, y, rest_height(SCENARIO, "cup") + 0.2), ON_ITS_SIDE)
