@@ -172,6 +172,7 @@ class Launch:
         self.revivals: list[tuple[float, str]] = []  # (simulated time due, teammate)
         self.sim = 0.0  # the latest simulated time the world reported
         self.world_up = asyncio.Event()
+        self.paced_by: set[str] = set()  # robots whose grasp scores held the world back (``world.pacing``)
         self.speed = SpeedMeter(asked=opts.speed)
         self.speed_warning: str | None = None
         self._cpu: tuple[float, dict[str, float]] = (time.monotonic(), {})
@@ -233,6 +234,8 @@ class Launch:
     def _on_world(self, msg: WorldState, _key: str) -> None:
         self.sim = max(self.sim, msg.sim_time)
         self.speed.observe(time.monotonic(), msg.sim_time)
+        if msg.paced_by:
+            self.paced_by.update(msg.paced_by)
         self.world_up.set()
 
     async def watch(self, rec: Recorder) -> str:
@@ -263,8 +266,10 @@ class Launch:
         recent = self.speed.recent() or 0.0
         top = busiest(self._cpu_before[1], self._cpu[1], self._cpu[0] - self._cpu_before[0])
         who = f"; the busiest process is {top[0]} at {100 * top[1]:.0f} % of a core" if top else ""
+        paced = (f"; simulated time waited for the grasp scores of {', '.join(sorted(self.paced_by))}"
+                 if self.paced_by else "")
         self.speed_warning = (f"the world runs at {recent:.1f}x, under {100 * self.speed.slow_ratio:.0f} % of "
-                              f"--speed {self.opts.speed:g}, for {self.speed.slow_for_wall_s:g} s{who}")
+                              f"--speed {self.opts.speed:g}, for {self.speed.slow_for_wall_s:g} s{paced}{who}")
         self.say(f"hrteam: warning: {self.speed_warning}")
 
     def fault_schedule(self, rec: Recorder) -> None:

@@ -17,7 +17,7 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-SCENARIOS = ("paper-1", "paper-2", "paper-3", "tests/scenarios/three-robots-small.yaml")
+SCENARIOS = ("paper-1", "paper-2", "paper-3", "bench/scenarios/three-robots.yaml", "bench/scenarios/four-robots.yaml")
 
 
 def achieved(events: Path) -> float | None:

@@ -64,6 +64,8 @@ class WorldState(Message):
     effectors: dict[Name, EffectorState]
     hands: dict[Name, Pose] = Field(default_factory=dict)
     hand_track: dict[Name, Annotated[list[HandSample], Field(max_length=64)]] = Field(default_factory=dict)
+    # the robots whose grasp modules' scores hold simulated time back now (``world.pacing``)
+    paced_by: Annotated[list[Name], Field(max_length=64)] = Field(default_factory=list)
 
     @field_validator("hand_track")
     @classmethod

@@ -306,7 +306,7 @@ class WorldServer:
         self.seq += 1
         return WorldState(
             seq=self.seq, sim_time=self.sim_time, objects=objects, effectors=effectors, hands=self.hands.poses(),
-            hand_track=self.hands.track(),
+            hand_track=self.hands.track(), paced_by=self.held_by,
         )
 
     def on_scores(self, msg: GraspScores, _key: str) -> None:
