@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 from agents.speed import cpu_seconds, descendants  # noqa: E402
 
 WARMUP_WALL_S = 180.0  # at most this long for the module to come up and settle (a loaded machine is slow)
-SETTLED_FRAMES = 6
+SETTLE_WALL_S = 20.0
 SAMPLE_WALL_S = 0.5
 
 
@@ -46,10 +46,10 @@ def _frames(log: Path) -> int:
         return 0
 
 
-def still(root: Path, scenario: str, robot: str, speed: float, seconds: float, port: int) -> tuple[float, float]:
-    """One grasp module's CPU share (of one core) while the world stands still, and its CPU seconds per frame
-    scored (the share at one frame a second, whatever the machine's load lets through). The window starts once
-    the module has published ``SETTLED_FRAMES`` frames (up, and past its first full scorings)."""
+def still(root: Path, scenario: str, robot: str, speed: float, seconds: float, port: int) -> tuple[float, int]:
+    """One grasp module's CPU share (of one core) while the world stands still, and how many frames it rendered
+    and scored in that window (a module that renders its own camera renders none of a still world). The window
+    starts ``SETTLE_WALL_S`` after the module's first scored frame (up, past its first full scorings)."""
     endpoint = f"tcp/127.0.0.1:{port}"
     common = ["--team", f"bench-still-{os.getpid()}-{port}"]
     with tempfile.TemporaryDirectory() as tmp:
@@ -61,14 +61,15 @@ def still(root: Path, scenario: str, robot: str, speed: float, seconds: float, p
                                       "-v", *common], cwd=root, stdout=out, stderr=out)
         try:
             deadline = time.perf_counter() + WARMUP_WALL_S
-            while _frames(log) < SETTLED_FRAMES and time.perf_counter() < deadline:
+            while _frames(log) < 1 and time.perf_counter() < deadline:
                 time.sleep(SAMPLE_WALL_S)
+            time.sleep(SETTLE_WALL_S)
             c0, f0, t0 = cpu_seconds(grasp.pid), _frames(log), time.perf_counter()
             time.sleep(seconds)
             c1, f1, t1 = cpu_seconds(grasp.pid), _frames(log), time.perf_counter()
-            if c0 is None or c1 is None or grasp.poll() is not None or world.poll() is not None or f1 <= f0:
+            if c0 is None or c1 is None or grasp.poll() is not None or world.poll() is not None or f0 < 1:
                 raise RuntimeError("the world or the grasp module ended early, or no frame was scored")
-            return (c1 - c0) / (t1 - t0), (c1 - c0) / (f1 - f0)
+            return (c1 - c0) / (t1 - t0), f1 - f0
         finally:
             for proc in (grasp, world):
                 proc.terminate()
@@ -121,11 +122,10 @@ def main() -> None:
     print(f"tree {root}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     if args.still_s > 0:
         got = [still(root, "paper-1", "pr2", args.speed, args.still_s, args.port + i) for i in range(args.still_runs)]
-        shares, per_frame = [g[0] for g in got], [g[1] for g in got]
-        print(f"  still table (paper-1, pr2's module, --speed {args.speed:g}, camera 1 Hz): median"
+        shares, frames = [g[0] for g in got], [g[1] for g in got]
+        print(f"  still table (paper-1, pr2's module, --speed {args.speed:g}, {args.still_s:g} s): median"
               f" {100 * statistics.median(shares):.1f} % of a core ({', '.join(f'{100 * s:.1f}' for s in shares)});"
-              f" CPU per frame median {1e3 * statistics.median(per_frame):.0f} ms"
-              f" ({', '.join(f'{1e3 * s:.0f}' for s in per_frame)})")
+              f" frames scored in the window: {', '.join(str(f) for f in frames)}")
     for scenario in args.scenarios:
         speeds, cpus = [], []
         for i in range(args.runs):

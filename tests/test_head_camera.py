@@ -110,6 +110,9 @@ def test_the_pacer_holds_the_world_to_the_oldest_engaged_module() -> None:
     pacer.left("baxter")
     assert pacer.limit(111.8) == 11.0 and pacer.holding(10.0, 111.8) == []
     assert pacer.limit(130.0) is None
+    pacer.joined("tiago", 20.0, wall=130.0)
+    pacer.joined("tiago", 25.0, wall=131.0)  # already waited on: joining again changes nothing
+    assert pacer.limit(131.0) == 22.0, "a module that came on the bus is not waited on before its first scores"
     assert SCORE_STALE_SIM_S >= 2 * max_frame_period()
 
 

@@ -5,7 +5,7 @@ state's simulated time. The world server does not step past ``SCORE_STALE_SIM_S`
 engaged module: on a machine too busy for the asked ``--speed``, simulated time slows (it never runs ahead), and
 the scores a robot decides on are at most that old, at any speed and load. A module renders again at the latest
 ``SCORE_STALE_SIM_S / 2`` after its last frame (``max_frame_period``), so the world always lets it reach its next
-frame. A module engages with its first scores and disengages when it leaves the bus or publishes nothing for
+frame. A module engages when it comes on the bus and disengages when it leaves it or publishes nothing for
 ``HUNG_WALL_S`` of wall time (hung or stopped: the team must not stop with it).
 
 Pure: times in, a limit out; the world server feeds it.
@@ -36,6 +36,12 @@ class ScorePacer:
         """``robot``'s module published scores of the frame at ``sim_time`` (received at ``wall``)."""
         seen = self.newest.get(robot)
         self.newest[robot] = (max(sim_time, seen[0]) if seen is not None else sim_time, wall)
+
+    def joined(self, robot: str, sim_time: float, wall: float) -> None:
+        """``robot``'s module came on the bus at ``sim_time``: until its first scores, the world waits on it as if
+        it had scored then (a module takes seconds to start, which is no reason for robots to decide later)."""
+        if robot not in self.newest:
+            self.newest[robot] = (sim_time, wall)
 
     def left(self, robot: str) -> None:
         """``robot``'s module left the bus: the world no longer waits for it."""

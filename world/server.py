@@ -181,10 +181,13 @@ class WorldServer:
     def on_alive(self, agent: str, alive: bool) -> None:
         """A robot that died mid-motion leaves its arm to the world: stop it (a held object goes back where it was
         picked), so the behavior returns to the team with the object somewhere a teammate can take it. A grasp
-        module that left is no longer waited for (``world.pacing``)."""
+        module is waited for from when it comes on the bus until it leaves (``world.pacing``)."""
         module_of = next((r for r in self.scene.robots if grasp_member(r) == agent), None)
-        if module_of is not None and not alive:
-            self.pacer.left(module_of)
+        if module_of is not None:
+            if alive:
+                self.pacer.joined(module_of, self.sim_time, time.monotonic())
+            else:
+                self.pacer.left(module_of)
         job = self.jobs.get(agent)
         if alive or job is None or job.stopping:
             return
