@@ -7,6 +7,7 @@ import dataclasses
 import functools
 import inspect
 import logging
+import os
 import sys
 import time
 from collections.abc import Awaitable, Callable
@@ -22,6 +23,12 @@ if TYPE_CHECKING:
     from bus.config import Mode as BusMode
     from bus.faults import FaultPlan
     from bus.security import MemberTls
+
+# Every teammate is its own process on cores the whole team shares: the numeric libraries' own thread pools
+# (OpenBLAS under numpy, OpenMP in Open3D) spin on cores the other processes need. One thread each cut a grasp
+# module's CPU per frame 2.4x here (paper-1, pr2: 0.80-0.93 s to 0.34-0.37 s), and its wall time with it.
+for _pool in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_pool, "1")
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Human and multi-robot teams on one shared task tree.")
