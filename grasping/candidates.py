@@ -23,6 +23,7 @@ from scenarios.schema import GripperSpec
 UP = np.array([0.0, 0.0, 1.0])
 NORMAL_MAX_NN = 30
 OBSTACLE_REACH = 0.16
+_FAR = 1e30  # beyond any coordinate: what a masked-out value becomes before a row's min or max
 
 
 @dataclass(frozen=True)
@@ -182,11 +183,14 @@ def local_axes(
     """The points' coordinates along each frame's x, y and z axes (three K x N float32 arrays), frame k
     having its origin at ``origins[k]`` and axes the columns of ``rotations[k]``."""
     p32 = np.ascontiguousarray(points, dtype=np.float32).T
+    origins32 = origins.astype(np.float32)
 
     def along(c: int) -> np.ndarray:
         axis = rotations[:, :, c].astype(np.float32)
-        offset = np.einsum("kj,kj->k", axis, origins.astype(np.float32))
-        return axis @ p32 - offset[:, None]
+        offset = np.einsum("kj,kj->k", axis, origins32)
+        out = axis @ p32
+        out -= offset[:, None]
+        return out
 
     return along(0), along(1), along(2)
 
@@ -210,11 +214,57 @@ def centre_on_chord(points: np.ndarray, position: np.ndarray, rotation: np.ndarr
 
 
 def _masked_min(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    return np.where(mask, values, np.inf).min(axis=-1)
+    """Per row, the least of ``values`` where ``mask`` (inf where none): a selection without branches, which a
+    mask as irregular as a point cloud's would mispredict (``np.where`` costs several times as much)."""
+    far = values.dtype.type(_FAR)
+    out = (values + (~mask) * far).min(axis=-1)
+    out[out >= far / 2] = np.inf
+    return out
 
 
 def _masked_max(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    return np.where(mask, values, -np.inf).max(axis=-1)
+    """Per row, the greatest of ``values`` where ``mask`` (-inf where none); see ``_masked_min``."""
+    far = values.dtype.type(_FAR)
+    out = (values - (~mask) * far).max(axis=-1)
+    out[out <= -far / 2] = -np.inf
+    return out
+
+
+BLOCK_ELEMENTS = 1 << 16
+
+
+def blocks(rows: int, columns: int) -> list[slice]:
+    """Row ranges splitting a ``rows`` x ``columns`` array into blocks of about ``BLOCK_ELEMENTS``: each block's
+    arrays stay in cache and its float32 matrix product stays on one BLAS thread (whose spinning siblings cost a
+    busy machine more than they save). No block has one row, which BLAS would take through another kernel (one
+    that rounds differently), unless the whole array has one."""
+    if rows == 0:
+        return [slice(0, 0)]
+    step = max(2, BLOCK_ELEMENTS // max(columns, 1))
+    starts = list(range(0, rows, step))
+    if len(starts) > 1 and rows - starts[-1] < 2:
+        starts.pop()
+    return [slice(a, b) for a, b in zip(starts, starts[1:] + [rows], strict=True)]
+
+
+def segment_starts(rows: np.ndarray) -> np.ndarray:
+    """Where each run of equal values in the sorted ``rows`` starts."""
+    if len(rows) == 0:
+        return np.zeros(0, dtype=np.intp)
+    change = np.empty(len(rows), dtype=bool)
+    change[0] = True
+    np.not_equal(rows[1:], rows[:-1], out=change[1:])
+    return np.flatnonzero(change)
+
+
+def segment_extreme(values: np.ndarray, rows: np.ndarray, starts: np.ndarray, count: int, high: bool) -> np.ndarray:
+    """Per row (``rows`` sorted, one per value, its runs starting at ``starts``), the max (``high``) or min of its
+    ``values``; -inf or inf (of the values' dtype) where a row has none, as ``_masked_max`` and ``_masked_min``
+    give over a dense row."""
+    out = np.full(count, -np.inf if high else np.inf, dtype=values.dtype)
+    if len(values):
+        out[rows[starts]] = (np.maximum if high else np.minimum).reduceat(values, starts)
+    return out
 
 
 def _in_boxes(
@@ -233,6 +283,16 @@ def _in_boxes(
     if between:
         hit |= fx & finger_z & (ay < half_open)
     return hit.any(axis=-1)
+
+
+def _blocked(points: np.ndarray, centres: np.ndarray, rotations: np.ndarray, hand: HandModel) -> np.ndarray:
+    """Per hand (centres Kx3, rotations Kx3x3), whether any of ``points`` lies inside a finger, the palm or
+    between the open jaws: ``_in_boxes`` with ``between``, a block of hands at a time."""
+    out = np.zeros(len(centres), dtype=bool)
+    for rows in blocks(len(centres), len(points)):
+        zeros = np.zeros(rows.stop - rows.start, dtype=np.float32)
+        out[rows] = _in_boxes(*local_axes(points, centres[rows], rotations[rows]), zeros, zeros, hand, between=True)
+    return out
 
 
 def lowest_point(centres: np.ndarray, rotations: np.ndarray, hand: HandModel, up: np.ndarray = UP) -> np.ndarray:
@@ -281,29 +341,113 @@ def fit_hands(
         return _fit_hands(cloud, hand, obstacles, table_z, up, origins, rotations)
 
 
+@dataclass
+class _Block:
+    """A block of hands (``rows``) and the cloud in their frames: dense coordinates (M x N float32), the points in
+    each finger's slab (|x| within half a finger width) as flat indices, row and y, z, and what the first pass
+    concluded per hand: chord centre ``cy0`` across the slab, push limits and whether any point beside the palm's
+    footprint could still touch the palm."""
+
+    rows: slice
+    lx: np.ndarray
+    ly: np.ndarray
+    lz: np.ndarray
+    flat: np.ndarray
+    k: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    cy0: np.ndarray
+    t_palm: np.ndarray
+    t_far: np.ndarray
+    outside: np.ndarray
+
+
+def _first_pass(points: np.ndarray, origins: np.ndarray, rotations: np.ndarray, rows: slice, hand: HandModel) -> _Block:
+    lx, ly, lz = local_axes(points, origins[rows], rotations[rows])
+    m, n = lx.shape
+    lo, hi = hand.pad_window
+    ax = np.abs(lx)
+    flat = np.flatnonzero(ax <= hand.finger_width / 2.0)
+    k = flat // n
+    y, z = ly.ravel()[flat], lz.ravel()[flat]
+    starts = segment_starts(k)
+    cy0 = 0.5 * (segment_extreme(y, k, starts, m, high=False) + segment_extreme(y, k, starts, m, high=True))
+    t_far = segment_extreme(z, k, starts, m, high=True) - (lo + hi) / 2.0
+    # The palm's footprint is the points within its half thickness in x and half width in y of cy0. Where the
+    # rounded y - cy0 of a hand's lowest and highest y are both within the half width (rounding is monotonic),
+    # so are every point's, and the footprint is all within the half thickness.
+    wide = ax <= hand.palm_thickness / 2.0
+    t_palm = _masked_min(lz, wide)
+    outside = np.zeros(m, dtype=bool)
+    half_width = hand.palm_width / 2.0
+    within = (np.abs(ly.max(axis=1) - cy0) <= half_width) & (np.abs(ly.min(axis=1) - cy0) <= half_width)
+    rest = np.flatnonzero(~within)
+    if len(rest):
+        footprint = wide[rest] & (np.abs(ly[rest] - cy0[rest, None]) <= half_width)
+        t_palm[rest] = _masked_min(lz[rest], footprint)
+        outside[rest] = (wide[rest] > footprint).any(axis=1)
+    t_palm = t_palm + hand.palm_front - hand.palm_margin
+    return _Block(rows, lx, ly, lz, flat, k, y, z, cy0, t_palm, t_far, outside)
+
+
+def _contacts(block: _Block, t: np.ndarray, hand: HandModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per hand of ``block`` pushed to depth ``t``: points between the pads, and the mean y of each contact layer."""
+    m, n = block.lx.shape
+    lo, hi = hand.pad_window
+    k = block.k
+    on_pad = (block.z >= (t + lo)[k]) & (block.z <= (t + hi)[k])
+    pk, py, pflat = k[on_pad], block.y[on_pad], block.flat[on_pad]
+    count = np.bincount(pk, minlength=m)
+    starts = segment_starts(pk)
+    y_hi, y_lo = segment_extreme(py, pk, starts, m, high=True), segment_extreme(py, pk, starts, m, high=False)
+
+    def layer_mean(side: np.ndarray) -> np.ndarray:
+        dense = np.zeros(m * n, dtype=py.dtype)
+        dense[pflat[side]] = py[side]  # summed over dense rows: the same float32 pairwise sums as before
+        return dense.reshape(m, n).sum(axis=1) / np.maximum(np.bincount(pk[side], minlength=m), 1)
+
+    y_a = layer_mean(py >= (y_hi - hand.contact_depth)[pk])
+    y_b = layer_mean(py <= (y_lo + hand.contact_depth)[pk])
+    return count, y_a, y_b
+
+
+def _collides(block: _Block, alive: np.ndarray, cy: np.ndarray, t: np.ndarray, hand: HandModel) -> np.ndarray:
+    """Which hands of ``block`` (those ``alive``) have a point of the cloud inside a finger or the palm.
+
+    Fingers are checked on the slab's points only (no other point is within half a finger width). A point of the
+    palm's footprint, as the first pass measured it, cannot be inside the palm (the push stopped ``palm_margin``
+    short of the nearest one), so only hands with points outside it are checked in full."""
+    m = len(alive)
+    k = block.k
+    with_k = alive[k]
+    kk = k[with_k]
+    ay = np.abs(block.y[with_k] - cy[kk])
+    lz = block.z[with_k] - t[kk]
+    half_open = hand.max_opening / 2.0
+    finger = (lz >= -hand.palm_front) & (lz <= hand.fingertip) & (ay >= half_open) & (
+        ay <= half_open + hand.finger_thickness)
+    hit = np.zeros(m, dtype=bool)
+    hit[kk[finger]] = True
+    full = alive & (block.outside if hand.palm_margin > 1e-4 else True)
+    rows = np.flatnonzero(full & ~hit)
+    if len(rows):
+        hit[rows] = _in_boxes(block.lx[rows], block.ly[rows], block.lz[rows], cy[rows], t[rows], hand, between=False)
+    return hit
+
+
 def _fit_hands(
     cloud: SurfaceCloud, hand: HandModel, obstacles: np.ndarray | None, table_z: float | None, up: np.ndarray,
     origins: np.ndarray, rotations: np.ndarray,
 ) -> GraspCandidates:
-    lx, ly, lz = local_axes(cloud.points, origins, rotations)
-
-    lo, hi = hand.pad_window
-    slab = np.abs(lx) <= hand.finger_width / 2.0
-    cy0 = 0.5 * (_masked_min(ly, slab) + _masked_max(ly, slab))
-    footprint = (np.abs(lx) <= hand.palm_thickness / 2.0) & (np.abs(ly - cy0[:, None]) <= hand.palm_width / 2.0)
-    t_palm = _masked_min(lz, footprint) + hand.palm_front - hand.palm_margin
-    t_far = _masked_max(lz, slab) - (lo + hi) / 2.0
-    t = np.minimum(t_palm, t_far)
+    parts = [_first_pass(cloud.points, origins, rotations, rows, hand) for rows in blocks(len(origins), len(cloud))]
+    cy0 = np.concatenate([b.cy0 for b in parts])
+    t = np.minimum(np.concatenate([b.t_palm for b in parts]), np.concatenate([b.t_far for b in parts]))
     if table_z is not None:
         t = np.minimum(t, _table_depth(origins, rotations, cy0, hand, table_z, up))
 
-    pad = slab & (lz >= (t + lo)[:, None]) & (lz <= (t + hi)[:, None])
-    count = pad.sum(axis=1)
-    y_hi, y_lo = _masked_max(ly, pad), _masked_min(ly, pad)
-    side_a = pad & (ly >= (y_hi - hand.contact_depth)[:, None])
-    side_b = pad & (ly <= (y_lo + hand.contact_depth)[:, None])
-    y_a = np.where(side_a, ly, 0.0).sum(axis=1) / np.maximum(side_a.sum(axis=1), 1)
-    y_b = np.where(side_b, ly, 0.0).sum(axis=1) / np.maximum(side_b.sum(axis=1), 1)
+    fits = [_contacts(b, t[b.rows], hand) for b in parts]
+    count = np.concatenate([f[0] for f in fits])
+    y_a, y_b = np.concatenate([f[1] for f in fits]), np.concatenate([f[2] for f in fits])
     width = y_a - y_b
     cy = 0.5 * (y_a + y_b)
 
@@ -315,19 +459,16 @@ def _fit_hands(
     rejected["too wide"] = int(wide.sum())
     alive &= ~wide
 
-    idx = np.flatnonzero(alive)
-    hit = _in_boxes(lx[idx], ly[idx], lz[idx], cy[idx], t[idx], hand, between=False)
+    hit = np.concatenate([_collides(b, alive[b.rows], cy[b.rows], t[b.rows], hand) for b in parts])
     rejected["collides with object"] = int(hit.sum())
-    idx = idx[~hit]
+    idx = np.flatnonzero(alive & ~hit)
 
     rot = rotations[idx]
     centres = origins[idx] + cy[idx, None] * rot[:, :, 1] + t[idx, None] * rot[:, :, 2]
     if obstacles is not None and len(obstacles) and len(idx):
         near = obstacles[np.linalg.norm(obstacles - cloud.centroid, axis=1) <= OBSTACLE_REACH + hand.palm_width / 2]
         if len(near):
-            near = downsample(near, 2000)
-            zeros = np.zeros(len(idx), dtype=np.float32)
-            blocked = _in_boxes(*local_axes(near, centres, rot), zeros, zeros, hand, between=True)
+            blocked = _blocked(downsample(near, 2000), centres, rot, hand)
             rejected["collides with obstacle"] = int(blocked.sum())
             keep = ~blocked
             idx, rot, centres = idx[keep], rot[keep], centres[keep]

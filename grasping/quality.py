@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from grasping.candidates import GraspCandidates, HandModel, SurfaceCloud, local_axes
+from grasping.candidates import GraspCandidates, HandModel, SurfaceCloud, blocks, local_axes, segment_starts
 
 FRICTION_CONE_DEG = 25.0
 OFFSET = 0.005
@@ -75,19 +75,40 @@ class PadBand:
         k, n = np.nonzero(band)
         return PadBand(k, n, lx[k, n], ly[k, n], lz[k, n], len(lx))
 
+    @staticmethod
+    def of_hands(points: np.ndarray, centres: np.ndarray, rotations: np.ndarray, hand: HandModel,
+                 margin: float) -> PadBand:
+        """``of`` the cloud ``points`` in the frames of the hands (centres Kx3, rotations Kx3x3), a block of
+        hands at a time (``grasping.candidates.blocks``): the same band, without K x N arrays."""
+        parts = []
+        for rows in blocks(len(centres), len(points)):
+            part = PadBand.of(local_axes(points, centres[rows], rotations[rows]), hand, margin)
+            parts.append(PadBand(part.k + rows.start, part.n, part.x, part.y, part.z, len(centres)))
+        if len(parts) == 1:
+            return parts[0]
+        k, n, x, y, z = (np.concatenate([getattr(b, f) for b in parts]) for f in ("k", "n", "x", "y", "z"))
+        return PadBand(k, n, x, y, z, len(centres))
 
-def _group_extreme(values: np.ndarray, k: np.ndarray, count: int, fill: float, high: bool) -> np.ndarray:
+
+def _group_extreme(values: np.ndarray, k: np.ndarray, count: int, fill: float, high: bool,
+                   starts: np.ndarray | None = None) -> np.ndarray:
     out = np.full(count, fill, dtype=np.float64)
     if len(values):
-        starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
+        starts = segment_starts(k) if starts is None else starts
         ufunc = np.maximum if high else np.minimum
         out[k[starts]] = ufunc.reduceat(values, starts)
     return out
 
 
-def _layer_mean(band: PadBand, side: np.ndarray) -> np.ndarray:
-    n = np.bincount(band.k[side], minlength=band.count)
-    return np.bincount(band.k[side], weights=band.y[side], minlength=band.count) / np.maximum(n, 1)
+def _both_sides(k: np.ndarray, side_a: np.ndarray, side_b: np.ndarray, count: int) -> np.ndarray:
+    """Bins of the contact layers' points: 0..count-1 for side A's, count.. for side B's, each in its order, so
+    that one ``np.bincount`` sums both sides' groups as it would each alone."""
+    return np.concatenate([k[side_a], k[side_b] + count])
+
+
+def _layer_means(bins: np.ndarray, y: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    mean = np.bincount(bins, weights=y, minlength=2 * count) / np.maximum(np.bincount(bins, minlength=2 * count), 1)
+    return mean[:count], mean[count:]
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -95,9 +116,14 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return np.where(n > 0, v / np.maximum(n, 1e-12), 0.0)
 
 
-def _side_normal(band: PadBand, side: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    kk, nn = band.k[side], band.n[side]
-    return np.column_stack([np.bincount(kk, weights=normals[nn, c], minlength=band.count) for c in range(3)])
+def _side_normals(
+    bins: np.ndarray, points: np.ndarray, normals: np.ndarray, count: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each side's summed normals (K x 3 each)."""
+    total = np.column_stack([
+        np.bincount(bins, weights=np.ascontiguousarray(normals[:, c])[points], minlength=2 * count) for c in range(3)
+    ])
+    return total[:count], total[count:]
 
 
 def pad_quality(
@@ -116,28 +142,32 @@ def pad_quality(
     k = band.count
     bx, bz = band.x - dx, band.z - dz
     lo, hi = hand.pad_window
-    pad = (np.abs(bx) <= hand.finger_width / 2.0) & (bz >= lo) & (bz <= hi)
-    count = np.bincount(band.k[pad], minlength=k)
-    y = np.where(pad, band.y, -np.inf)
-    y_hi = _group_extreme(y, band.k, k, -np.inf, high=True)
-    y_lo = _group_extreme(np.where(pad, band.y, np.inf), band.k, k, np.inf, high=False)
-    side_a = pad & (band.y >= y_hi[band.k] - hand.contact_depth)
-    side_b = pad & (band.y <= y_lo[band.k] + hand.contact_depth)
-    width = _layer_mean(band, side_a) - _layer_mean(band, side_b)
+    on_pad = np.flatnonzero((np.abs(bx) <= hand.finger_width / 2.0) & (bz >= lo) & (bz <= hi))
+    kk, y, px, pz = band.k[on_pad], band.y[on_pad], bx[on_pad], bz[on_pad]
+    count = np.bincount(kk, minlength=k)
+    starts = segment_starts(kk)
+    y_hi = _group_extreme(y, kk, k, -np.inf, high=True, starts=starts)
+    y_lo = _group_extreme(y, kk, k, np.inf, high=False, starts=starts)
+    side_a = y >= y_hi[kk] - hand.contact_depth
+    side_b = y <= y_lo[kk] + hand.contact_depth
+    bins = _both_sides(kk, side_a, side_b, k)
+    mean_a, mean_b = _layer_means(bins, np.concatenate([y[side_a], y[side_b]]), k)
+    width = mean_a - mean_b
     valid = (count >= hand.min_pad_points) & (width <= hand.max_opening - hand.width_margin)
     y_axis = rotations[:, :, 1]
     cone = math.radians(cone_deg)
-    normal_a = _unit(_side_normal(band, side_a, normals))
-    normal_b = _unit(_side_normal(band, side_b, normals))
+    points = band.n[on_pad]
+    sum_a, sum_b = _side_normals(bins, np.concatenate([points[side_a], points[side_b]]), normals, k)
+    normal_a, normal_b = _unit(sum_a), _unit(sum_b)
     a = np.minimum(_cone_term(normal_a, y_axis, cone), _cone_term(normal_b, -y_axis, cone))
 
     cell = max(1.5 * spacing, 1e-3)
     gx = int(min(max(round(hand.finger_width / cell), 1), MAX_CELLS[0]))
     gz = int(min(max(round(hand.pad_depth / cell), 1), MAX_CELLS[1]))
     cells = gx * gz
-    ix = np.minimum(np.maximum(((bx + hand.finger_width / 2.0) * (gx / hand.finger_width)).astype(np.int64), 0), gx - 1)
-    iz = np.minimum(np.maximum(((bz - lo) * (gz / hand.pad_depth)).astype(np.int64), 0), gz - 1)
-    key = band.k * (2 * cells) + ix * gz + iz
+    ix = np.minimum(np.maximum(((px + hand.finger_width / 2.0) * (gx / hand.finger_width)).astype(np.int64), 0), gx - 1)
+    iz = np.minimum(np.maximum(((pz - lo) * (gz / hand.pad_depth)).astype(np.int64), 0), gz - 1)
+    key = kk * (2 * cells) + ix * gz + iz
     keys = np.concatenate([key[side_a], key[side_b] + cells])
     occupied = np.bincount(keys, minlength=k * 2 * cells).reshape(k, 2 * cells) > 0
     e = occupied.mean(axis=1)
@@ -157,7 +187,7 @@ def grasp_quality(
         z = np.zeros(k)
         return GraspQuality(z, z.copy(), z.copy(), z.copy(), np.zeros((k, 3)))
     rot = candidates.rotations
-    band = PadBand.of(local_axes(cloud.points, candidates.centres, rot), hand, offset)
+    band = PadBand.of_hands(cloud.points, candidates.centres, rot, hand, offset)
     qs = []
     a0 = e0 = np.zeros(k)
     axes = np.zeros((k, 3))
