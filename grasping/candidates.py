@@ -7,6 +7,8 @@ sits between the pads (or the palm would touch it), centre the jaws on the objec
 whose closing region is empty, that would have to open wider than the gripper, whose fingers or palm
 intersect the object or an obstacle, or that reach below the table. Poses follow ``grasping.nominal``'s
 grasp-frame convention: columns x, y (closing), z (approach) of each rotation, centre between the fingertips.
+Hands meet the cloud a block at a time (``blocks``), and only the points in each finger's slab are followed
+past the first pass; the arithmetic is that of the dense hands x points formulation, so results are identical.
 """
 
 from __future__ import annotations
