@@ -27,12 +27,16 @@ log = logging.getLogger("hrteam.peer")
 
 @dataclass(frozen=True)
 class PeerTiming:
-    """Wall-clock periods of the protocol (seconds) and how long a lost claim lowers a node's activation."""
+    """Wall-clock periods of the protocol (seconds) and how long a lost claim, and a teammate's granted claim (its
+    intention), lower a node's activation (update cycles). ``resend`` is the floor of the resend period, which
+    otherwise follows the measured round trip and backs off up to ``resend_ceiling``."""
 
     resend: float = 0.2
     full_status: float = 0.5
     join_wait: float = 10.0
     lower_cycles: int = 20
+    intent_cycles: int = 40
+    resend_ceiling: float = 2.0
 
 
 class PeerProtocol:
@@ -48,7 +52,10 @@ class PeerProtocol:
         sim_time: Callable[[], float] = lambda: 0.0,
         people: frozenset[str] = frozenset(),
     ) -> None:
-        self.core = PeerNode(me, tree, teammates, people, timing.lower_cycles)
+        self.core = PeerNode(
+            me, tree, teammates, people, timing.lower_cycles, intent_cycles=timing.intent_cycles,
+            resend_floor=timing.resend, resend_ceiling=timing.resend_ceiling,
+        )
         self.bus = bus
         self.keys = bus.keys
         self.timing = timing
@@ -138,7 +145,7 @@ class PeerProtocol:
         self._taken(self.core.on_claim(msg))
 
     def _on_reply(self, msg: ClaimReply, _key: str) -> None:
-        self._taken(self.core.on_reply(msg))
+        self._taken(self.core.on_reply(msg, time.time()))
 
     def _on_status(self, msg: PeerStatus, _key: str) -> None:
         self._taken(self.core.on_status(msg))
@@ -163,7 +170,7 @@ class PeerProtocol:
         """
         self.core.open_claim(node, self._now())
         self._flush()
-        deadline = time.monotonic() + self.timing.resend
+        deadline = time.monotonic() + self.core.resend_after(node)
         while self.core.outcome(node) == "pending":
             self.wake.clear()
             try:
@@ -171,7 +178,7 @@ class PeerProtocol:
             except TimeoutError:
                 self.core.resend_claim(node)
                 self._flush()
-                deadline = time.monotonic() + self.timing.resend
+                deadline = time.monotonic() + self.core.resend_after(node)
         won = self.core.settle_claim(node, self._now())
         self._flush()
         return won

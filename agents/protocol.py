@@ -8,9 +8,14 @@ Rules (what ``PeerNode`` does with each input):
   ``CLOCK_HORIZON``; its clock is observed before it is handled, and its sender counts as *heard*. Anything
   else is dropped and changes nothing.
 * Claim ``(node, clock)`` from A: answered by ``ClaimBook.answer`` against my tree (the answer is cached per
-  claim, so a resent or duplicated claim gets the same one), as a ``ClaimReply`` to A.
+  claim, so a resent or duplicated claim gets the same one), as a ``ClaimReply`` to A. A grant is also A's
+  announced *intention*: ``node`` and the behaviors it excludes are lowered in my tree for ``intent_cycles``
+  update cycles (never shortening a longer lowering), so I do not race A for what A will most likely win.
+  The lowering is lifted early when A's status (sent after that claim) no longer has ``node`` active, and when
+  A leaves; it never outlasts ``intent_cycles``, so an intention cannot block a behavior for good.
 * ClaimReply to me: a denial remembers whom the claim was lost to (for the event's detail); the reply goes to
-  ``ClaimBook.on_reply``, which ignores stale, duplicate and unknown replies.
+  ``ClaimBook.on_reply``, which ignores stale, duplicate and unknown replies. A reply to a claim not yet
+  resent is a round-trip sample (``RoundTrip``, Karn's rule: a resent claim's replies are ambiguous).
 * PeerStatus from A, unless older (by its clock) than the last status taken from A: folded into my tree by
   ``apply_status`` (A's done and working nodes, and A's releases).
 * Liveliness: a teammate seen alive is asked on every claim from then on, and the next status delta covers the
@@ -18,10 +23,13 @@ Rules (what ``PeerNode`` does with each input):
   last status order is forgotten (a restart counts its clock from 0 again), and its unfinished work returns to
   the team. People's liveliness is only tracked, for ``waiting_for``.
 * My claim on ``node``: a ``Claim`` stamped with a fresh tick, asked of ``claim_peers`` (every teammate alive,
-  and every one heard from whose liveliness has not arrived yet); resent while pending when the adapter's
-  timer says so. Settled once not pending: won and still eligible in my tree, the node is marked working by me
-  before the claim is closed; otherwise it counts as lost, its activation is lowered for ``lower_cycles``
-  update cycles and it is deactivated, so the update loop picks another.
+  and every one heard from whose liveliness has not arrived yet); resent while pending after
+  ``resend_after`` seconds: the measured round trip's timeout (smoothed mean + 4 deviations, never below the
+  adapter's floor), doubled on every resend of the same claim up to a ceiling, and jittered by the seeded
+  ``rng``, so a loaded team backs off instead of multiplying its load. Settled once not pending: won and still
+  eligible in my tree, the node is marked working by me before the claim is closed; otherwise it counts as
+  lost, its activation is lowered for ``lower_cycles`` update cycles (plus a seeded random share of as many
+  again, so losers do not all come back at once) and it is deactivated, so the update loop picks another.
 * Finishing: done for the whole team, or given back (working cleared, activation lowered); either way my status
   tells the team.
 * Every change of a behavior's state in my tree (``emit_changes``) goes out as a ``NodeEvent`` (to the recorder)
@@ -32,7 +40,9 @@ argument is in ``agents.claims``. It needs of this module exactly what it does: 
 observed before the answer (``_known`` then ``observe``), an answer computed by ``ClaimBook.answer`` and never
 changed, a claim's node marked working before its claim is closed (``settle_claim``), and every teammate that
 may hold my grant asked (``claim_peers``). A claim completed because a teammate left is started only if my tree
-still has the behavior eligible (the same check as any win).
+still has the behavior eligible (the same check as any win). Intentions, the resend period and the random
+backoff change only *when* I claim and resend and *what* I choose, never an answer, a stamp or an outcome, so
+the argument does not depend on them (the property tests drive them over the lossy network).
 
 Releases: the answer to a claim depends only on the answerer's own tree and open claims, never on the claims
 it has seen from others, and a lost claim leaves nothing behind at its peers (a grant holds nothing; the later
@@ -45,13 +55,14 @@ the book ignored), and were removed.
 from __future__ import annotations
 
 import logging
+import random
 from dataclasses import dataclass
 
 from agents.claims import ClaimBook, ClaimOutcome, LamportClock, Stamp
 from agents.tree import TaskTree
 from bus.messages import MAX_CLOCK, Claim, ClaimReply, NodeEvent, NodeReport, PeerStatus
 
-__all__ = ["CLOCK_HORIZON", "Moment", "Outbound", "PeerNode", "apply_status"]
+__all__ = ["CLOCK_HORIZON", "Moment", "Outbound", "PeerNode", "RoundTrip", "apply_status"]
 
 log = logging.getLogger("hrteam.peer")
 # No honest teammate's clock gets anywhere near this (it ticks once per message); a message past it is forged, and
@@ -70,6 +81,52 @@ class Moment:
 
     wall_time: float
     sim_time: float
+
+
+@dataclass(slots=True)
+class RoundTrip:
+    """The claim round trip as measured (RFC 6298's estimator, seconds): a retransmission timeout that follows
+    the team's load instead of a fixed period; ``floor`` and ``ceiling`` bound it."""
+
+    floor: float
+    ceiling: float
+    srtt: float | None = None
+    rttvar: float = 0.0
+
+    def sample(self, rtt: float) -> None:
+        """One claim-to-reply time, from a claim not resent."""
+        rtt = max(0.0, rtt)
+        if self.srtt is None:
+            self.srtt, self.rttvar = rtt, rtt / 2
+            return
+        self.rttvar = 0.75 * self.rttvar + 0.25 * abs(self.srtt - rtt)
+        self.srtt = 0.875 * self.srtt + 0.125 * rtt
+
+    def timeout(self) -> float:
+        """When to resend a claim first sent now."""
+        if self.srtt is None:
+            return self.floor
+        return min(self.ceiling, max(self.floor, self.srtt + 4 * self.rttvar))
+
+
+@dataclass(slots=True)
+class _Sent:
+    """My open claim's send time (wall s), its current resend period, and whether it was resent."""
+
+    at: float
+    period: float
+    resent: bool = False
+
+
+@dataclass(slots=True)
+class _Intent:
+    """A teammate's claim on ``claimed`` that I granted, lowering a node (it or one it excludes) in my tree until
+    cycle ``until``."""
+
+    agent: str
+    claimed: str
+    claim_clock: int
+    until: int
 
 
 def apply_status(tree: TaskTree, msg: PeerStatus) -> None:
@@ -102,13 +159,24 @@ class PeerNode:
         teammates: set[str],
         people: frozenset[str] = frozenset(),
         lower_cycles: int = 20,
+        *,
+        intent_cycles: int = 40,
+        resend_floor: float = 0.2,
+        resend_ceiling: float = 2.0,
+        rng: random.Random | None = None,
     ) -> None:
+        """``intent_cycles``: how long a granted claim keeps its node lowered here (0: intentions off);
+        ``resend_floor``/``resend_ceiling``: the resend period's bounds (s of the adapter's clock); ``rng``: the
+        randomness of the resend jitter and the backoff after a loss (None: ``random.Random(me)``, seeded)."""
         self.me = me
         self.people = people
         self.people_alive: set[str] = set()
         self.tree = tree
         self.teammates = teammates - {me}
         self.lower_cycles = lower_cycles
+        self.intent_cycles = intent_cycles
+        self.round_trip = RoundTrip(resend_floor, resend_ceiling)
+        self.rng = rng if rng is not None else random.Random(me)
         self.clock = LamportClock()
         self.claims = ClaimBook(me)
         self.alive: set[str] = set()
@@ -119,6 +187,8 @@ class PeerNode:
         self._changed: set[str] = set()
         self._last_status: dict[str, int] = {}
         self._lost_to: dict[str, str] = {}
+        self._sent: dict[str, _Sent] = {}
+        self._intents: dict[str, _Intent] = {}
 
     def take_outbound(self) -> list[Outbound]:
         """The messages to send since the last call, in order; the adapter publishes every one."""
@@ -150,6 +220,8 @@ class PeerNode:
         self.heard.discard(agent)
         self.claims.peer_left(agent)
         self._last_status.pop(agent, None)
+        for name in [n for n, i in self._intents.items() if i.agent == agent]:
+            self.tree.lift_lowering(name, self._intents.pop(name).until)
         for name, b in self.tree.behaviors.items():
             if b.working_by == agent and not b.done:
                 log.warning("%s left while working on %s; it returns to the team", agent, name)
@@ -157,12 +229,13 @@ class PeerNode:
         return True
 
     # ------------------------------------------------------------------ inbound
-    def receive(self, msg: Inbound) -> bool:
-        """Take in a teammate's message; True when it was taken in (False: dropped, nothing changed)."""
+    def receive(self, msg: Inbound, now: float | None = None) -> bool:
+        """Take in a teammate's message (``now``: the adapter's clock, s, for the round trip); True when it was
+        taken in (False: dropped, nothing changed)."""
         if isinstance(msg, Claim):
             return self.on_claim(msg)
         if isinstance(msg, ClaimReply):
-            return self.on_reply(msg)
+            return self.on_reply(msg, now)
         return self.on_status(msg)
 
     def _known(self, agent: str, node: str | None = None, clock: int = 0) -> bool:
@@ -185,6 +258,8 @@ class PeerNode:
             working_on=lambda n: self.tree.behaviors[n].working_by == self.me,
             conflicts=self.tree.conflicting,
         )
+        if granted:
+            self._intend(msg.agent, msg.node, msg.clock)
         self._outbox.append(ClaimReply(
             agent=self.me,
             to=msg.agent,
@@ -196,10 +271,37 @@ class PeerNode:
         ))
         return True
 
-    def on_reply(self, msg: ClaimReply) -> bool:
+    def _intend(self, agent: str, node: str, clock: int) -> None:
+        """``agent``'s claim on ``node`` was granted: lower it and what it excludes here while it is pending."""
+        if self.intent_cycles <= 0:
+            return
+        target = self.tree.cycle + self.intent_cycles
+        for n in (node, *self.tree.conflicting(node)):
+            if self.tree.lower_activation(n, self.intent_cycles, extend_only=True) == target:
+                self._intents[n] = _Intent(agent, node, clock, target)
+
+    def _intents_settled(self, msg: PeerStatus) -> None:
+        """``msg``, sent after the claims it follows, shows which of its sender's intentions ended: a node neither
+        active nor worked on there (lost, given up, failed or done): my lowering is lifted. A node it works on
+        stays lowered here: if it fails or leaves, the lowering goes with the intention."""
+        states = {r.node: r.state for r in msg.nodes}
+        for name in [n for n, i in self._intents.items() if i.agent == msg.agent and msg.clock > i.claim_clock]:
+            intent = self._intents[name]
+            state = states.get(intent.claimed)
+            if state in (None, "active", "working"):
+                continue
+            del self._intents[name]
+            self.tree.lift_lowering(name, intent.until)
+
+    def on_reply(self, msg: ClaimReply, now: float | None = None) -> bool:
         if msg.to != self.me or not self._known(msg.agent, msg.node, msg.clock):
             return False
         self.clock.observe(msg.clock)
+        sent = self._sent.get(msg.node)
+        stamp = self.claims.stamp(msg.node)
+        if now is not None and sent is not None and not sent.resent and stamp is not None \
+                and stamp.clock == msg.claim_clock:
+            self.round_trip.sample(now - sent.at)
         if not msg.granted:
             self._lost_to.setdefault(msg.node, f"{msg.agent} ({msg.reason})")
         self.claims.on_reply(msg.agent, msg.node, msg.claim_clock, msg.granted)
@@ -212,6 +314,8 @@ class PeerNode:
         self._last_status[peer] = msg.clock
         self.clock.observe(msg.clock)
         apply_status(self.tree, msg)
+        if self._intents:
+            self._intents_settled(msg)
         return True
 
     # ------------------------------------------------------------------ outbound
@@ -258,6 +362,7 @@ class PeerNode:
     def open_claim(self, node: str, at: Moment) -> None:
         """Claim ``node`` from ``claim_peers``: the Claim, then the changes so far."""
         stamp = self.claims.open_claim(node, self.clock.tick(), self.claim_peers())
+        self._sent[node] = _Sent(at.wall_time, self.round_trip.timeout())
         self._outbox.append(Claim(agent=self.me, node=node, clock=stamp.clock))
         self.emit_changes(at)
 
@@ -271,8 +376,19 @@ class PeerNode:
         if stamp is None or self.claims.outcome(node) != "pending":
             return False
         log.info("%s: resending claim on %s to %s", self.me, node, sorted(self.claims.missing(node)))
+        sent = self._sent.get(node)
+        if sent is not None:
+            sent.resent = True
+            sent.period = min(self.round_trip.ceiling, 2 * sent.period)
         self._outbox.append(Claim(agent=self.me, node=node, clock=stamp.clock))
         return True
+
+    def resend_after(self, node: str) -> float:
+        """How long (s of the adapter's clock) to wait for answers before resending my claim on ``node``: the
+        measured round trip's timeout when first sent, doubled on every resend, jittered by up to a quarter."""
+        sent = self._sent.get(node)
+        period = sent.period if sent is not None else self.round_trip.timeout()
+        return period * self.rng.uniform(1.0, 1.25)
 
     def settle_claim(self, node: str, at: Moment) -> bool:
         """Act on my claim's outcome (no longer pending); True if this teammate won and now works on ``node``."""
@@ -282,12 +398,14 @@ class PeerNode:
         if outcome == "won" and self.tree.is_eligible(node):
             self.tree.set_working(node, self.me)
             self.claims.close_claim(node)
+            self._sent.pop(node, None)
             self._lost_to.pop(node, None)
             self.emit_changes(at, {node: "claim won"})
             return True
         self.claims.close_claim(node)
+        self._sent.pop(node, None)
         self.claims_lost += 1
-        self.tree.lower_activation(node, self.lower_cycles)
+        self.tree.lower_activation(node, self.lower_cycles + self.rng.randint(0, self.lower_cycles))
         self.tree.behaviors[node].active = False
         self.emit_changes(at, {node: f"claim-lost to {self._lost_to.pop(node, 'a peer')}"})
         return False

@@ -1,11 +1,12 @@
-"""How the peer protocol scales with the team: 2, 4, 8 and 16 robot processes on one large generated task, no physics.
+"""How the peer protocol scales with the team: 2 to 32 robot processes on one large generated task, no physics.
 
 Every robot is its own OS process, a Zenoh client of one router on loopback (multicast scouting off, explicit
 endpoints), running the real decision loop of ``RobotTeammate.run`` without a world: ``TaskTree.update`` with
 seeded random potentials, ``PeerProtocol.claim``, a fixed short sleep standing in for the pick-and-place, then
-``PeerProtocol.finish``, until its tree is complete. Prints makespan, messages published per decision, claims
-lost and CPU per teammate, and an ERROR line when any behavior was not done exactly once by exactly one robot;
-asserts nothing.
+``PeerProtocol.finish``, until its tree is complete. Prints makespan against the ideal, messages published per
+decision, claims lost (and per behavior done) and CPU per teammate, and an ERROR line when any behavior was not
+done exactly once by exactly one robot; asserts nothing. ``--work 1.0 --groups 2 --groups-16 2`` is the run
+closer to a pick-and-place (1 s per behavior, 40 behaviors to do).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from bus.config import BusConfig, loopback_endpoint  # noqa: E402
 from bus.session import Bus  # noqa: E402
 from scenarios.schema import TaskNode  # noqa: E402
 
-TEAMS = (2, 4, 8, 16)
+TEAMS = (2, 4, 8, 16, 32)
 WORK_WALL_S = 0.02
 LINGER_WALL_S = 0.5
 KINDS = ("claim", "reply", "status", "event")
@@ -228,7 +229,9 @@ def summarize(n: int, groups: int, width: int, work: float, results: list[dict],
         "makespan": makespan, "ideal": makespan / ideal_makespan(groups, width, n, work),
         "per_decision": statistics.median(r["sent"] / max(1, len(r["performed"]) + r["lost"]) for r in results),
         "by_kind": {k: sum(r["kinds"].get(k, 0) for r in results) / max(1, decisions) for k in KINDS},
-        "lost": sum(r["lost"] for r in results), "won_med": statistics.median(won) if won else float("nan"),
+        "lost": sum(r["lost"] for r in results),
+        "lost_per_done": sum(r["lost"] for r in results) / max(1, sum(len(r["performed"]) for r in results)),
+        "won_med": statistics.median(won) if won else float("nan"),
         "won_p95": pct(won, 0.95), "lost_med": statistics.median(lost) if lost else float("nan"),
         "cpu_task": statistics.median(r["cpu_task"] for r in results),
         "cpu_exit": statistics.median(r["cpu_exit"] for r in results), "router_cpu": router_cpu,
@@ -262,17 +265,20 @@ async def main(a: argparse.Namespace) -> None:
           f"PeerTiming; makespan from the common start to the last finish (wall)")
     print(f"{'robots':>6} {'behav':>5} {'to do':>5} {'makespan s':>10} {'x ideal':>7} {'msgs/dec':>8} "
           + " ".join(f"{k[:6]:>6}" for k in KINDS)
-          + f" {'lost':>5} {'won ms med':>10} {'won p95':>8} {'lost med':>8} {'cpu task':>8} {'cpu exit':>8} "
+          + f" {'lost':>5} {'/done':>5} {'won ms med':>10} {'won p95':>8} {'lost med':>8} {'cpu task':>8} "
+          f"{'cpu exit':>8} "
           f"{'router':>6} {'all know':>8} {'cycles/s':>8}")
     for r in rows:
         print(f"{r['robots']:>6} {r['behaviors']:>5} {r['todo']:>5} {r['makespan']:10.2f} {r['ideal']:7.2f} "
               f"{r['per_decision']:8.1f} " + " ".join(f"{r['by_kind'][k]:6.1f}" for k in KINDS)
-              + f" {r['lost']:>5} {r['won_med']:10.1f} {r['won_p95']:8.1f} {r['lost_med']:8.1f} {r['cpu_task']:8.2f} "
+              + f" {r['lost']:>5} {r['lost_per_done']:5.2f} {r['won_med']:10.1f} {r['won_p95']:8.1f} "
+              f"{r['lost_med']:8.1f} {r['cpu_task']:8.2f} "
               f"{r['cpu_exit']:8.2f} {r['router_cpu']:6.2f} {r['all_know']:8.2f} {r['cycles']:8.0f}")
     print(f"  to do: behaviors a complete run performs (one per OR); x ideal: makespan over groups x ceil(width / "
           f"robots) x {a.work * 1000:.0f} ms; msgs/dec: what one robot published from the start until its tree was "
           f"complete, per decision (behaviors it did + claims it lost), median over robots; the four kind columns: "
-          f"the same, summed over the team, per decision; lost: claims lost, whole team; won/lost ms: claim "
+          f"the same, summed over the team, per decision; lost: claims lost, whole team; /done: per behavior done; "
+          f"won/lost ms: claim "
           f"resolution times; cpu task/exit: CPU s per robot process (median) during the task and in all at exit; "
           f"router: the router's CPU s during the task; all know: s until the last robot's tree was complete; "
           f"cycles/s: update cycles per second per robot (median)")
