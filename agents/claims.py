@@ -42,6 +42,13 @@ so list every teammate that has not been seen to leave.
 
 Liveness: among concurrent conflicting claims the earliest is denied only for real progress (someone
 works on or has done a conflicting behavior), so some teammate advances; losers back off and retry.
+
+What the argument does not depend on: *which* behavior a teammate claims and *when* it sends or resends.
+``agents.protocol`` uses that freedom against claim storms (a granted claim lowers its behavior at the
+granter for a bounded number of cycles, the resend period follows the measured round trip with a seeded
+jitter, a loss backs off for a random number of cycles); none of it touches an answer, a stamp or an
+outcome, so every case above holds unchanged. Fewer concurrent claims on one behavior only make case 1's
+denials and the yields rarer.
 """
 
 from __future__ import annotations
