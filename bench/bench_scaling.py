@@ -40,6 +40,7 @@ from scenarios.schema import TaskNode  # noqa: E402
 TEAMS = (2, 4, 8, 16, 32)
 WORK_WALL_S = 0.02
 LINGER_WALL_S = 0.5
+TEAM_SLACK_WALL_S = 180.0  # beyond a robot's --timeout: the join wait, startup and the linger
 KINDS = ("claim", "reply", "status", "event")
 
 
@@ -248,7 +249,12 @@ async def main(a: argparse.Namespace) -> None:
     try:
         for n in a.teams:
             groups, width = (a.groups_16, a.width) if n >= 16 else (a.groups, a.width)
-            results, router_cpu, startup = await measure(endpoint, n, groups, width, a.work, a.full_status)
+            try:
+                results, router_cpu, startup = await asyncio.wait_for(
+                    measure(endpoint, n, groups, width, a.work, a.full_status), a.timeout + TEAM_SLACK_WALL_S)
+            except (TimeoutError, RuntimeError, ValueError, IndexError) as exc:
+                print(f"ERROR ({n} robots): the team did not finish ({type(exc).__name__} {exc})", flush=True)
+                continue
             errors = verify(groups, width, results)
             row = summarize(n, groups, width, a.work, results, router_cpu)
             rows.append(row)
