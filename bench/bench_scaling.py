@@ -97,13 +97,18 @@ async def robot(a: argparse.Namespace) -> None:
         claims_lost: list[float] = []
         t_last = time.time()
         deadline = time.monotonic() + a.timeout
+        stuck: dict[str, list[str]] = {}
         while not tree.complete and time.monotonic() < deadline:
             choice = tree.update(potentials)
             peers.emit_changes()
             won = False
             if choice is not None:
                 t_claim = time.perf_counter()
-                won = await peers.claim(choice)
+                try:
+                    won = await asyncio.wait_for(peers.claim(choice), max(0.1, deadline - time.monotonic()))
+                except TimeoutError:
+                    stuck[choice] = sorted(peers.core.claims.missing(choice))
+                    break
                 (claims_won if won else claims_lost).append(time.perf_counter() - t_claim)
             if choice is not None and won:
                 await asyncio.sleep(a.work)
@@ -126,6 +131,7 @@ async def robot(a: argparse.Namespace) -> None:
             "kinds": task_kinds, "lost": peers.claims_lost, "cycles": tree.cycle,
             "claims_won": claims_won, "claims_lost": claims_lost,
             "done_by": {n: b.done_by for n, b in tree.behaviors.items() if b.done},
+            "stuck": stuck, "heard_not_alive": sorted(peers.core.heard - peers.core.alive),
         }), flush=True)
     except asyncio.CancelledError:
         pass
@@ -155,6 +161,9 @@ def verify(groups: int, width: int, results: list[dict]) -> list[str]:
     if not check.complete:
         errors.append(f"the behaviors performed ({len(performer)}) do not complete the task")
     for r in results:
+        if r.get("stuck"):
+            errors.append(f"{r['name']} waited until its timeout for answers to {r['stuck']} (heard from but never "
+                          f"seen alive: {r.get('heard_not_alive')})")
         if not r["complete"]:
             errors.append(f"{r['name']} stopped with its tree incomplete")
         elif r["done_by"] != performer:
