@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import logging
 import random
+from collections import Counter
 from dataclasses import dataclass
 
 from agents.claims import ClaimBook, ClaimOutcome, LamportClock, Stamp
@@ -182,11 +183,12 @@ class PeerNode:
         self.alive: set[str] = set()
         self.heard: set[str] = set()
         self.claims_lost = 0
+        self.loss_reasons: Counter[str] = Counter()  # why my claims were lost: a denial's reason, or "yielded"
         self._outbox: list[Outbound] = []
         self._reported: dict[str, str] = {}
         self._changed: set[str] = set()
         self._last_status: dict[str, int] = {}
-        self._lost_to: dict[str, str] = {}
+        self._lost_to: dict[str, tuple[str, str]] = {}  # node: (the denier, its reason)
         self._sent: dict[str, _Sent] = {}
         self._intents: dict[str, _Intent] = {}
 
@@ -303,7 +305,7 @@ class PeerNode:
                 and stamp.clock == msg.claim_clock:
             self.round_trip.sample(now - sent.at)
         if not msg.granted:
-            self._lost_to.setdefault(msg.node, f"{msg.agent} ({msg.reason})")
+            self._lost_to.setdefault(msg.node, (msg.agent, msg.reason))
         self.claims.on_reply(msg.agent, msg.node, msg.claim_clock, msg.granted)
         return True
 
@@ -402,12 +404,15 @@ class PeerNode:
             self._lost_to.pop(node, None)
             self.emit_changes(at, {node: "claim won"})
             return True
+        lost_to = self._lost_to.pop(node, None)
+        self.loss_reasons["ineligible" if outcome == "won" else "yielded" if lost_to is None else lost_to[1]] += 1
         self.claims.close_claim(node)
         self._sent.pop(node, None)
         self.claims_lost += 1
         self.tree.lower_activation(node, self.lower_cycles + self.rng.randint(0, self.lower_cycles))
         self.tree.behaviors[node].active = False
-        self.emit_changes(at, {node: f"claim-lost to {self._lost_to.pop(node, 'a peer')}"})
+        by = f"{lost_to[0]} ({lost_to[1]})" if lost_to is not None else "a peer"
+        self.emit_changes(at, {node: f"claim-lost to {by}"})
         return False
 
     def finish(self, node: str, placed: bool, at: Moment, lower_cycles: int | None = None, detail: str = "") -> None:

@@ -129,6 +129,7 @@ async def robot(a: argparse.Namespace) -> None:
             "name": a.name, "complete": tree.complete, "performed": performed, "t_last": t_last,
             "t_complete": t_complete, "start": start, "cpu_task": cpu_task, "cpu_exit": cpu_s(), "sent": sent,
             "kinds": task_kinds, "lost": peers.claims_lost, "cycles": tree.cycle,
+            "loss_reasons": dict(peers.core.loss_reasons),
             "claims_won": claims_won, "claims_lost": claims_lost,
             "done_by": {n: b.done_by for n, b in tree.behaviors.items() if b.done},
             "stuck": stuck, "heard_not_alive": sorted(peers.core.heard - peers.core.alive),
@@ -271,6 +272,10 @@ async def main(a: argparse.Namespace) -> None:
             print(f"{n} robots: {row['behaviors']} behaviors ({groups} AND groups of {width} in a THEN, every 4th "
                   f"member an OR of 2), team started in {startup:.1f} s; performed "
                   f"{sum(len(r['performed']) for r in results)}; {verdict}", flush=True)
+            reasons = Counter[str]()
+            for r in results:
+                reasons.update(r.get("loss_reasons", {}))
+            print(f"  claims lost, by reason: {dict(reasons.most_common())}", flush=True)
             for e in errors[:10]:
                 print(f"ERROR ({n} robots): {e}", flush=True)
     finally:
