@@ -166,7 +166,7 @@ class PeerProtocol:
         """Claim ``node`` from every live teammate, resending until each answers; True if this teammate won.
 
         On a win the node is marked working by this teammate before anyone else can be told otherwise; on a
-        loss the node's activation is lowered so that the update loop picks another.
+        loss the node's activation is lowered so that the update loop picks another, after ``hold_off``.
         """
         self.core.open_claim(node, self._now())
         self._flush()
@@ -181,6 +181,8 @@ class PeerProtocol:
                 deadline = time.monotonic() + self.core.resend_after(node)
         won = self.core.settle_claim(node, self._now())
         self._flush()
+        if not won:
+            await asyncio.sleep(self.core.hold_off())
         return won
 
     def finish(self, node: str, placed: bool, lower_cycles: int | None = None, detail: str = "") -> None:

@@ -29,7 +29,8 @@ Rules (what ``PeerNode`` does with each input):
   ``rng``, so a loaded team backs off instead of multiplying its load. Settled once not pending: won and still
   eligible in my tree, the node is marked working by me before the claim is closed; otherwise it counts as
   lost, its activation is lowered for ``lower_cycles`` update cycles (plus a seeded random share of as many
-  again, so losers do not all come back at once) and it is deactivated, so the update loop picks another.
+  again, so losers do not all come back at once) and it is deactivated, so the update loop picks another,
+  after ``hold_off`` (a seeded random share of the round trip, for the adapter to wait).
 * Finishing: done for the whole team, or given back (working cleared, activation lowered); either way my status
   tells the team.
 * Every change of a behavior's state in my tree (``emit_changes``) goes out as a ``NodeEvent`` (to the recorder)
@@ -384,6 +385,13 @@ class PeerNode:
             sent.period = min(self.round_trip.ceiling, 2 * sent.period)
         self._outbox.append(Claim(agent=self.me, node=node, clock=stamp.clock))
         return True
+
+    def hold_off(self) -> float:
+        """How long (s of the adapter's clock) to wait after a lost claim before choosing again: a seeded random
+        share of the measured round trip, so teammates that lost together do not all choose again at once, and
+        each sees the claims (intentions) of those that went before it."""
+        srtt = self.round_trip.srtt
+        return self.rng.uniform(0.0, srtt) if srtt is not None else 0.0
 
     def resend_after(self, node: str) -> float:
         """How long (s of the adapter's clock) to wait for answers before resending my claim on ``node``: the
