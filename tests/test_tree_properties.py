@@ -615,9 +615,16 @@ def test_resend_follows_the_round_trip_and_backs_off() -> None:
         "PLACE-x"].clock, granted=True, reason="free"), 200.5)
     assert peer.round_trip.srtt == 0.5
     assert 1.5 <= peer.round_trip.timeout() <= 1.5 + 1e-9
+    holds = [peer.hold_off() for _ in range(50)]
+    assert all(0.0 <= h <= 0.5 for h in holds) and len(set(holds)) > 1, "a random share of the round trip"
     for _ in range(5):
         peer.round_trip.sample(10.0)
     assert peer.round_trip.timeout() == 2.0
+
+
+def test_no_hold_off_before_a_round_trip_is_measured() -> None:
+    peer, _ = _pair()
+    assert peer.hold_off() == 0.0
 
 
 @given(events=st.lists(st.tuples(st.sampled_from(["claim", "status", "cycle", "leave", "back"]),
