@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
 import json
 import math
 import resource
@@ -68,7 +69,10 @@ async def robot(a: argparse.Namespace) -> None:
     current = asyncio.current_task()
     assert current is not None
     loop.add_signal_handler(signal.SIGTERM, current.cancel)
-    bus = Bus(BusConfig(mode="client", connect=(a.connect,)), a.team).open()
+    config = BusConfig(mode="client", connect=(a.connect,))
+    if a.lease_ms:
+        config = dataclasses.replace(config, lease_ms=a.lease_ms)
+    bus = Bus(config, a.team).open()
     kinds: Counter[str] = Counter()
     put = bus.put
 
@@ -181,7 +185,7 @@ def stop(procs: list[subprocess.Popen]) -> None:
 
 
 async def measure(
-    endpoint: str, n: int, groups: int, width: int, work: float, full_status: float
+    endpoint: str, n: int, groups: int, width: int, work: float, full_status: float, lease_ms: int = 0
 ) -> tuple[list[dict], float, float]:
     """One team of ``n`` robot processes on one task; their JSON results, the router's CPU seconds, startup wall s."""
     team = f"bscale{n}x{int(time.time() * 1000) % 10**7}"
@@ -193,7 +197,7 @@ async def measure(
             procs.append(subprocess.Popen(
                 [sys.executable, __file__, "--child", "--name", f"r{i}", "--index", str(i), "--n", str(n),
                  "--team", team, "--connect", endpoint, "--groups", str(groups), "--width", str(width),
-                 "--work", str(work), "--full-status", str(full_status)],
+                 "--work", str(work), "--full-status", str(full_status), "--lease-ms", str(lease_ms)],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
             ))
         pipes = [(p.stdin, p.stdout) for p in procs]
@@ -254,14 +258,18 @@ def summarize(n: int, groups: int, width: int, work: float, results: list[dict],
 async def main(a: argparse.Namespace) -> None:
     t_start = time.monotonic()
     endpoint = loopback_endpoint()
-    router = Bus(BusConfig(mode="router", listen=(endpoint,)), "benchscaling").open()
+    router_config = BusConfig(mode="router", listen=(endpoint,))
+    if a.lease_ms:
+        router_config = dataclasses.replace(router_config, lease_ms=a.lease_ms)
+    router = Bus(router_config, "benchscaling").open()
     rows: list[dict] = []
     try:
         for n in a.teams:
             groups, width = (a.groups_16, a.width) if n >= 16 else (a.groups, a.width)
             try:
                 results, router_cpu, startup = await asyncio.wait_for(
-                    measure(endpoint, n, groups, width, a.work, a.full_status), a.timeout + TEAM_SLACK_WALL_S)
+                    measure(endpoint, n, groups, width, a.work, a.full_status, a.lease_ms),
+                    a.timeout + TEAM_SLACK_WALL_S)
             except (TimeoutError, RuntimeError, ValueError, IndexError) as exc:
                 print(f"ERROR ({n} robots): the team did not finish ({type(exc).__name__} {exc})", flush=True)
                 continue
@@ -314,6 +322,9 @@ if __name__ == "__main__":
     ap.add_argument("--work", type=float, default=WORK_WALL_S, help="seconds one behavior takes")
     ap.add_argument("--full-status", type=float, default=PeerTiming().full_status,
                     help="seconds between full status heartbeats (default: the protocol's)")
+    ap.add_argument("--lease-ms", type=int, default=0,
+                    help="the robots' Zenoh lease (default: BusConfig's); a starved process outliving it is taken "
+                         "for gone, and the claim rule then trades exclusion for progress")
     ap.add_argument("--child", action="store_true")
     ap.add_argument("--name")
     ap.add_argument("--index", type=int, default=0)
