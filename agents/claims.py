@@ -43,12 +43,11 @@ so list every teammate that has not been seen to leave.
 Liveness: among concurrent conflicting claims the earliest is denied only for real progress (someone
 works on or has done a conflicting behavior), so some teammate advances; losers back off and retry.
 
-What the argument does not depend on: *which* behavior a teammate claims and *when* it sends or resends.
-``agents.protocol`` uses that freedom against claim storms (a granted claim lowers its behavior at the
-granter for a bounded number of cycles, the resend period follows the measured round trip with a seeded
-jitter, a loss backs off for a random number of cycles); none of it touches an answer, a stamp or an
-outcome, so every case above holds unchanged. Fewer concurrent claims on one behavior only make case 1's
-denials and the yields rarer.
+What the argument does not depend on: *when* a teammate sends, resends or claims again. ``agents.protocol``
+uses that freedom against claim storms (the resend period follows the measured round trip, doubles on each
+resend of one claim and is jittered; a teammate that lost a claim waits a seeded random share of the round
+trip before choosing again); none of it touches an answer, a stamp or an outcome, and a resend is the same
+claim (same stamp, cached answers), so every case above holds unchanged.
 """
 
 from __future__ import annotations

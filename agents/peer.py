@@ -27,15 +27,14 @@ log = logging.getLogger("hrteam.peer")
 
 @dataclass(frozen=True)
 class PeerTiming:
-    """Wall-clock periods of the protocol (seconds) and how long a lost claim, and a teammate's granted claim (its
-    intention), lower a node's activation (update cycles). ``resend`` is the floor of the resend period, which
-    otherwise follows the measured round trip and backs off up to ``resend_ceiling``."""
+    """Wall-clock periods of the protocol (seconds) and how long a lost claim lowers a node's activation (update
+    cycles). ``resend`` is the floor of the resend period, which otherwise follows the measured round trip and
+    backs off up to ``resend_ceiling``."""
 
     resend: float = 0.2
     full_status: float = 0.5
     join_wait: float = 10.0
     lower_cycles: int = 20
-    intent_cycles: int = 40
     resend_ceiling: float = 2.0
 
 
@@ -53,8 +52,8 @@ class PeerProtocol:
         people: frozenset[str] = frozenset(),
     ) -> None:
         self.core = PeerNode(
-            me, tree, teammates, people, timing.lower_cycles, intent_cycles=timing.intent_cycles,
-            resend_floor=timing.resend, resend_ceiling=timing.resend_ceiling,
+            me, tree, teammates, people, timing.lower_cycles, resend_floor=timing.resend,
+            resend_ceiling=timing.resend_ceiling,
         )
         self.bus = bus
         self.keys = bus.keys

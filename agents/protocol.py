@@ -8,11 +8,7 @@ Rules (what ``PeerNode`` does with each input):
   ``CLOCK_HORIZON``; its clock is observed before it is handled, and its sender counts as *heard*. Anything
   else is dropped and changes nothing.
 * Claim ``(node, clock)`` from A: answered by ``ClaimBook.answer`` against my tree (the answer is cached per
-  claim, so a resent or duplicated claim gets the same one), as a ``ClaimReply`` to A. A grant is also A's
-  announced *intention*: ``node`` and the behaviors it excludes are lowered in my tree for ``intent_cycles``
-  update cycles (never shortening a longer lowering), so I do not race A for what A will most likely win.
-  The lowering is lifted early when A's status (sent after that claim) no longer has ``node`` active, and when
-  A leaves; it never outlasts ``intent_cycles``, so an intention cannot block a behavior for good.
+  claim, so a resent or duplicated claim gets the same one), as a ``ClaimReply`` to A.
 * ClaimReply to me: a denial remembers whom the claim was lost to (for the event's detail); the reply goes to
   ``ClaimBook.on_reply``, which ignores stale, duplicate and unknown replies. A reply to a claim not yet
   resent is a round-trip sample (``RoundTrip``, Karn's rule: a resent claim's replies are ambiguous).
@@ -28,9 +24,9 @@ Rules (what ``PeerNode`` does with each input):
   adapter's floor), doubled on every resend of the same claim up to a ceiling, and jittered by the seeded
   ``rng``, so a loaded team backs off instead of multiplying its load. Settled once not pending: won and still
   eligible in my tree, the node is marked working by me before the claim is closed; otherwise it counts as
-  lost, its activation is lowered for ``lower_cycles`` update cycles (plus a seeded random share of as many
-  again, so losers do not all come back at once) and it is deactivated, so the update loop picks another,
-  after ``hold_off`` (a seeded random share of the round trip, for the adapter to wait).
+  lost, its activation is lowered for ``lower_cycles`` update cycles and it is deactivated, so the update loop
+  picks another, after ``hold_off`` (a seeded random share of the round trip, for the adapter to wait, so
+  teammates that lost together do not all choose again at once).
 * Finishing: done for the whole team, or given back (working cleared, activation lowered); either way my status
   tells the team.
 * Every change of a behavior's state in my tree (``emit_changes``) goes out as a ``NodeEvent`` (to the recorder)
@@ -41,9 +37,9 @@ argument is in ``agents.claims``. It needs of this module exactly what it does: 
 observed before the answer (``_known`` then ``observe``), an answer computed by ``ClaimBook.answer`` and never
 changed, a claim's node marked working before its claim is closed (``settle_claim``), and every teammate that
 may hold my grant asked (``claim_peers``). A claim completed because a teammate left is started only if my tree
-still has the behavior eligible (the same check as any win). Intentions, the resend period and the random
-backoff change only *when* I claim and resend and *what* I choose, never an answer, a stamp or an outcome, so
-the argument does not depend on them (the property tests drive them over the lossy network).
+still has the behavior eligible (the same check as any win). The resend period and the random hold-off change
+only *when* I claim and resend, never an answer, a stamp or an outcome, so the argument does not depend on them
+(the property tests drive them over the lossy network).
 
 Releases: the answer to a claim depends only on the answerer's own tree and open claims, never on the claims
 it has seen from others, and a lost claim leaves nothing behind at its peers (a grant holds nothing; the later
@@ -120,17 +116,6 @@ class _Sent:
     resent: bool = False
 
 
-@dataclass(slots=True)
-class _Intent:
-    """A teammate's claim on ``claimed`` that I granted, lowering a node (it or one it excludes) in my tree until
-    cycle ``until``."""
-
-    agent: str
-    claimed: str
-    claim_clock: int
-    until: int
-
-
 def apply_status(tree: TaskTree, msg: PeerStatus) -> None:
     """Fold a teammate's reported node states into ``tree``: its done and working nodes, and releases."""
     peer = msg.agent
@@ -162,13 +147,11 @@ class PeerNode:
         people: frozenset[str] = frozenset(),
         lower_cycles: int = 20,
         *,
-        intent_cycles: int = 40,
         resend_floor: float = 0.2,
         resend_ceiling: float = 2.0,
         rng: random.Random | None = None,
     ) -> None:
-        """``intent_cycles``: how long a granted claim keeps its node lowered here (0: intentions off);
-        ``resend_floor``/``resend_ceiling``: the resend period's bounds (s of the adapter's clock); ``rng``: the
+        """``resend_floor``/``resend_ceiling``: the resend period's bounds (s of the adapter's clock); ``rng``: the
         randomness of the resend jitter and the backoff after a loss (None: ``random.Random(me)``, seeded)."""
         self.me = me
         self.people = people
@@ -176,7 +159,6 @@ class PeerNode:
         self.tree = tree
         self.teammates = teammates - {me}
         self.lower_cycles = lower_cycles
-        self.intent_cycles = intent_cycles
         self.round_trip = RoundTrip(resend_floor, resend_ceiling)
         self.rng = rng if rng is not None else random.Random(me)
         self.clock = LamportClock()
@@ -191,7 +173,6 @@ class PeerNode:
         self._last_status: dict[str, int] = {}
         self._lost_to: dict[str, tuple[str, str]] = {}  # node: (the denier, its reason)
         self._sent: dict[str, _Sent] = {}
-        self._intents: dict[str, _Intent] = {}
 
     def take_outbound(self) -> list[Outbound]:
         """The messages to send since the last call, in order; the adapter publishes every one."""
@@ -223,8 +204,6 @@ class PeerNode:
         self.heard.discard(agent)
         self.claims.peer_left(agent)
         self._last_status.pop(agent, None)
-        for name in [n for n, i in self._intents.items() if i.agent == agent]:
-            self.tree.lift_lowering(name, self._intents.pop(name).until)
         for name, b in self.tree.behaviors.items():
             if b.working_by == agent and not b.done:
                 log.warning("%s left while working on %s; it returns to the team", agent, name)
@@ -261,8 +240,6 @@ class PeerNode:
             working_on=lambda n: self.tree.behaviors[n].working_by == self.me,
             conflicts=self.tree.conflicting,
         )
-        if granted:
-            self._intend(msg.agent, msg.node, msg.clock)
         self._outbox.append(ClaimReply(
             agent=self.me,
             to=msg.agent,
@@ -273,28 +250,6 @@ class PeerNode:
             reason=reason,
         ))
         return True
-
-    def _intend(self, agent: str, node: str, clock: int) -> None:
-        """``agent``'s claim on ``node`` was granted: lower it and what it excludes here while it is pending."""
-        if self.intent_cycles <= 0:
-            return
-        target = self.tree.cycle + self.intent_cycles
-        for n in (node, *self.tree.conflicting(node)):
-            if self.tree.lower_activation(n, self.intent_cycles, extend_only=True) == target:
-                self._intents[n] = _Intent(agent, node, clock, target)
-
-    def _intents_settled(self, msg: PeerStatus) -> None:
-        """``msg``, sent after the claims it follows, shows which of its sender's intentions ended: a node neither
-        active nor worked on there (lost, given up, failed or done): my lowering is lifted. A node it works on
-        stays lowered here: if it fails or leaves, the lowering goes with the intention."""
-        states = {r.node: r.state for r in msg.nodes}
-        for name in [n for n, i in self._intents.items() if i.agent == msg.agent and msg.clock > i.claim_clock]:
-            intent = self._intents[name]
-            state = states.get(intent.claimed)
-            if state in (None, "active", "working"):
-                continue
-            del self._intents[name]
-            self.tree.lift_lowering(name, intent.until)
 
     def on_reply(self, msg: ClaimReply, now: float | None = None) -> bool:
         if msg.to != self.me or not self._known(msg.agent, msg.node, msg.clock):
@@ -317,8 +272,6 @@ class PeerNode:
         self._last_status[peer] = msg.clock
         self.clock.observe(msg.clock)
         apply_status(self.tree, msg)
-        if self._intents:
-            self._intents_settled(msg)
         return True
 
     # ------------------------------------------------------------------ outbound
@@ -389,7 +342,7 @@ class PeerNode:
     def hold_off(self) -> float:
         """How long (s of the adapter's clock) to wait after a lost claim before choosing again: a seeded random
         share of the measured round trip, so teammates that lost together do not all choose again at once, and
-        each sees the claims (intentions) of those that went before it."""
+        each sees the claims of those that went before it."""
         srtt = self.round_trip.srtt
         return self.rng.uniform(0.0, srtt) if srtt is not None else 0.0
 
@@ -417,7 +370,7 @@ class PeerNode:
         self.claims.close_claim(node)
         self._sent.pop(node, None)
         self.claims_lost += 1
-        self.tree.lower_activation(node, self.lower_cycles + self.rng.randint(0, self.lower_cycles))
+        self.tree.lower_activation(node, self.lower_cycles)
         self.tree.behaviors[node].active = False
         by = f"{lost_to[0]} ({lost_to[1]})" if lost_to is not None else "a peer"
         self.emit_changes(at, {node: f"claim-lost to {by}"})

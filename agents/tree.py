@@ -471,32 +471,21 @@ class TaskTree:
         self._dirty = True
 
     # ------------------------------------------------------------------ lowering
-    def lower_activation(self, name: str, cycles: int = 20, *, extend_only: bool = False) -> int:
+    def lower_activation(self, name: str, cycles: int = 20) -> None:
         """Suppress node ``name`` (and, for a goal, everything below it) for the next ``cycles`` update
-        cycles, so the loop picks another behavior; ``cycles <= 0`` lifts a lowering. ``extend_only``: never
-        shorten a lowering already in force (a teammate's intention must not lift my own give-up). Returns the
-        cycle at which the lowering in force ends (0: none)."""
+        cycles, so the loop picks another behavior; ``cycles <= 0`` lifts a lowering."""
         node = self.nodes[name]
-        if extend_only and (cycles <= 0 or node._lowered_until >= self._cycle + cycles):
-            return node._lowered_until
         if cycles <= 0:
             if self._lowered.pop(name, None) is not None:
                 node._lowered_until = 0
                 self._next_expiry = min(self._lowered.values(), default=0)
                 self._dirty = True
-            return 0
+            return
         until = self._cycle + cycles
         node._lowered_until = until
         self._lowered[name] = until
         self._next_expiry = min(self._lowered.values())
         self._dirty = True
-        return until
-
-    def lift_lowering(self, name: str, until: int) -> None:
-        """Lift ``name``'s lowering if it is still the one ``lower_activation`` said ends at cycle ``until``
-        (a later lowering, for another reason, stays)."""
-        if until > self._cycle and self._lowered.get(name) == until:
-            self.lower_activation(name, 0)
 
     def lowered(self) -> dict[str, int]:
         """Lowered nodes and how many more update cycles each stays suppressed."""

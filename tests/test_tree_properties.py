@@ -6,13 +6,11 @@
     its Claim, ClaimReply and PeerStatus messages through a seeded in-memory network that delays,
     duplicates, reorders and loses them; the simulated shell resends pending claims when ``resend_after`` says
     (the measured round trip, backed off and jittered, in ticks) and the full status on ticks, as
-    ``agents.peer`` does on the wall clock; teammates lower what peers announced by their claims
-    (intentions, on or off) and one teammate may crash. Checked on the ground
+    ``agents.peer`` does on the wall clock, and one teammate may crash. Checked on the ground
     truth: no two conflicting behaviors (the same one, or OR alternatives) worked on at overlapping times,
     nothing done twice, THEN order, one OR alternative, and the task completes in every live tree.
 ``test_broken_rules_are_caught`` runs the same simulation with parts of the claim rule broken and expects
-violations, so these properties are known to be able to fail. It runs with intentions off: they make races
-rarer (the point of them), and the claim rule must stay safe whatever teammates choose to claim.
+violations, so these properties are known to be able to fail.
 """
 
 from __future__ import annotations
@@ -31,7 +29,7 @@ from hypothesis import strategies as st
 from agents.claims import Answer, ClaimBook, LamportClock, Stamp
 from agents.protocol import Inbound, Moment, Outbound, PeerNode, RoundTrip
 from agents.tree import AndNode, BehaviorNode, GoalNode, OrNode, TaskTree, ThenNode, TreeNode, place
-from bus.messages import Claim, ClaimReply, NodeEvent, NodeReport, PeerStatus
+from bus.messages import ClaimReply, NodeEvent, PeerStatus
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -355,20 +353,19 @@ def breaking(peer: PeerNode, rules: Rules) -> PeerNode:
 class Teammate:
     """One simulated robot process around the real ``PeerNode``, doing on ticks what ``RobotTeammate.run`` and
     ``PeerProtocol`` do in wall time: the update loop, a claim resent after ``resend_after`` ticks (at least
-    RESEND) while it is pending and settled once it is not, work of a random length that sometimes fails, a full
-    status every FULL_STATUS ticks."""
+    RESEND) while it is pending and settled once it is not, ``hold_off`` ticks of waiting after a lost one, work
+    of a random length that sometimes fails, a full status every FULL_STATUS ticks."""
 
     RESEND = 4
     RESEND_CEILING = 32
     FULL_STATUS = 15
 
     def __init__(self, name: str, shape: Shape, team: list[str], potentials: dict[str, float], rules: Rules,
-                 rng: random.Random, net: Network, work: list[Work], max_work: int, fail: float,
-                 intent_cycles: int) -> None:
+                 rng: random.Random, net: Network, work: list[Work], max_work: int, fail: float) -> None:
         self.name = name
         self.tree = build(shape)
         self.peer = breaking(PeerNode(
-            name, self.tree, set(team), lower_cycles=rng.randint(1, 8), intent_cycles=intent_cycles,
+            name, self.tree, set(team), lower_cycles=rng.randint(1, 8),
             resend_floor=self.RESEND, resend_ceiling=self.RESEND_CEILING, rng=random.Random(rng.random()),
         ), rules)
         for mate in team:
@@ -402,7 +399,7 @@ class Teammate:
             self._work(now, at)
         elif self.mode == "claiming":
             self._claim(now, at)
-        elif not self.tree.complete:
+        elif now >= self.until and not self.tree.complete:
             choice = self.tree.update(self.potentials)
             self.peer.emit_changes(at)
             if choice is not None:
@@ -422,7 +419,7 @@ class Teammate:
             self.work.append(self.current)
             self.mode, self.until = "working", now + self.rng.randint(1, self.max_work)
         else:
-            self.mode = "idle"
+            self.mode, self.until = "idle", now + math.ceil(self.peer.hold_off())
 
     def _work(self, now: int, at: Moment) -> None:
         if now < self.until:
@@ -443,7 +440,7 @@ class Outcome:
 
 
 def simulate(shape: Shape, n: int, seed: int, net: Net, *, rules: Rules = Rules(), max_work: int = 8,
-             fail: float = 0.1, crash: bool = False, max_ticks: int = 6000, intent_cycles: int = 40) -> Outcome:
+             fail: float = 0.1, crash: bool = False, max_ticks: int = 6000) -> Outcome:
     rng = random.Random(seed)
     names = [f"r{i}" for i in range(n)]
     probe = build(shape)
@@ -452,7 +449,7 @@ def simulate(shape: Shape, n: int, seed: int, net: Net, *, rules: Rules = Rules(
     work: list[Work] = []
     team = {
         name: Teammate(name, shape, names, {b: rng.uniform(0.1, 10.0) for b in probe.behaviors}, rules, rng, network,
-                       work, max_work, fail, intent_cycles)
+                       work, max_work, fail)
         for name in names
     }
     crash_at = rng.randint(1, 8 * len(probe.behaviors) + 10) if crasher else -1
@@ -493,11 +490,11 @@ nets = st.builds(
 
 
 @given(shape=shapes(), n=st.integers(2, 5), seed=st.integers(0, 2**32 - 1), net=nets,
-       max_work=st.integers(1, 15), crash=st.booleans(), intent=st.sampled_from([0, 3, 40, 10**6]))
+       max_work=st.integers(1, 15), crash=st.booleans())
 @settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_team_never_overlaps_and_completes(shape: Shape, n: int, seed: int, net: Net, max_work: int,
-                                           crash: bool, intent: int) -> None:
-    result = simulate(shape, n, seed, net, max_work=max_work, crash=crash, intent_cycles=intent)
+                                           crash: bool) -> None:
+    result = simulate(shape, n, seed, net, max_work=max_work, crash=crash)
     assert result.violations == [], result.violations[:5]
 
 
@@ -521,80 +518,25 @@ def test_broken_rules_are_caught(rules: Rules) -> None:
     caught = 0
     for seed in range(60):
         net = Net(max_delay=1 + seed % 5, loss=0.1 * (seed % 3), duplicate=0.2)
-        result = simulate(CONTESTED, 2 + seed % 4, seed, net, rules=rules, max_work=10, intent_cycles=0)
+        result = simulate(CONTESTED, 2 + seed % 4, seed, net, rules=rules, max_work=10)
         caught += bool(result.violations)
     assert caught > 0, f"the simulation found nothing wrong with {rules}"
 
 
-@pytest.mark.parametrize("intent", [0, 40])
-def test_real_rule_on_the_contested_tree(intent: int) -> None:
+def test_real_rule_on_the_contested_tree() -> None:
     for seed in range(60):
         net = Net(max_delay=1 + seed % 5, loss=0.1 * (seed % 3), duplicate=0.2)
-        result = simulate(CONTESTED, 2 + seed % 4, seed, net, max_work=10, intent_cycles=intent)
+        result = simulate(CONTESTED, 2 + seed % 4, seed, net, max_work=10)
         assert result.violations == [], (seed, result.violations[:5])
 
 
-# ---------------------------------------------------------------------- intentions and pacing
-def _pair(intent_cycles: int = 10) -> tuple[PeerNode, TaskTree]:
+# ---------------------------------------------------------------------- pacing
+def _pair() -> tuple[PeerNode, TaskTree]:
     """r0's PeerNode on a tree with a plain behavior and an OR of two, r1 alive beside it."""
     tree = TaskTree(AndNode("root", place("a"), OrNode("alts", place("x"), place("y"))))
-    peer = PeerNode("r0", tree, {"r0", "r1"}, lower_cycles=5, intent_cycles=intent_cycles, rng=random.Random(0))
+    peer = PeerNode("r0", tree, {"r0", "r1"}, lower_cycles=5, rng=random.Random(0))
     peer.on_alive("r1", True)
     return peer, tree
-
-
-def _status(clock: int, **states: str) -> PeerStatus:
-    return PeerStatus(agent="r1", clock=clock, full=False,
-                      nodes=[NodeReport(node=f"PLACE-{n}", state=s) for n, s in states.items()])
-
-
-def test_a_granted_claim_lowers_its_node_and_alternatives_until_the_announcer_gives_up() -> None:
-    peer, tree = _pair()
-    peer.receive(Claim(agent="r1", node="PLACE-x", clock=3))
-    assert set(tree.eligible()) == {"PLACE-a"}
-    peer.receive(_status(2, x="inactive"))
-    assert set(tree.eligible()) == {"PLACE-a"}, "a status sent before the claim says nothing of it"
-    peer.receive(_status(5, x="active"))
-    assert set(tree.eligible()) == {"PLACE-a"}
-    peer.receive(_status(6, x="inactive"))
-    assert set(tree.eligible()) == {"PLACE-a", "PLACE-x", "PLACE-y"}
-
-
-def test_an_intention_ends_when_its_announcer_leaves_even_while_it_works() -> None:
-    peer, tree = _pair(intent_cycles=10**6)
-    peer.receive(Claim(agent="r1", node="PLACE-a", clock=3))
-    peer.receive(_status(4, a="working"))
-    assert "PLACE-a" not in tree.eligible()
-    peer.on_alive("r1", False)
-    assert "PLACE-a" in tree.eligible()
-
-
-def test_an_unconfirmed_intention_expires_after_intent_cycles() -> None:
-    peer, tree = _pair(intent_cycles=3)
-    peer.receive(Claim(agent="r1", node="PLACE-a", clock=3))
-    seen = []
-    for _ in range(4):
-        seen.append("PLACE-a" in tree.eligible())
-        tree.update({})
-    assert seen == [False, False, False, True]
-
-
-def test_an_intention_neither_shortens_nor_lifts_a_longer_lowering() -> None:
-    peer, tree = _pair(intent_cycles=3)
-    tree.lower_activation("PLACE-a", 10**9)
-    peer.receive(Claim(agent="r1", node="PLACE-a", clock=3))
-    peer.receive(_status(4, a="inactive"))
-    peer.on_alive("r1", False)
-    assert tree.lowered()["PLACE-a"] > 10**8
-
-
-def test_a_denied_claim_is_no_intention() -> None:
-    peer, tree = _pair()
-    peer.open_claim(tree.update({"PLACE-a": 1.0}) or "", Moment(0.0, 0.0))
-    peer.receive(Claim(agent="r1", node="PLACE-a", clock=9))
-    reply = peer.take_outbound()[-1]
-    assert isinstance(reply, ClaimReply) and (reply.granted, reply.reason) == (False, "earlier-claim")
-    assert "PLACE-a" in tree.eligible()
 
 
 def test_resend_follows_the_round_trip_and_backs_off() -> None:
@@ -625,35 +567,3 @@ def test_resend_follows_the_round_trip_and_backs_off() -> None:
 def test_no_hold_off_before_a_round_trip_is_measured() -> None:
     peer, _ = _pair()
     assert peer.hold_off() == 0.0
-
-
-@given(events=st.lists(st.tuples(st.sampled_from(["claim", "status", "cycle", "leave", "back"]),
-                                 st.sampled_from(["a", "x", "y"]),
-                                 st.sampled_from(["active", "inactive", "working", "done"])), max_size=60))
-@settings(max_examples=300, deadline=None)
-def test_an_intention_never_outlasts_its_bound(events: list[tuple[str, str, str]]) -> None:
-    """Whatever the announcer says or does, a node is lowered by intentions for at most ``intent_cycles`` cycles
-    after the last grant of a claim on it or an alternative, and not at all once the announcer has left."""
-    bound = 4
-    peer, tree = _pair(intent_cycles=bound)
-    clock = 0
-    granted_at: dict[str, int] = {}
-    for kind, obj, state in events:
-        clock += 1
-        node = f"PLACE-{obj}"
-        if kind == "claim" and "r1" in peer.alive:
-            peer.receive(Claim(agent="r1", node=node, clock=clock))
-            if isinstance(r := peer.take_outbound()[-1], ClaimReply) and r.granted:
-                for n in (node, *tree.conflicting(node)):
-                    granted_at[n] = tree.cycle
-        elif kind == "status" and "r1" in peer.alive:
-            peer.receive(_status(clock, **{obj: state}))
-        elif kind == "cycle":
-            tree.update({})
-        elif kind == "leave":
-            peer.on_alive("r1", False)
-            granted_at.clear()
-        else:
-            peer.on_alive("r1", True)
-        for n, left in tree.lowered().items():
-            assert n in granted_at and tree.cycle - granted_at[n] < bound, (n, left)
