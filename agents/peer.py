@@ -27,12 +27,15 @@ log = logging.getLogger("hrteam.peer")
 
 @dataclass(frozen=True)
 class PeerTiming:
-    """Wall-clock periods of the protocol (seconds) and how long a lost claim lowers a node's activation."""
+    """Wall-clock periods of the protocol (seconds) and how long a lost claim lowers a node's activation (update
+    cycles). ``resend`` is the floor of the resend period, which otherwise follows the measured round trip and
+    backs off up to ``resend_ceiling``."""
 
     resend: float = 0.2
     full_status: float = 0.5
     join_wait: float = 10.0
     lower_cycles: int = 20
+    resend_ceiling: float = 2.0
 
 
 class PeerProtocol:
@@ -48,7 +51,10 @@ class PeerProtocol:
         sim_time: Callable[[], float] = lambda: 0.0,
         people: frozenset[str] = frozenset(),
     ) -> None:
-        self.core = PeerNode(me, tree, teammates, people, timing.lower_cycles)
+        self.core = PeerNode(
+            me, tree, teammates, people, timing.lower_cycles, resend_floor=timing.resend,
+            resend_ceiling=timing.resend_ceiling,
+        )
         self.bus = bus
         self.keys = bus.keys
         self.timing = timing
@@ -138,7 +144,7 @@ class PeerProtocol:
         self._taken(self.core.on_claim(msg))
 
     def _on_reply(self, msg: ClaimReply, _key: str) -> None:
-        self._taken(self.core.on_reply(msg))
+        self._taken(self.core.on_reply(msg, time.time()))
 
     def _on_status(self, msg: PeerStatus, _key: str) -> None:
         self._taken(self.core.on_status(msg))
@@ -159,11 +165,11 @@ class PeerProtocol:
         """Claim ``node`` from every live teammate, resending until each answers; True if this teammate won.
 
         On a win the node is marked working by this teammate before anyone else can be told otherwise; on a
-        loss the node's activation is lowered so that the update loop picks another.
+        loss the node's activation is lowered so that the update loop picks another, after ``hold_off``.
         """
         self.core.open_claim(node, self._now())
         self._flush()
-        deadline = time.monotonic() + self.timing.resend
+        deadline = time.monotonic() + self.core.resend_after(node)
         while self.core.outcome(node) == "pending":
             self.wake.clear()
             try:
@@ -171,9 +177,11 @@ class PeerProtocol:
             except TimeoutError:
                 self.core.resend_claim(node)
                 self._flush()
-                deadline = time.monotonic() + self.timing.resend
+                deadline = time.monotonic() + self.core.resend_after(node)
         won = self.core.settle_claim(node, self._now())
         self._flush()
+        if not won:
+            await asyncio.sleep(self.core.hold_off())
         return won
 
     def finish(self, node: str, placed: bool, lower_cycles: int | None = None, detail: str = "") -> None:

@@ -1,17 +1,19 @@
-"""How the peer protocol scales with the team: 2, 4, 8 and 16 robot processes on one large generated task, no physics.
+"""How the peer protocol scales with the team: 2 to 32 robot processes on one large generated task, no physics.
 
 Every robot is its own OS process, a Zenoh client of one router on loopback (multicast scouting off, explicit
 endpoints), running the real decision loop of ``RobotTeammate.run`` without a world: ``TaskTree.update`` with
 seeded random potentials, ``PeerProtocol.claim``, a fixed short sleep standing in for the pick-and-place, then
-``PeerProtocol.finish``, until its tree is complete. Prints makespan, messages published per decision, claims
-lost and CPU per teammate, and an ERROR line when any behavior was not done exactly once by exactly one robot;
-asserts nothing.
+``PeerProtocol.finish``, until its tree is complete. Prints makespan against the ideal, messages published per
+decision, claims lost (and per behavior done) and CPU per teammate, and an ERROR line when any behavior was not
+done exactly once by exactly one robot; asserts nothing. ``--work 1.0 --groups 2 --groups-16 2`` is the run
+closer to a pick-and-place (1 s per behavior, 40 behaviors to do).
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
 import json
 import math
 import resource
@@ -36,9 +38,10 @@ from bus.config import BusConfig, loopback_endpoint  # noqa: E402
 from bus.session import Bus  # noqa: E402
 from scenarios.schema import TaskNode  # noqa: E402
 
-TEAMS = (2, 4, 8, 16)
+TEAMS = (2, 4, 8, 16, 32)
 WORK_WALL_S = 0.02
 LINGER_WALL_S = 0.5
+TEAM_SLACK_WALL_S = 180.0  # beyond a robot's --timeout: the join wait, startup and the linger
 KINDS = ("claim", "reply", "status", "event")
 
 
@@ -66,7 +69,10 @@ async def robot(a: argparse.Namespace) -> None:
     current = asyncio.current_task()
     assert current is not None
     loop.add_signal_handler(signal.SIGTERM, current.cancel)
-    bus = Bus(BusConfig(mode="client", connect=(a.connect,)), a.team).open()
+    config = BusConfig(mode="client", connect=(a.connect,))
+    if a.lease_ms:
+        config = dataclasses.replace(config, lease_ms=a.lease_ms)
+    bus = Bus(config, a.team).open()
     kinds: Counter[str] = Counter()
     put = bus.put
 
@@ -95,13 +101,18 @@ async def robot(a: argparse.Namespace) -> None:
         claims_lost: list[float] = []
         t_last = time.time()
         deadline = time.monotonic() + a.timeout
+        stuck: dict[str, list[str]] = {}
         while not tree.complete and time.monotonic() < deadline:
             choice = tree.update(potentials)
             peers.emit_changes()
             won = False
             if choice is not None:
                 t_claim = time.perf_counter()
-                won = await peers.claim(choice)
+                try:
+                    won = await asyncio.wait_for(peers.claim(choice), max(0.1, deadline - time.monotonic()))
+                except TimeoutError:
+                    stuck[choice] = sorted(peers.core.claims.missing(choice))
+                    break
                 (claims_won if won else claims_lost).append(time.perf_counter() - t_claim)
             if choice is not None and won:
                 await asyncio.sleep(a.work)
@@ -122,8 +133,10 @@ async def robot(a: argparse.Namespace) -> None:
             "name": a.name, "complete": tree.complete, "performed": performed, "t_last": t_last,
             "t_complete": t_complete, "start": start, "cpu_task": cpu_task, "cpu_exit": cpu_s(), "sent": sent,
             "kinds": task_kinds, "lost": peers.claims_lost, "cycles": tree.cycle,
+            "loss_reasons": dict(peers.core.loss_reasons),
             "claims_won": claims_won, "claims_lost": claims_lost,
             "done_by": {n: b.done_by for n, b in tree.behaviors.items() if b.done},
+            "stuck": stuck, "heard_not_alive": sorted(peers.core.heard - peers.core.alive),
         }), flush=True)
     except asyncio.CancelledError:
         pass
@@ -153,6 +166,9 @@ def verify(groups: int, width: int, results: list[dict]) -> list[str]:
     if not check.complete:
         errors.append(f"the behaviors performed ({len(performer)}) do not complete the task")
     for r in results:
+        if r.get("stuck"):
+            errors.append(f"{r['name']} waited until its timeout for answers to {r['stuck']} (heard from but never "
+                          f"seen alive: {r.get('heard_not_alive')})")
         if not r["complete"]:
             errors.append(f"{r['name']} stopped with its tree incomplete")
         elif r["done_by"] != performer:
@@ -169,7 +185,7 @@ def stop(procs: list[subprocess.Popen]) -> None:
 
 
 async def measure(
-    endpoint: str, n: int, groups: int, width: int, work: float, full_status: float
+    endpoint: str, n: int, groups: int, width: int, work: float, full_status: float, lease_ms: int = 0
 ) -> tuple[list[dict], float, float]:
     """One team of ``n`` robot processes on one task; their JSON results, the router's CPU seconds, startup wall s."""
     team = f"bscale{n}x{int(time.time() * 1000) % 10**7}"
@@ -181,7 +197,7 @@ async def measure(
             procs.append(subprocess.Popen(
                 [sys.executable, __file__, "--child", "--name", f"r{i}", "--index", str(i), "--n", str(n),
                  "--team", team, "--connect", endpoint, "--groups", str(groups), "--width", str(width),
-                 "--work", str(work), "--full-status", str(full_status)],
+                 "--work", str(work), "--full-status", str(full_status), "--lease-ms", str(lease_ms)],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
             ))
         pipes = [(p.stdin, p.stdout) for p in procs]
@@ -228,7 +244,9 @@ def summarize(n: int, groups: int, width: int, work: float, results: list[dict],
         "makespan": makespan, "ideal": makespan / ideal_makespan(groups, width, n, work),
         "per_decision": statistics.median(r["sent"] / max(1, len(r["performed"]) + r["lost"]) for r in results),
         "by_kind": {k: sum(r["kinds"].get(k, 0) for r in results) / max(1, decisions) for k in KINDS},
-        "lost": sum(r["lost"] for r in results), "won_med": statistics.median(won) if won else float("nan"),
+        "lost": sum(r["lost"] for r in results),
+        "lost_per_done": sum(r["lost"] for r in results) / max(1, sum(len(r["performed"]) for r in results)),
+        "won_med": statistics.median(won) if won else float("nan"),
         "won_p95": pct(won, 0.95), "lost_med": statistics.median(lost) if lost else float("nan"),
         "cpu_task": statistics.median(r["cpu_task"] for r in results),
         "cpu_exit": statistics.median(r["cpu_exit"] for r in results), "router_cpu": router_cpu,
@@ -240,12 +258,21 @@ def summarize(n: int, groups: int, width: int, work: float, results: list[dict],
 async def main(a: argparse.Namespace) -> None:
     t_start = time.monotonic()
     endpoint = loopback_endpoint()
-    router = Bus(BusConfig(mode="router", listen=(endpoint,)), "benchscaling").open()
+    router_config = BusConfig(mode="router", listen=(endpoint,))
+    if a.lease_ms:
+        router_config = dataclasses.replace(router_config, lease_ms=a.lease_ms)
+    router = Bus(router_config, "benchscaling").open()
     rows: list[dict] = []
     try:
         for n in a.teams:
             groups, width = (a.groups_16, a.width) if n >= 16 else (a.groups, a.width)
-            results, router_cpu, startup = await measure(endpoint, n, groups, width, a.work, a.full_status)
+            try:
+                results, router_cpu, startup = await asyncio.wait_for(
+                    measure(endpoint, n, groups, width, a.work, a.full_status, a.lease_ms),
+                    a.timeout + TEAM_SLACK_WALL_S)
+            except (TimeoutError, RuntimeError, ValueError, IndexError) as exc:
+                print(f"ERROR ({n} robots): the team did not finish ({type(exc).__name__} {exc})", flush=True)
+                continue
             errors = verify(groups, width, results)
             row = summarize(n, groups, width, a.work, results, router_cpu)
             rows.append(row)
@@ -253,6 +280,10 @@ async def main(a: argparse.Namespace) -> None:
             print(f"{n} robots: {row['behaviors']} behaviors ({groups} AND groups of {width} in a THEN, every 4th "
                   f"member an OR of 2), team started in {startup:.1f} s; performed "
                   f"{sum(len(r['performed']) for r in results)}; {verdict}", flush=True)
+            reasons = Counter[str]()
+            for r in results:
+                reasons.update(r.get("loss_reasons", {}))
+            print(f"  claims lost, by reason: {dict(reasons.most_common())}", flush=True)
             for e in errors[:10]:
                 print(f"ERROR ({n} robots): {e}", flush=True)
     finally:
@@ -262,17 +293,20 @@ async def main(a: argparse.Namespace) -> None:
           f"PeerTiming; makespan from the common start to the last finish (wall)")
     print(f"{'robots':>6} {'behav':>5} {'to do':>5} {'makespan s':>10} {'x ideal':>7} {'msgs/dec':>8} "
           + " ".join(f"{k[:6]:>6}" for k in KINDS)
-          + f" {'lost':>5} {'won ms med':>10} {'won p95':>8} {'lost med':>8} {'cpu task':>8} {'cpu exit':>8} "
+          + f" {'lost':>5} {'/done':>5} {'won ms med':>10} {'won p95':>8} {'lost med':>8} {'cpu task':>8} "
+          f"{'cpu exit':>8} "
           f"{'router':>6} {'all know':>8} {'cycles/s':>8}")
     for r in rows:
         print(f"{r['robots']:>6} {r['behaviors']:>5} {r['todo']:>5} {r['makespan']:10.2f} {r['ideal']:7.2f} "
               f"{r['per_decision']:8.1f} " + " ".join(f"{r['by_kind'][k]:6.1f}" for k in KINDS)
-              + f" {r['lost']:>5} {r['won_med']:10.1f} {r['won_p95']:8.1f} {r['lost_med']:8.1f} {r['cpu_task']:8.2f} "
+              + f" {r['lost']:>5} {r['lost_per_done']:5.2f} {r['won_med']:10.1f} {r['won_p95']:8.1f} "
+              f"{r['lost_med']:8.1f} {r['cpu_task']:8.2f} "
               f"{r['cpu_exit']:8.2f} {r['router_cpu']:6.2f} {r['all_know']:8.2f} {r['cycles']:8.0f}")
     print(f"  to do: behaviors a complete run performs (one per OR); x ideal: makespan over groups x ceil(width / "
           f"robots) x {a.work * 1000:.0f} ms; msgs/dec: what one robot published from the start until its tree was "
           f"complete, per decision (behaviors it did + claims it lost), median over robots; the four kind columns: "
-          f"the same, summed over the team, per decision; lost: claims lost, whole team; won/lost ms: claim "
+          f"the same, summed over the team, per decision; lost: claims lost, whole team; /done: per behavior done; "
+          f"won/lost ms: claim "
           f"resolution times; cpu task/exit: CPU s per robot process (median) during the task and in all at exit; "
           f"router: the router's CPU s during the task; all know: s until the last robot's tree was complete; "
           f"cycles/s: update cycles per second per robot (median)")
@@ -288,6 +322,9 @@ if __name__ == "__main__":
     ap.add_argument("--work", type=float, default=WORK_WALL_S, help="seconds one behavior takes")
     ap.add_argument("--full-status", type=float, default=PeerTiming().full_status,
                     help="seconds between full status heartbeats (default: the protocol's)")
+    ap.add_argument("--lease-ms", type=int, default=0,
+                    help="the robots' Zenoh lease (default: BusConfig's); a starved process outliving it is taken "
+                         "for gone, and the claim rule then trades exclusion for progress")
     ap.add_argument("--child", action="store_true")
     ap.add_argument("--name")
     ap.add_argument("--index", type=int, default=0)

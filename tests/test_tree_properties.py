@@ -4,8 +4,9 @@
     and repeatedly working on the selection completes the task within its constraints.
 (b) 2-5 teammates, each the real protocol (``agents.protocol.PeerNode``) with its own TaskTree, exchange
     its Claim, ClaimReply and PeerStatus messages through a seeded in-memory network that delays,
-    duplicates, reorders and loses them; the simulated shell resends pending claims and the full status on
-    ticks, as ``agents.peer`` does on the wall clock, and one teammate may crash. Checked on the ground
+    duplicates, reorders and loses them; the simulated shell resends pending claims when ``resend_after`` says
+    (the measured round trip, backed off and jittered, in ticks) and the full status on ticks, as
+    ``agents.peer`` does on the wall clock, and one teammate may crash. Checked on the ground
     truth: no two conflicting behaviors (the same one, or OR alternatives) worked on at overlapping times,
     nothing done twice, THEN order, one OR alternative, and the task completes in every live tree.
 ``test_broken_rules_are_caught`` runs the same simulation with parts of the claim rule broken and expects
@@ -26,7 +27,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from agents.claims import Answer, ClaimBook, LamportClock, Stamp
-from agents.protocol import Inbound, Moment, Outbound, PeerNode
+from agents.protocol import Inbound, Moment, Outbound, PeerNode, RoundTrip
 from agents.tree import AndNode, BehaviorNode, GoalNode, OrNode, TaskTree, ThenNode, TreeNode, place
 from bus.messages import ClaimReply, NodeEvent, PeerStatus
 
@@ -351,17 +352,22 @@ def breaking(peer: PeerNode, rules: Rules) -> PeerNode:
 
 class Teammate:
     """One simulated robot process around the real ``PeerNode``, doing on ticks what ``RobotTeammate.run`` and
-    ``PeerProtocol`` do in wall time: the update loop, a claim resent every RESEND ticks while it is pending and
-    settled once it is not, work of a random length that sometimes fails, a full status every FULL_STATUS ticks."""
+    ``PeerProtocol`` do in wall time: the update loop, a claim resent after ``resend_after`` ticks (at least
+    RESEND) while it is pending and settled once it is not, ``hold_off`` ticks of waiting after a lost one, work
+    of a random length that sometimes fails, a full status every FULL_STATUS ticks."""
 
     RESEND = 4
+    RESEND_CEILING = 32
     FULL_STATUS = 15
 
     def __init__(self, name: str, shape: Shape, team: list[str], potentials: dict[str, float], rules: Rules,
                  rng: random.Random, net: Network, work: list[Work], max_work: int, fail: float) -> None:
         self.name = name
         self.tree = build(shape)
-        self.peer = breaking(PeerNode(name, self.tree, set(team), lower_cycles=rng.randint(1, 8)), rules)
+        self.peer = breaking(PeerNode(
+            name, self.tree, set(team), lower_cycles=rng.randint(1, 8),
+            resend_floor=self.RESEND, resend_ceiling=self.RESEND_CEILING, rng=random.Random(rng.random()),
+        ), rules)
         for mate in team:
             self.peer.on_alive(mate, True)
         self.potentials = potentials
@@ -378,7 +384,7 @@ class Teammate:
         self.net.send(now, self.name, self.peer.take_outbound())
 
     def receive(self, now: int, msg: Inbound) -> None:
-        self.peer.receive(msg)
+        self.peer.receive(msg, float(now))
         self.flush(now)
 
     def peer_left(self, now: int, agent: str) -> None:
@@ -393,26 +399,27 @@ class Teammate:
             self._work(now, at)
         elif self.mode == "claiming":
             self._claim(now, at)
-        elif not self.tree.complete:
+        elif now >= self.until and not self.tree.complete:
             choice = self.tree.update(self.potentials)
             self.peer.emit_changes(at)
             if choice is not None:
                 self.peer.open_claim(choice, at)
-                self.mode, self.node, self.resend_at = "claiming", choice, now + self.RESEND
+                self.mode, self.node = "claiming", choice
+                self.resend_at = now + math.ceil(self.peer.resend_after(choice))
         self.flush(now)
 
     def _claim(self, now: int, at: Moment) -> None:
         if self.peer.outcome(self.node) == "pending":
             if now >= self.resend_at:
                 self.peer.resend_claim(self.node)
-                self.resend_at = now + self.RESEND
+                self.resend_at = now + math.ceil(self.peer.resend_after(self.node))
             return
         if self.peer.settle_claim(self.node, at):
             self.current = Work(self.name, self.node, now)
             self.work.append(self.current)
             self.mode, self.until = "working", now + self.rng.randint(1, self.max_work)
         else:
-            self.mode = "idle"
+            self.mode, self.until = "idle", now + math.ceil(self.peer.hold_off())
 
     def _work(self, now: int, at: Moment) -> None:
         if now < self.until:
@@ -521,3 +528,42 @@ def test_real_rule_on_the_contested_tree() -> None:
         net = Net(max_delay=1 + seed % 5, loss=0.1 * (seed % 3), duplicate=0.2)
         result = simulate(CONTESTED, 2 + seed % 4, seed, net, max_work=10)
         assert result.violations == [], (seed, result.violations[:5])
+
+
+# ---------------------------------------------------------------------- pacing
+def _pair() -> tuple[PeerNode, TaskTree]:
+    """r0's PeerNode on a tree with a plain behavior and an OR of two, r1 alive beside it."""
+    tree = TaskTree(AndNode("root", place("a"), OrNode("alts", place("x"), place("y"))))
+    peer = PeerNode("r0", tree, {"r0", "r1"}, lower_cycles=5, rng=random.Random(0))
+    peer.on_alive("r1", True)
+    return peer, tree
+
+
+def test_resend_follows_the_round_trip_and_backs_off() -> None:
+    peer, tree = _pair()
+    peer.round_trip = RoundTrip(floor=0.2, ceiling=2.0)
+    peer.rng = random.Random(1)
+    peer.open_claim("PLACE-a", Moment(100.0, 0.0))
+    assert 0.2 <= peer.resend_after("PLACE-a") <= 0.25
+    peer.resend_claim("PLACE-a")
+    assert 0.4 <= peer.resend_after("PLACE-a") <= 0.5
+    peer.receive(ClaimReply(agent="r1", to="r0", node="PLACE-a", clock=5, claim_clock=1, granted=True,
+                            reason="free"), 103.0)
+    assert peer.round_trip.srtt is None, "a resent claim's reply is no sample (Karn)"
+    peer.settle_claim("PLACE-a", Moment(103.0, 0.0))
+    peer.finish("PLACE-a", True, Moment(103.0, 0.0))
+    peer.open_claim("PLACE-x", Moment(200.0, 0.0))
+    peer.receive(ClaimReply(agent="r1", to="r0", node="PLACE-x", clock=9, claim_clock=peer.claims.open_claims()[
+        "PLACE-x"].clock, granted=True, reason="free"), 200.5)
+    assert peer.round_trip.srtt == 0.5
+    assert 1.5 <= peer.round_trip.timeout() <= 1.5 + 1e-9
+    holds = [peer.hold_off() for _ in range(50)]
+    assert all(0.0 <= h <= 0.5 for h in holds) and len(set(holds)) > 1, "a random share of the round trip"
+    for _ in range(5):
+        peer.round_trip.sample(10.0)
+    assert peer.round_trip.timeout() == 2.0
+
+
+def test_no_hold_off_before_a_round_trip_is_measured() -> None:
+    peer, _ = _pair()
+    assert peer.hold_off() == 0.0
