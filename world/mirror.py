@@ -3,8 +3,9 @@
 Frames are rendered where they are used (a robot's grasp module, when it is ready for one) rather than in the
 world server, whose one core steps the physics: pybullet holds the GIL while it renders, so a frame rendered in
 the world is simulated time lost. The copy is never stepped. Arms are drawn with their collision meshes (3 % of
-the visual meshes' triangles, a frame in about a third of the time): a depth camera sees the shape the physics
-uses, and only depth and segmentation leave the camera.
+the visual meshes' triangles), the table as a plain box and no floor: a frame in a third of the time the world's
+scene takes (100 to 33 ms), depth and segmentation of the table top and of everything on it as there. A depth
+camera sees the shape the physics uses, and only depth and segmentation leave the camera.
 """
 
 from __future__ import annotations
@@ -64,6 +65,25 @@ class SceneMirror:
         self.client = p.connect(p.DIRECT)
         self.scene: Scene = build_scene(scenario, self.client, settle_steps=0, arm_urdf=collision_visuals())
         self.hands = {h.name: add_hand(self.scene, h).body for h in scenario.humans}
+        self._plain_table()
+
+    def _plain_table(self) -> None:
+        """No floor (a textured plane, 40 % of a frame's cost, that no grasp looks at) and the table as one plain
+        box of the table's bounds (its textured mesh, another 30 %): depth and segmentation of the table top, and
+        of everything on it, are unchanged."""
+        cid, scene = self.client, self.scene
+        boxes = [p.getAABB(scene.table, link, physicsClientId=cid)
+                 for link in range(-1, p.getNumJoints(scene.table, physicsClientId=cid))]
+        lo = np.min([b[0] for b in boxes], axis=0)
+        hi = np.max([b[1] for b in boxes], axis=0)
+        hi[2] = scene.table_top
+        p.removeBody(scene.plane, physicsClientId=cid)
+        p.removeBody(scene.table, physicsClientId=cid)
+        box = p.createVisualShape(p.GEOM_BOX, halfExtents=((hi - lo) / 2).tolist(), rgbaColor=[0.6, 0.5, 0.4, 1],
+                                  physicsClientId=cid)
+        scene.table = p.createMultiBody(baseMass=0, baseVisualShapeIndex=box, basePosition=((hi + lo) / 2).tolist(),
+                                        physicsClientId=cid)
+        scene.plane = -1
 
     def pose(self, state: WorldState) -> None:
         """Put every object, arm joint and hand where ``state`` has it."""
