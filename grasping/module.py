@@ -200,6 +200,7 @@ class GraspScorer:
             pixels=pixels.get(name, 0), others=others,
             obstacles={n: np.asarray(at, dtype=float) for n, at in placed.items() if n != name},
             arms={n: np.asarray(e.pose.position, dtype=float) for n, e in world.effectors.items()},
+            busy=frozenset(n for n, e in world.effectors.items() if e.busy),
         )
 
     def _place_obstacles(self, world: WorldState | None) -> None:

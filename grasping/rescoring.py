@@ -25,7 +25,10 @@ TURNED_COS = math.cos(math.radians(3.0))  # an object tilted further than this s
 # m: a neighbour this much beyond the two bodies' radii is outside the crop's obstacle ball (``ObjectCrops``'s
 # obstacle_margin 6 cm, plus slack for the crop centre's offset from the true one)
 NEIGHBOUR_M = 0.08
-ARM_NEAR_M = 0.30  # m: an effector moving within this of an object may bring its links into the crop or the view
+# m: an effector moving within this of an object may bring its links into the crop or the view; an arm at work (busy
+# with a pick-and-place) counts once it is done: its links pass through crops for seconds, a score taken then is of
+# a view it spoils (the module keeps the better view's grasp meanwhile), and a knocked object is "moved" anyway
+ARM_NEAR_M = 0.30
 # m: an obstacle within this (plus its radius) of the segments shoulder-object and object-goal may stand in the
 # planned path of the arm and of the object it carries
 CORRIDOR_M = 0.15
@@ -38,7 +41,7 @@ SETTLING_FRAMES = 3  # scorings in a row in one situation before its score is ke
 class Surroundings:
     """What one object's score depends on as of one frame (world frame, m): its pose (position and up axis), the
     pixels the camera sees of it, the other objects' true positions, where the planner's obstacles stand (an
-    object in a hand stands at its goal there) and where each arm's effector is."""
+    object in a hand stands at its goal there), where each arm's effector is and which arms are at work."""
 
     position: Vector
     up: Vector
@@ -46,6 +49,7 @@ class Surroundings:
     others: Mapping[str, Vector]
     obstacles: Mapping[str, Vector]
     arms: Mapping[str, Vector]
+    busy: frozenset[str] = frozenset()  # arms executing a command now
 
 
 @dataclass(frozen=True)
@@ -85,6 +89,8 @@ def change(
                 return f"{name} moved beside it"
     for name, at in now.arms.items():
         was = before.arms.get(name)
+        if name in now.busy:
+            continue
         if was is None or _moved(was, at):
             if was is None or min(float(np.linalg.norm(at - here)), float(np.linalg.norm(was - here))) < ARM_NEAR_M:
                 return f"arm {name} moved near it"

@@ -79,6 +79,19 @@ def test_an_arm_moving_near_the_object_or_a_much_better_view_rescores_it() -> No
     assert change(_around(pixels=400), _around(pixels=250), REACH, RADII) is None  # hidden: the kept view is better
 
 
+def test_an_arm_at_work_near_the_object_rescores_it_once_it_is_done() -> None:
+    """Its links pass through the crop while it works: the score waits until it is done, then counts where it is."""
+    import dataclasses
+
+    working = dataclasses.replace(_around(arm=(0.0, -0.1, 0.8)), busy=frozenset({"pr2"}))
+    assert change(_around(), working, REACH, RADII) is None
+    assert change(_around(), _around(arm=(0.0, -0.1, 0.8)), REACH, RADII) is not None, "parked near it"
+    back = dataclasses.replace(_around(), busy=frozenset())
+    assert change(_around(), back, REACH, RADII) is None, "back where it was scored"
+    knocked = dataclasses.replace(_around(cup=CUP + [0.03, 0.0, 0.0]), busy=frozenset({"pr2"}))
+    assert change(_around(), knocked, REACH, RADII) == "moved", "a knocked object is scored again at once"
+
+
 SCENARIO = load_scenario(resolve("multi-robot-1"))
 
 
