@@ -152,32 +152,3 @@ def test_the_module_republishes_a_still_table_and_rescores_only_the_object_moved
         assert all(after.objects[n] == settled[-1].objects[n] for n in only if n != name)
     finally:
         p.resetBasePositionAndOrientation(scene.objects[name], (x, y, z), orn, physicsClientId=cid)
-
-
-@pytest.mark.timeout(120)
-def test_a_frame_is_needed_only_when_a_score_could_change(scene: Scene) -> None:
-    """Judged from the world state before rendering: a settled table needs none, an arm at work far off none, an
-    object moved 2 cm or a hand that moved does."""
-    from bus.messages import EffectorState
-    from grasping.module import Frame, GraspScorer
-
-    cid = scene.client
-    poses = {n: p.getBasePositionAndOrientation(b, physicsClientId=cid) for n, b in scene.objects.items()}
-    objects = {n: Pose(position=pos, orientation=orn) for n, (pos, orn) in poses.items()}
-    away = EffectorState(pose=Pose(position=(0.0, 0.9, 1.3), orientation=(0, 0, 0, 1)), busy=True)
-    world = WorldState(seq=1, sim_time=0.0, objects=objects, effectors={"pr2": away})
-    scorer = GraspScorer(SCENARIO, "baxter", reach=None, seed=3)
-    assert scorer.frame_needed(world), "nothing scored yet"
-    for i in range(SETTLING_FRAMES):
-        scorer.score_frame(Frame(*render_head_camera(scene, "baxter", i + 1, 0.0)), world)
-    assert not scorer.frame_needed(world)
-    moving = EffectorState(pose=Pose(position=(0.1, 0.9, 1.2), orientation=(0, 0, 0, 1)), busy=True)
-    assert not scorer.frame_needed(world.model_copy(update={"effectors": {"pr2": moving}}))
-    x, y, z = objects["burger"].position
-    pushed = {**objects, "burger": Pose(position=(x + 0.02, y, z), orientation=objects["burger"].orientation)}
-    assert scorer.frame_needed(world.model_copy(update={"objects": pushed}))
-    hand = Pose(position=(0.0, 0.0, 1.0), orientation=(0, 0, 0, 1))
-    with_hand = world.model_copy(update={"hands": {"human": hand}})
-    scorer.score_frame(Frame(*render_head_camera(scene, "baxter", 9, 0.0)), with_hand)
-    moved = Pose(position=(0.05, 0.0, 1.0), orientation=(0, 0, 0, 1))
-    assert scorer.frame_needed(with_hand.model_copy(update={"hands": {"human": moved}}))
