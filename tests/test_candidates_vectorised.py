@@ -43,22 +43,6 @@ def _ref_max(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.where(mask, values, -np.inf).max(axis=-1)
 
 
-def _ref_in_boxes(
-    lx: np.ndarray, ly: np.ndarray, lz: np.ndarray, cy: np.ndarray, t: np.ndarray, hand: HandModel, between: bool,
-) -> np.ndarray:
-    ly, lz = ly - cy[:, None], lz - t[:, None]
-    ax, ay = np.abs(lx), np.abs(ly)
-    half_open = hand.max_opening / 2.0
-    finger_z = (lz >= -hand.palm_front) & (lz <= hand.fingertip)
-    fx = ax <= hand.finger_width / 2.0
-    hit = fx & finger_z & (ay >= half_open) & (ay <= half_open + hand.finger_thickness)
-    hit |= (ax <= hand.palm_thickness / 2.0) & (ay <= hand.palm_width / 2.0) & (lz <= -hand.palm_front) & (
-        lz >= -hand.palm_front - hand.palm_depth)
-    if between:
-        hit |= fx & finger_z & (ay < half_open)
-    return hit.any(axis=-1)
-
-
 def _ref_fit_hands(  # noqa: C901 - the dense original, kept whole as the oracle
     cloud: SurfaceCloud, hand: HandModel, obstacles: np.ndarray | None, table_z: float | None,
     origins: np.ndarray, rotations: np.ndarray,
@@ -90,7 +74,7 @@ def _ref_fit_hands(  # noqa: C901 - the dense original, kept whole as the oracle
     rejected["too wide"] = int(wide.sum())
     alive &= ~wide
     idx = np.flatnonzero(alive)
-    hit = _ref_in_boxes(lx[idx], ly[idx], lz[idx], cy[idx], t[idx], hand, between=False)
+    hit = cand._in_boxes(lx[idx], ly[idx], lz[idx], cy[idx], t[idx], hand, between=False)
     rejected["collides with object"] = int(hit.sum())
     idx = idx[~hit]
     rot = rotations[idx]
@@ -101,7 +85,7 @@ def _ref_fit_hands(  # noqa: C901 - the dense original, kept whole as the oracle
         if len(near):
             near = cand.downsample(near, 2000)
             zeros = np.zeros(len(idx), dtype=np.float32)
-            blocked = _ref_in_boxes(*_ref_local_axes(near, centres, rot), zeros, zeros, hand, between=True)
+            blocked = cand._in_boxes(*_ref_local_axes(near, centres, rot), zeros, zeros, hand, between=True)
             rejected["collides with obstacle"] = int(blocked.sum())
             idx, rot, centres = idx[~blocked], rot[~blocked], centres[~blocked]
     if table_z is not None and len(idx):
