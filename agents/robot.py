@@ -118,9 +118,10 @@ class RobotTeammate:
     def connect(self) -> None:
         self.bus.subscribe(self.keys.world_state(), WorldState, self._on_world)
         self.bus.subscribe(self.keys.world_reply(self.me), PickPlaceResult, self._on_result)
-        self.bus.subscribe(self.keys.grasp_scores(self.me), GraspScores, self._on_grasps)
         if self.scenario.metric.mode == "distance-and-grasp":  # whether every live robot scores an object 0
             self.bus.subscribe(self.keys.grasp_scores_all(), GraspScores, self._on_team_grasps)
+        else:
+            self.bus.subscribe(self.keys.grasp_scores(self.me), GraspScores, self._on_grasps)
         self.bus.subscribe(self.keys.answer(self.me), DialogAnswer, self._on_answer)
         self.peers.connect()
 
@@ -130,10 +131,12 @@ class RobotTeammate:
             fut.set_result(msg)
 
     def _on_team_grasps(self, msg: GraspScores, key: str) -> None:
-        """Any robot's scores (its own module's key only), for judging what no live robot can grasp."""
+        """Any robot's scores (its own module's key only), for judging what no live robot can grasp; this robot's
+        own are also the scores it decides on."""
         if (msg.robot in self.robots or msg.robot == self.me) and key == self.keys.grasp_scores(msg.robot):
             scores = {name: g.score for name, g in msg.objects.items()}
             self.zeros.observe(msg.robot, msg.sim_time, scores, self.scenario.objects)
+            self._on_grasps(msg, key)
 
     def _on_grasps(self, msg: GraspScores, _key: str) -> None:
         if msg.robot == self.me and (self.grasps is None or msg.seq > self.grasps.seq or msg.seq == 0):
