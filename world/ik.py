@@ -31,7 +31,15 @@ OBSTACLE_DEPTH = 0.01
 # An object in a hand (``scenarios.goals.lifted``) is no obstacle, because it moves with that hand (which the arms'
 # clearance rule keeps away); it is parked out of the way instead.
 PARKED = (0.0, 0.0, -10.0)
-REST_MARGIN = np.array([0.3, 0.2, 0.3, 0.2, 0.5, 0.2, 0.3])
+
+ARM_JOINTS = list(range(7))
+GRASP_LINK = 11
+FINGERS_OPEN = (0.02, 0.02)
+DLS_DAMPING = 0.02  # keeps a step near a singularity (or out of reach) finite
+DLS_MAX_STEP = 0.3  # rad: the largest joint move of one step, so a solution stays on the seed's branch
+DLS_STEPS_PER_ITER = 3
+_DAMPING_6 = DLS_DAMPING**2 * np.eye(6)
+_ZEROS_9 = [0.0] * 9
 
 SEEDS: tuple[tuple[float, ...], ...] = (
     HOME,
@@ -62,6 +70,15 @@ def slerp(a: ArrayLike, b: ArrayLike, t: float) -> Q:
         q = (math.sin((1 - t) * th) * qa + math.sin(t * th) * qb) / math.sin(th)
     q /= np.linalg.norm(q)
     return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+def _turn(aim: Sequence[float], now: Sequence[float]) -> Q:
+    """The rotation taking orientation ``now`` to ``aim`` (world frame: aim * conj(now)), with w >= 0."""
+    ax, ay, az, aw = aim
+    bx, by, bz, bw = -now[0], -now[1], -now[2], now[3]
+    x, y = aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx
+    z, w = aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz
+    return (-x, -y, -z, -w) if w < 0 else (x, y, z, w)
 
 
 @dataclass(frozen=True)
@@ -98,7 +115,6 @@ class IKSolver:
             bases = {n: bases[n] for n in robots}
         self.bases = bases
         self.bodies: dict[str, int] = {n: load_panda(self.client, pos, orn) for n, (pos, orn) in bases.items()}
-        self._ranges = list(UPPER - LOWER) + [0.04, 0.04]
         self._scenario = scenario
         self.obstacles: dict[str, int] = {}  # the scenario's objects as fixed collision bodies, where last placed
 
@@ -152,34 +168,53 @@ class IKSolver:
     def fk(self, robot: str, q: ArrayLike) -> tuple[NDArray[np.float64], Q]:
         body = self.bodies[robot]
         self._set(body, q)
-        s = p.getLinkState(body, 11, computeForwardKinematics=True, physicsClientId=self.client)
+        s = p.getLinkState(body, GRASP_LINK, computeForwardKinematics=True, physicsClientId=self.client)
         return np.asarray(s[4], dtype=float), tuple(s[5])
 
     def solve(
         self, robot: str, pos: ArrayLike, orn: ArrayLike, seeds: Sequence[ArrayLike], iters: int = 24,
         pos_tol: float = POS_TOL, orn_tol: float = ORN_TOL,
     ) -> NDArray[np.float64] | None:
-        """Joint angles putting the grasp frame at ``pos``/``orn`` within the tolerances, trying each seed; or None."""
+        """Joint angles putting the grasp frame at ``pos``/``orn`` within the tolerances, trying each seed; or None.
+
+        Damped least squares on pybullet's Jacobian, from the seed, at most ``DLS_STEPS_PER_ITER * iters`` steps;
+        a joint at its limit that a step would push further is locked for that step (the arm goes on with the
+        others, as pybullet's null-space IK does). A waypoint 1 cm from the last takes one or two steps of
+        0.1 ms; pybullet's ``calculateInverseKinematics`` runs 50 iterations a call (0.37 ms) and plateaus millimetres
+        short, so it took four or more calls per waypoint, and planning was most of a grasp module's time."""
         body = self.bodies[robot]
-        target = np.asarray(pos, float)
-        aim_orn = np.asarray(orn, float).tolist()
+        cid = self.client
+        tx, ty, tz = (float(v) for v in np.asarray(pos, dtype=float).reshape(3))
+        aim = tuple(float(v) for v in np.asarray(orn, dtype=float).reshape(4))
+        half_tol = math.cos(orn_tol / 2.0)
+        base = np.asarray(p.getMatrixFromQuaternion(self.bases[robot][1])).reshape(3, 3)
+        to_world = np.zeros((6, 6))
+        to_world[:3, :3] = to_world[3:, 3:] = base  # pybullet's Jacobian is in the base frame
         for seed in seeds:
-            self._set(body, seed)
-            aim = target.copy()
-            rest = list(np.clip(np.asarray(seed, float), LOWER + REST_MARGIN, UPPER - REST_MARGIN)) + [0.02, 0.02]
-            for it in range(iters):
-                q = p.calculateInverseKinematics(
-                    body, 11, aim.tolist(), aim_orn, lowerLimits=list(LOWER) + [0.0, 0.0],
-                    upperLimits=list(UPPER) + [0.04, 0.04], jointRanges=self._ranges, restPoses=rest,
-                    maxNumIterations=50, residualThreshold=1e-6, physicsClientId=self.client,
-                )
-                qa = np.clip(np.asarray(q[:7]), LOWER, UPPER)
-                x, o = self.fk(robot, qa)
-                err = target - x
-                if np.linalg.norm(err) < pos_tol and orn_error(o, aim_orn) < orn_tol:
-                    return qa
-                if it >= 3 and np.linalg.norm(err) < 0.02:
-                    aim = aim + err
+            q = np.clip(np.asarray(seed, dtype=float)[:7], LOWER, UPPER)
+            for _ in range(DLS_STEPS_PER_ITER * iters):
+                joints = q.tolist()
+                p.resetJointStatesMultiDof(body, ARM_JOINTS, [[v] for v in joints], physicsClientId=cid)
+                x, o = p.getLinkState(body, GRASP_LINK, computeForwardKinematics=True, physicsClientId=cid)[4:6]
+                ex, ey, ez = tx - x[0], ty - x[1], tz - x[2]
+                rx, ry, rz, rw = _turn(aim, o)
+                if ex * ex + ey * ey + ez * ez < pos_tol * pos_tol and rw > half_tol:
+                    return q
+                s = math.sqrt(rx * rx + ry * ry + rz * rz)
+                k = 2.0 * math.atan2(s, rw) / s if s > 1e-12 else 2.0
+                error = np.array([ex, ey, ez, k * rx, k * ry, k * rz])
+                lin, ang = p.calculateJacobian(body, GRASP_LINK, [0.0, 0.0, 0.0], [*joints, *FINGERS_OPEN],
+                                               _ZEROS_9, _ZEROS_9, physicsClientId=cid)
+                jac = to_world @ np.vstack([lin, ang])[:, :7]
+                dq = jac.T @ np.linalg.solve(jac @ jac.T + _DAMPING_6, error)
+                stuck = ((q <= LOWER) & (dq < 0)) | ((q >= UPPER) & (dq > 0))
+                if stuck.any():
+                    jac[:, stuck] = 0.0
+                    dq = jac.T @ np.linalg.solve(jac @ jac.T + _DAMPING_6, error)
+                largest = float(np.max(np.abs(dq)))
+                if largest > DLS_MAX_STEP:
+                    dq *= DLS_MAX_STEP / largest
+                q = np.clip(q + dq, LOWER, UPPER)
         return None
 
     def collides(self, robot: str, q: ArrayLike, holding: str | None = None, objects: bool = True) -> bool:
