@@ -19,7 +19,17 @@ from numpy.typing import ArrayLike, NDArray
 from bus.messages import Pose
 from scenarios.goals import lifted, rest_height
 from scenarios.schema import Scenario
-from world.scene import HOME, TABLE_URDF, TABLE_URDF_TOP, Scene, collision_shape, load_panda, robot_base
+from world.scene import (
+    ARM_JOINTS,
+    GRASP_LINK,
+    HOME,
+    TABLE_URDF,
+    TABLE_URDF_TOP,
+    Scene,
+    collision_shape,
+    load_panda,
+    robot_base,
+)
 
 LOWER = np.array([-2.9671, -1.8326, -2.9671, -3.1416, -2.9671, -0.0873, -2.9671])
 UPPER = np.array([2.9671, 1.8326, 2.9671, 0.0, 2.9671, 3.8223, 2.9671])
@@ -32,9 +42,7 @@ OBSTACLE_DEPTH = 0.01
 # clearance rule keeps away); it is parked out of the way instead.
 PARKED = (0.0, 0.0, -10.0)
 
-ARM_JOINTS = list(range(7))
-GRASP_LINK = 11
-FINGERS_OPEN = (0.02, 0.02)
+FINGERS_OPEN = (0.02, 0.02)  # the fingers' joints as the Jacobian sees them (they do not move the grasp frame)
 DLS_DAMPING = 0.02  # keeps a step near a singularity (or out of reach) finite
 DLS_MAX_STEP = 0.3  # rad: the largest joint move of one step, so a solution stays on the seed's branch
 DLS_STEPS_PER_ITER = 3
@@ -194,7 +202,7 @@ class IKSolver:
             q = np.clip(np.asarray(seed, dtype=float)[:7], LOWER, UPPER)
             for _ in range(DLS_STEPS_PER_ITER * iters):
                 joints = q.tolist()
-                p.resetJointStatesMultiDof(body, ARM_JOINTS, [[v] for v in joints], physicsClientId=cid)
+                p.resetJointStatesMultiDof(body, list(ARM_JOINTS), [[v] for v in joints], physicsClientId=cid)
                 x, o = p.getLinkState(body, GRASP_LINK, computeForwardKinematics=True, physicsClientId=cid)[4:6]
                 ex, ey, ez = tx - x[0], ty - x[1], tz - x[2]
                 rx, ry, rz, rw = _turn(aim, o)
