@@ -2,8 +2,9 @@
 
 In simulation the module renders its robot's head camera itself (``HeadCamera``, from the world's states:
 ``world.mirror``) whenever it is ready for a frame, at most ``hz`` frames per simulated second, and not at all while
-nothing has moved since its last frame (its scores are then republished for the newer time, which is what the
-world paces simulated time by: ``world.pacing``). With ``camera="bus"`` it takes frames from ``keys.camera``
+nothing has moved since its last frame, nor while nothing a score depends on has (``GraspScorer.frame_needed``,
+from the world state): its scores are then republished for the newer time, which is what the world paces simulated
+time by (``world.pacing``). With ``camera="bus"`` it takes frames from ``keys.camera``
 instead (a real camera; frames that arrive while one is being scored are dropped, the newest kept).
 For each frame it builds the cloud, detects and crops every object (``perception``), completes each single-view crop by
 symmetry, scores it with ``grasping.score`` (this robot's gripper and IK reachability) and publishes
@@ -108,6 +109,9 @@ class GraspScorer:
         self.kept: dict[str, ObjectGrasp] = {}  # each object's result as last scored (what ``Rescoring`` keeps)
         self.layouts: dict[str, tuple[int, ...]] = {}  # the planner's obstacle layout each was last checked in
         self.skipped = 0  # objects whose kept result was published instead of scoring them again
+        self.own: dict[str, float] = {}  # each object's score in the frame last scored, before smoothing
+        self.statuses: tuple[set[str], set[str]] = (set(), set())  # (held, placed) as last scored
+        self.world_scored: WorldState | None = None  # the world state of the last frame scored
 
     def smoothed(self, name: str, latest: ObjectGrasp) -> ObjectGrasp:
         """The median filtered score of the object's last few frames (single noisy frames flip marginal grasps),
@@ -225,6 +229,31 @@ class GraspScorer:
         self.skipped += 1
         return kept
 
+    def frame_needed(self, world: WorldState) -> bool:
+        """Whether a frame of ``world`` could change any published score, judged from the world state alone: an
+        object came to or left a hand or its goal, one is due (``Rescoring``, its view taken as good as when it
+        was scored), the planner's obstacles stand elsewhere, or a hand moved (it may have hidden or uncovered
+        an object). When not, a frame is not worth rendering: every score would be kept."""
+        held, placed = self._held(world), self._placed(world)
+        if (held, placed) != self.statuses or self.world_scored is None:
+            return True
+        if any(float(np.linalg.norm(np.subtract(pose.position, self.world_scored.hands[h].position))) > MOVED / 6
+               for h, pose in world.hands.items() if h in self.world_scored.hands):
+            return True
+        self._place_obstacles(world)
+        for name in self.scenario.objects:
+            if name in held or name in placed:
+                continue
+            kept, anchor = self.kept.get(name), self.rescoring.scored_in.get(name)
+            if kept is None or anchor is None:
+                return True
+            if self.reach is not None and kept.score > 0 and self.layouts.get(name) != self.reach.layout:
+                return True
+            now = self._surroundings(name, world, {name: anchor.anchor.pixels})
+            if now is None or self.rescoring.due(name, now) is not None:
+                return True
+        return False
+
     def _crops(self, frame: Frame) -> dict[str, Crop]:
         h = frame.header
         points, index = depth_to_points(frame.depth, h.view_matrix, h.proj_matrix, h.near, h.far)
@@ -236,6 +265,7 @@ class GraspScorer:
         """Today's full scoring of one object from its crop (or 0, or the better view's grasp)."""
         seen = len(crop.points) if crop is not None else 0
         centre = crop.to_world(crop.centre[None])[0] if crop is not None else None
+        self.own.pop(name, None)
         if not held and self._hidden(name, seen, centre, world):
             return self._kept(name, world)
         if crop is None or centre is None or seen < MIN_CROP_POINTS or held:
@@ -246,6 +276,7 @@ class GraspScorer:
             self.rng, base=base, params=self.params,
         )
         latest = result.message(name, (float(centre[0]), float(centre[1]), float(centre[2])))
+        self.own[name] = latest.score
         self.last[name] = self.smoothed(name, latest)
         return self.last[name]
 
@@ -258,6 +289,7 @@ class GraspScorer:
         h = frame.header
         t0 = time.perf_counter()
         held, placed = self._held(world), self._placed(world)
+        self.statuses, self.world_scored = (held, placed), world
         self._place_obstacles(world)
         names = list(self.scenario.objects if only is None else only)
         pixels = visible_pixels(frame.depth, frame.seg, h.labels, h.near, h.far) if world is not None else {}
@@ -280,7 +312,7 @@ class GraspScorer:
             objects[name] = self._score_one(name, crops.get(name), name in held, world, h.base)
             seen = now.get(name)
             if seen is not None:
-                self.rescoring.scored(name, seen)
+                self.rescoring.scored(name, seen, self.own.get(name, objects[name].score))
                 self.kept[name] = objects[name]
                 self.layouts[name] = self.reach.layout if self.reach is not None else ()
         self.seq += 1
@@ -399,7 +431,8 @@ class GraspModule:
                 if frame is not None:
                     scores = await self._scored(self.scorer.score_frame, frame, self.world)
             elif (state := self.world) is not None and self.camera.due(state):
-                if self.camera.still(state) and (again := self._republished(state)) is not None:
+                if (self.camera.still(state) or not self.scorer.frame_needed(state)) and (
+                        again := self._republished(state)) is not None:
                     return again, False
                 scores = await self._scored(self._rendered, state)
             if scores is not None:

@@ -35,6 +35,9 @@ CORRIDOR_M = 0.15
 BETTER_VIEW = 1.0 / 0.85  # a view with this share more pixels than the scored one (``OCCLUDED``'s inverse)
 BETTER_VIEW_PIXELS = 30  # ... and at least this many more (an object hardly seen gains a few pixels by noise)
 SETTLING_FRAMES = 3  # scorings in a row in one situation before its score is kept (the module's median window)
+# score points: two scorings in one situation this close settle it. The median of three lies between the two others
+# whatever the third gives, so the third would move the kept score by no more than this.
+SETTLED_WITHIN = 5.0
 
 
 @dataclass(frozen=True)
@@ -109,13 +112,20 @@ def change(
 class _Scored:
     anchor: Surroundings
     frames: int
+    scores: list[float]
+
+    def settled(self) -> bool:
+        if self.frames >= SETTLING_FRAMES:
+            return True
+        return self.frames >= 2 and abs(self.scores[-1] - self.scores[-2]) <= SETTLED_WITHIN
 
 
 @dataclass
 class Rescoring:
     """Which objects one grasp module must score in a frame: those whose situation changed (``change``) since
     they were last scored, and those scored fewer than ``SETTLING_FRAMES`` times in the present one (so that the
-    module's median over its last frames is of this situation only)."""
+    module's median over its last frames is of this situation only), unless its last two scores there agree
+    within ``SETTLED_WITHIN``."""
 
     reach: Mapping[str, Reach]
     radii: Mapping[str, float]
@@ -129,15 +139,16 @@ class Rescoring:
         reason = change(kept.anchor, now, self.reach[name], self.radii)
         if reason is not None:
             return reason
-        return "settling" if kept.frames < SETTLING_FRAMES else None
+        return None if kept.settled() else "settling"
 
-    def scored(self, name: str, now: Surroundings) -> None:
-        """Record that ``name`` was scored in ``now``."""
+    def scored(self, name: str, now: Surroundings, score: float) -> None:
+        """Record that ``name`` was scored ``score`` (that frame's own, before any smoothing) in ``now``."""
         kept = self.scored_in.get(name)
         if kept is None or change(kept.anchor, now, self.reach[name], self.radii) is not None:
-            self.scored_in[name] = _Scored(now, 1)
+            self.scored_in[name] = _Scored(now, 1, [score])
         else:
             kept.frames += 1
+            kept.scores.append(score)
 
     def forget(self, name: str) -> None:
         """``name`` was not scored (in a hand, at its goal): its next scoring starts afresh."""

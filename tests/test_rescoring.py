@@ -10,7 +10,7 @@ import pybullet as p
 import pytest
 
 from bus.messages import Pose, WorldState
-from grasping.rescoring import SETTLING_FRAMES, Reach, Rescoring, Surroundings, change
+from grasping.rescoring import SETTLED_WITHIN, SETTLING_FRAMES, Reach, Rescoring, Surroundings, change
 from perception.cloud import SensorNoise, depth_to_points
 from perception.detect import detect_objects, visible_pixels
 from scenarios.schema import load_scenario, resolve
@@ -36,7 +36,7 @@ def test_a_still_table_with_sensor_and_physics_jitter_scores_nothing_again() -> 
     first = _around()
     assert rescoring.due("cup", first) == "never scored"
     for _ in range(SETTLING_FRAMES):
-        rescoring.scored("cup", first)
+        rescoring.scored("cup", first, 90.0)
     for _ in range(50):
         jitter = CUP + rng.normal(0.0, 0.0005, 3)
         now = _around(jitter, pixels=int(400 * rng.uniform(0.9, 1.1)), sugar=(-0.3, 0.2 + 0.001, 0.67))
@@ -44,14 +44,20 @@ def test_a_still_table_with_sensor_and_physics_jitter_scores_nothing_again() -> 
 
 
 def test_an_object_is_scored_a_few_frames_in_a_new_situation_before_it_is_kept() -> None:
+    """Scores that disagree take the median's whole window; two that agree settle it at once (the third could
+    move the median of three only between them)."""
     rescoring = Rescoring({"cup": REACH}, RADII)
-    for _ in range(SETTLING_FRAMES - 1):
-        rescoring.scored("cup", _around())
+    for score in (90.0, 60.0):  # a noisy frame flips the grasp found
+        rescoring.scored("cup", _around(), score)
     assert rescoring.due("cup", _around()) == "settling"
-    rescoring.scored("cup", _around())
+    rescoring.scored("cup", _around(), 88.0)
     assert rescoring.due("cup", _around()) is None
     rescoring.forget("cup")
     assert rescoring.due("cup", _around()) == "never scored"
+    rescoring.scored("cup", _around(), 90.0)
+    assert rescoring.due("cup", _around()) == "settling"
+    rescoring.scored("cup", _around(), 90.0 + SETTLED_WITHIN)
+    assert rescoring.due("cup", _around()) is None
 
 
 def test_an_object_moved_two_centimetres_or_tipped_is_scored_again() -> None:
@@ -152,3 +158,32 @@ def test_the_module_republishes_a_still_table_and_rescores_only_the_object_moved
         assert all(after.objects[n] == settled[-1].objects[n] for n in only if n != name)
     finally:
         p.resetBasePositionAndOrientation(scene.objects[name], (x, y, z), orn, physicsClientId=cid)
+
+
+@pytest.mark.timeout(120)
+def test_a_frame_is_needed_only_when_a_score_could_change(scene: Scene) -> None:
+    """Judged from the world state before rendering: a settled table needs none, an arm at work far off none, an
+    object moved 2 cm or a hand that moved does."""
+    from bus.messages import EffectorState
+    from grasping.module import Frame, GraspScorer
+
+    cid = scene.client
+    poses = {n: p.getBasePositionAndOrientation(b, physicsClientId=cid) for n, b in scene.objects.items()}
+    objects = {n: Pose(position=pos, orientation=orn) for n, (pos, orn) in poses.items()}
+    away = EffectorState(pose=Pose(position=(0.0, 0.9, 1.3), orientation=(0, 0, 0, 1)), busy=True)
+    world = WorldState(seq=1, sim_time=0.0, objects=objects, effectors={"pr2": away})
+    scorer = GraspScorer(SCENARIO, "baxter", reach=None, seed=3)
+    assert scorer.frame_needed(world), "nothing scored yet"
+    for i in range(SETTLING_FRAMES):
+        scorer.score_frame(Frame(*render_head_camera(scene, "baxter", i + 1, 0.0)), world)
+    assert not scorer.frame_needed(world)
+    moving = EffectorState(pose=Pose(position=(0.1, 0.9, 1.2), orientation=(0, 0, 0, 1)), busy=True)
+    assert not scorer.frame_needed(world.model_copy(update={"effectors": {"pr2": moving}}))
+    x, y, z = objects["burger"].position
+    pushed = {**objects, "burger": Pose(position=(x + 0.02, y, z), orientation=objects["burger"].orientation)}
+    assert scorer.frame_needed(world.model_copy(update={"objects": pushed}))
+    hand = Pose(position=(0.0, 0.0, 1.0), orientation=(0, 0, 0, 1))
+    with_hand = world.model_copy(update={"hands": {"human": hand}})
+    scorer.score_frame(Frame(*render_head_camera(scene, "baxter", 9, 0.0)), with_hand)
+    moved = Pose(position=(0.05, 0.0, 1.0), orientation=(0, 0, 0, 1))
+    assert scorer.frame_needed(with_hand.model_copy(update={"hands": {"human": moved}}))
