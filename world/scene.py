@@ -15,7 +15,9 @@ from scenarios.schema import ObjectSpec, Scenario, TeammateSpec
 from world.geometry import Quat, Vec3, half_height, yaw_quaternion
 
 TIMESTEP = 1.0 / 240.0
-SOLVER_ITERATIONS = 50
+# Bullet's constraint solver is three quarters of a step with the arms moving; 20 iterations hold a friction grasp as
+# well as 50 did (bench/bench_execution.py: placed where scored 99.5 / 97.1 % against 99.0 / 97.1 %, baxter / pr2)
+SOLVER_ITERATIONS = 20
 PANDA_URDF = "franka_panda/panda.urdf"
 TABLE_URDF = "table/table.urdf"
 TABLE_URDF_TOP = 0.625
