@@ -55,9 +55,11 @@ NEAR_TARGET = 0.2
 # The hand tracker samples every hand at this simulated rate; each state repeats its last samples
 # (world.hand.TRACK_KEEP).
 HAND_TRACK_HZ = 30.0
-# State goes out at ``state_hz`` of simulated time (so hand tracking sees the same samples at any --speed),
-# never slower than ``state_hz`` of wall time and never faster than this.
-MAX_STATE_HZ = 240.0
+# State goes out at ``state_hz`` of simulated time, never slower than ``state_hz`` of wall time and never faster
+# than this: every teammate, grasp module and the launcher decode each state (40 us) and the router forwards it to
+# each. Hand tracking sees the same samples at any --speed all the same: a state carries the last TRACK_KEEP (half
+# a simulated second at 30 Hz), more than the simulated time between two states up to --speed 50.
+MAX_STATE_HZ = 120.0
 
 
 @dataclass
