@@ -464,28 +464,32 @@ async def run(
     the bus session is always closed. ``camera``: "sim" renders the head camera here (at ``camera_hz`` frames per
     simulated second, default the scenario's; 0: none), "bus" takes frames from ``keys.camera``."""
 
+    spec = scenario.robot(robot).camera
+    spec = spec if camera_hz is None else spec.model_copy(update={"hz": camera_hz})
+    blind = camera == "sim" and spec.hz <= 0  # publishes nothing, so it must not come on the bus for the world to
+    # wait on (``world.pacing``)
+
     async def start(shell: Shell) -> int:
         shell.on_close(lambda: log.info("grasp module for %s stopped", robot))
+        if blind:
+            log.warning("grasp module for %s: camera at 0 frames a second, no scores will be published", robot)
         ik = IKSolver(scenario, robots=[robot])
         shell.on_close(ik.close)
         worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"grasp-{robot}")
         shell.on_close(lambda: worker.shutdown(wait=True, cancel_futures=True))
         head = None
-        if camera == "sim":
-            spec = scenario.robot(robot).camera
-            spec = spec if camera_hz is None else spec.model_copy(update={"hz": camera_hz})
-            head = HeadCamera(scenario, robot, spec, seed) if spec.hz > 0 else None
-            if head is not None:
-                shell.on_close(head.close)
-                log.info("camera %s: %dx%d, a frame at most every %.2f simulated s", robot, spec.width, spec.height,
-                         head.period)
+        if camera == "sim" and not blind:
+            head = HeadCamera(scenario, robot, spec, seed)
+            shell.on_close(head.close)
+            log.info("camera %s: %dx%d, a frame at most every %.2f simulated s", robot, spec.width, spec.height,
+                     head.period)
         module = GraspModule(shell.bus, GraspScorer(scenario, robot, Reachability(ik, robot), seed=seed), worker,
                              head)
         module.connect()
         log.info("grasp module for %s up (%s gripper)", robot, scenario.robot(robot).gripper.orientation)
         return await _serving(module)
 
-    return await Shell(bus_config, team, f"grasp-{robot}", alive=True, watch_world=True).run(start)
+    return await Shell(bus_config, team, f"grasp-{robot}", alive=not blind, watch_world=True).run(start)
 
 
 async def _serving(module: GraspModule) -> int:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import os
 import signal
+import subprocess
 import time
 from collections.abc import Iterator
 
@@ -171,3 +172,33 @@ async def test_the_world_waits_for_a_stopped_grasp_module_and_a_still_table_cost
         bus.close()
         for path in (log_path, log_path + ".world"):
             os.unlink(path)
+
+
+@pytest.mark.timeout(120)
+async def test_a_grasp_module_without_a_camera_is_not_waited_for(procs: Procs) -> None:
+    """A module with its camera at 0 frames a second publishes no scores; it stays off the bus's liveliness, so
+    simulated time runs on at the asked speed instead of stopping at the staleness bound for ``HUNG_WALL_S``."""
+    endpoint, team = loopback_endpoint(), "blindtest"
+    log_path = f"/tmp/hrteam-blindtest-{os.getpid()}.log"
+    procs.python("-m", "cli", "world", str(SCENARIO_PATH), "--listen", endpoint, "--team", team, "--speed", "4",
+                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    with open(log_path, "w") as out:
+        module = procs.python("-m", "cli", "grasp", "baxter", str(SCENARIO_PATH), "--connect", endpoint, "--team",
+                              team, "--camera-hz", "0", "-v", stdout=out, stderr=out)
+    bus = Bus(BusConfig(connect=(endpoint,)), team)
+    sims: list[float] = []
+    try:
+        bus.open()
+        bus.subscribe(bus.keys.world_state(), WorldState, lambda m, _k: sims.append(m.sim_time))
+        deadline = time.monotonic() + 60
+        while "up (" not in open(log_path).read():
+            assert module.poll() is None and time.monotonic() < deadline, open(log_path).read()[-2000:]
+            await asyncio.sleep(0.05)
+        assert "no scores will be published" in open(log_path).read()
+        await asyncio.sleep(0.5)
+        start = sims[-1]
+        await asyncio.sleep(2.0)
+        assert sims[-1] - start > SCORE_STALE_SIM_S + 2.0, f"simulated time {start:.1f} -> {sims[-1]:.1f} s"
+    finally:
+        bus.close()
+        os.unlink(log_path)
