@@ -48,6 +48,13 @@ class SpeedMeter:
         elif self._slow_since is None:
             self._slow_since = wall
 
+    def restart(self) -> None:
+        """Count from the next state on: the team has begun (the world runs alone, and fast, while the others
+        start, which is no speed the team achieves)."""
+        self._samples.clear()
+        self._first = None
+        self._slow_since = None
+
     def recent(self) -> float | None:
         """Simulated seconds per wall second over the last ``window_wall_s`` (None until half of it is seen)."""
         if len(self._samples) < 2:

@@ -240,9 +240,12 @@ class Launch:
 
     async def watch(self, rec: Recorder) -> str:
         """Show progress, apply the fault schedule and reap, every 0.1 s, until the run ends; how it ended."""
-        last, shown = "", 0.0
+        last, shown, begun = "", 0.0, False
         deadline = time.monotonic() + self.opts.timeout
         while True:
+            if not begun and rec.events:
+                begun = True
+                self.speed.restart()
             state, now = _team_state(rec, self.total), time.monotonic()
             if state != last or now - shown >= PROGRESS_EVERY_WALL_S:
                 self.say(f"[{time.time() - self.started:6.1f}s] {state} | {_speed_text(self.speed)}")

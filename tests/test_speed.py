@@ -28,6 +28,15 @@ def test_recent_and_overall_speed() -> None:
     assert meter.overall() == pytest.approx(6.0, rel=0.05)  # 120 simulated s in 20 wall s
 
 
+def test_overall_speed_counts_from_the_teams_start() -> None:
+    meter = SpeedMeter(asked=10.0)
+    sim = _feed(meter, 10.0, 0.0, 5.0)  # the world alone while the teammates start
+    meter.restart()
+    assert meter.overall() is None
+    _feed(meter, 4.0, 5.1, 15.0, sim)
+    assert meter.overall() == pytest.approx(4.0, rel=0.02) and meter.recent() == pytest.approx(4.0, rel=0.02)
+
+
 def test_warns_once_after_running_slow_long_enough() -> None:
     meter = SpeedMeter(asked=10.0, slow_for_wall_s=5.0)
     sim = _feed(meter, 9.0, 0.0, 8.0)  # 90 % of the asked speed: not slow
