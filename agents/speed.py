@@ -3,17 +3,18 @@
 The world server steps simulated time at ``--speed`` times the wall clock when the machine keeps up; when it
 does not, nothing else tells the user. ``SpeedMeter`` turns the world's states (simulated time, as received at
 wall time) into the achieved speed, over the last few wall seconds and over the whole run, and says once when
-the world has run under ``slow_ratio`` of the asked speed for ``slow_for_wall_s``. ``busiest`` names the
-process that used the most CPU between two samples of ``cpu_seconds``. Pure but for ``cpu_seconds``, which
-reads ``/proc``.
+the world has run under ``slow_ratio`` of the asked speed for ``slow_for_wall_s``; ``team_speed`` is the figure
+a finished run reports, from its events. ``busiest`` names the process that used the most CPU between two
+samples of ``cpu_seconds``. Pure but for ``cpu_seconds``, which reads ``/proc``.
 """
 
 from __future__ import annotations
 
 import os
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 WINDOW_WALL_S = 5.0  # the "now" figure: simulated seconds per wall second over this much recent wall time
 SLOW_RATIO = 0.8  # under this share of the asked speed the world counts as falling behind
@@ -78,6 +79,18 @@ class SpeedMeter:
             return False
         self._warned = True
         return True
+
+
+def team_speed(events: Iterable[Mapping[str, Any]]) -> float | None:
+    """Simulated seconds per wall second of the team at work: between the first and the last event that carries
+    a simulated time (``t``, wall s, and ``sim_time``); None with fewer than two. The world's states say more
+    often how fast it runs, but it also runs alone before the team starts and after it is done."""
+    timed = sorted((float(e["t"]), float(e["sim_time"])) for e in events
+                   if e.get("sim_time") is not None and e.get("t") is not None)
+    if len(timed) < 2 or timed[-1][0] <= timed[0][0]:
+        return None
+    (w0, s0), (w1, s1) = timed[0], timed[-1]
+    return (s1 - s0) / (w1 - w0)
 
 
 def busiest(before: Mapping[str, float], after: Mapping[str, float], wall_s: float) -> tuple[str, float] | None:

@@ -21,7 +21,7 @@ from typing import TextIO
 
 from agents.recorder import Recorder
 from agents.robot import EXIT_IMPOSSIBLE
-from agents.speed import SpeedMeter, busiest, cpu_seconds
+from agents.speed import SpeedMeter, busiest, cpu_seconds, team_speed
 from bus.config import BusConfig, loopback_endpoint
 from bus.lifecycle import LAUNCHER_ENV
 from bus.messages import WorldState
@@ -338,7 +338,7 @@ class Launch:
         rec.close()
         summary = rec.summary(
             self.scenario, ended=ended, wall_s=time.time() - self.started,
-            extra={"metric": self.metric, "speed": self.opts.speed, "speed_achieved": _rounded(self.speed.overall()),
+            extra={"metric": self.metric, "speed": self.opts.speed, "speed_achieved": _rounded(team_speed(rec.events)),
                    "speed_warning": self.speed_warning, "seed": self.opts.seed, "crashed": self.crashed},
         )
         rec.write_scores()

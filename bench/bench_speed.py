@@ -17,17 +17,16 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from agents.speed import team_speed  # noqa: E402
+
 SCENARIOS = ("paper-1", "paper-2", "paper-3", "bench/scenarios/three-robots.yaml", "bench/scenarios/four-robots.yaml")
 
 
 def achieved(events: Path) -> float | None:
-    """Simulated seconds per wall second between the run's first and last event that carry simulated time."""
-    rows = [json.loads(line) for line in events.read_text().splitlines() if line.strip()]
-    timed = [(r["t"], r["sim_time"]) for r in rows if r.get("sim_time") is not None]
-    if len(timed) < 2 or timed[-1][0] <= timed[0][0]:
-        return None
-    (w0, s0), (w1, s1) = min(timed), max(timed)
-    return (s1 - s0) / (w1 - w0)
+    """``agents.speed.team_speed`` of a run's events file (between its first and last event with a simulated time)."""
+    return team_speed(json.loads(line) for line in events.read_text().splitlines() if line.strip())
 
 
 def run_once(repo: Path, scenario: str, speed: float, seed: int, metric: str | None) -> tuple[float | None, bool]:

@@ -7,7 +7,7 @@ import subprocess
 
 import pytest
 
-from agents.speed import SpeedMeter, busiest, cpu_seconds, descendants
+from agents.speed import SpeedMeter, busiest, cpu_seconds, descendants, team_speed
 
 
 def _feed(meter: SpeedMeter, rate: float, wall_from: float, wall_to: float, sim_from: float = 0.0) -> float:
@@ -86,3 +86,14 @@ def test_descendants_include_a_child_and_not_the_parent() -> None:
     finally:
         child.kill()
         child.wait()
+
+
+def test_a_runs_speed_is_its_teams_between_the_first_and_last_event() -> None:
+    events = [
+        {"t": 2.0, "agent": "pr2", "node": "PLACE-cup", "state": "inactive", "sim_time": 30.0},
+        {"t": 3.0, "kind": "question", "agent": "pr2"},  # no simulated time: not counted
+        {"t": 4.0, "agent": "pr2", "node": "PLACE-cup", "state": "working", "sim_time": 36.0},
+        {"t": 6.0, "agent": "baxter", "node": "PLACE-cup", "state": "done", "sim_time": 42.0},
+    ]
+    assert team_speed(events) == pytest.approx(3.0)
+    assert team_speed(events[:2]) is None
