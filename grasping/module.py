@@ -466,8 +466,8 @@ async def run(
 
     spec = scenario.robot(robot).camera
     spec = spec if camera_hz is None else spec.model_copy(update={"hz": camera_hz})
-    blind = camera == "sim" and spec.hz <= 0  # publishes nothing, so it must not come on the bus for the world to
-    # wait on (``world.pacing``)
+    # a module with no camera publishes nothing: it must not announce itself for the world to wait on (world.pacing)
+    blind = camera == "sim" and spec.hz <= 0
 
     async def start(shell: Shell) -> int:
         shell.on_close(lambda: log.info("grasp module for %s stopped", robot))

@@ -189,7 +189,7 @@ class IKSolver:
         a joint at its limit that a step would push further is locked for that step (the arm goes on with the
         others, as pybullet's null-space IK does). A waypoint 1 cm from the last takes one or two steps of
         0.1 ms; pybullet's ``calculateInverseKinematics`` runs 50 iterations a call (0.37 ms) and plateaus millimetres
-        short, so it took four or more calls per waypoint, and planning was most of a grasp module's time."""
+        short, so it took four or more calls per waypoint, and planning was a third of a grasp module's time."""
         body = self.bodies[robot]
         cid = self.client
         tx, ty, tz = (float(v) for v in np.asarray(pos, dtype=float).reshape(3))
