@@ -22,6 +22,7 @@ if TYPE_CHECKING:
     from bus.config import BusConfig
     from bus.config import Mode as BusMode
     from bus.faults import FaultPlan
+    from bus.recording import Recording
     from bus.security import MemberTls
 
 # Every teammate is its own process on cores the whole team shares: the numeric libraries' own thread pools
@@ -53,6 +54,9 @@ Mode = Annotated[str, typer.Option(
 TlsDir = Annotated[Path | None, typer.Option(
     "--tls", help="certificates directory made by `hrteam certs`: TLS links, only the team's members let in")]
 Verbose = Annotated[bool, typer.Option("--verbose", "-v")]
+Record = Annotated[list[str] | None, typer.Option(
+    "--record", help="the run's recorder (rerun+http://HOST:PORT/proxy) to log into; repeat to add a viewer")]
+RunId = Annotated[str | None, typer.Option("--run-id", help="the run's recording id, the same in every process")]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,6 +94,17 @@ class Member:
     verbose: Verbose = False
     faults: Faults = Faults()
     tls: TlsDir = None
+    record: Record = None
+    run_id: RunId = None
+
+    def recording(self, who: str) -> Recording:
+        """This process's part of the run's recording; off without both a recorder and a run id."""
+        from bus.recording import Recording
+
+        if bool(self.record) != bool(self.run_id):
+            typer.echo("error: --record and --run-id go together", err=True)
+            raise typer.Exit(2)
+        return Recording(self.run_id, self.record or (), who)
 
 
 NETWORK, MEMBER, FAULTS = Network(), Member(), Faults()  # the groups' defaults, as parameter defaults
@@ -410,11 +425,13 @@ def compare(
 
 
 def _process(sc: Scenario, net: Network, member: Member, who: str, seed: int,
-             process: Callable[[BusConfig], Awaitable[int]]) -> NoReturn:
-    """Run one process of ``sc`` as ``who`` on the bus the options describe; exit with its exit code."""
+             process: Callable[[BusConfig, Recording], Awaitable[int]]) -> NoReturn:
+    """Run one process of ``sc`` as ``who`` on the bus the options describe, logging into the run's recording
+    when given one; exit with its exit code."""
     _logging(member.verbose)
     cfg = _bus(net.mode, net.listen, net.connect, member.faults.plan(seed, sc.faults), _tls(member.tls, who, net.team))
-    raise typer.Exit(_serve(lambda: process(cfg)))
+    rec = member.recording(who)
+    raise typer.Exit(_serve(lambda: process(cfg, rec)))
 
 
 def _one_of(name: str, names: list[str], error: str) -> None:
@@ -441,8 +458,8 @@ def world(
     if state_hz <= 0:
         typer.echo(f"error: --state-hz: must be > 0, got {state_hz}", err=True)
         raise typer.Exit(2)
-    _process(sc, net, member, "world", seed, lambda cfg: server.run(
-        sc, cfg, net.team, speed=speed, gui=gui, state_hz=state_hz, seed=seed))
+    _process(sc, net, member, "world", seed, lambda cfg, rec: server.run(
+        sc, cfg, net.team, speed=speed, gui=gui, state_hz=state_hz, seed=seed, recording=rec))
 
 
 @command
@@ -462,7 +479,8 @@ def robot(
     sc = _with_metric(sc, metric)
     robots = [t.name for t in sc.teammates]
     _one_of(name, robots, f"no teammate {name!r} in {sc.name} (have {robots})")
-    _process(sc, net, member, name, seed, lambda cfg: robot_process.run(sc, name, cfg, net.team, seed=seed))
+    _process(sc, net, member, name, seed, lambda cfg, rec: robot_process.run(
+        sc, name, cfg, net.team, seed=seed, recording=rec))
 
 
 @command
@@ -485,8 +503,8 @@ def human(
     people = [h.name for h in sc.humans]
     _one_of(name, people, f"no person {name!r} in {sc.name} (have {people})")
     wait_s = human_process.ROBOTS_WAIT_WALL_S if robots_wait is None else robots_wait
-    _process(sc, net, member, name, seed, lambda cfg: human_process.run(
-        sc, name, cfg, net.team, seed=seed, interactive=interactive, robots_wait=wait_s))
+    _process(sc, net, member, name, seed, lambda cfg, rec: human_process.run(
+        sc, name, cfg, net.team, seed=seed, interactive=interactive, robots_wait=wait_s, recording=rec))
 
 
 @command
@@ -510,8 +528,8 @@ def grasp(
     sc, _ = _load(scenario)
     _one_of(name, [t.name for t in sc.teammates], f"no teammate {name!r} in {sc.name}")
     _one_of(camera, ["sim", "bus"], f"--camera: must be sim or bus, got {camera!r}")
-    _process(sc, net, member, f"grasp-{name}", seed, lambda cfg: module.run(
-        sc, name, cfg, net.team, seed=seed, camera=camera, camera_hz=camera_hz))
+    _process(sc, net, member, f"grasp-{name}", seed, lambda cfg, rec: module.run(
+        sc, name, cfg, net.team, seed=seed, camera=camera, camera_hz=camera_hz, recording=rec))
 
 
 def _interruptible() -> None:

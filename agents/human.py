@@ -36,6 +36,7 @@ from agents.tree import TaskTree
 from bus.config import BusConfig
 from bus.lifecycle import Shell
 from bus.messages import DialogAnswer, HandCommand, HandResult, HumanTruth, PeerStatus, Question, WorldState
+from bus.recording import Recording
 from bus.session import Bus
 from bus.vocabulary import TruthState
 from scenarios.goals import at_goal, goal_miss, tilt_deg
@@ -708,6 +709,7 @@ class Human:
 async def run(
     scenario: Scenario, name: str, bus_config: BusConfig, team: str, seed: int = 0, interactive: bool = False,
     stdin: TextIO | None = None, stdout: TextIO | None = None, robots_wait: float = ROBOTS_WAIT_WALL_S,
+    recording: Recording | None = None,
 ) -> int:
     """Play person ``name`` of ``scenario`` on ``team`` until the task is complete, SIGTERM/SIGINT or giving up
     (starting once every robot is ready, or after ``robots_wait`` seconds).
@@ -726,7 +728,7 @@ async def run(
         human.connect()
         return await human.live()
 
-    return await Shell(bus_config, team, name, watch_world=True).run(start)
+    return await Shell(bus_config, team, name, watch_world=True, recording=recording).run(start)
 
 
 async def _drain(human: Human) -> None:

@@ -36,6 +36,7 @@ from bus.messages import (
     Question,
     WorldState,
 )
+from bus.recording import Recording
 from bus.session import Bus
 from grasping.nominal import box_orientation, nominal_grasp, snap_to_gripper
 from scenarios.goals import at_goal, rest_height
@@ -488,7 +489,8 @@ async def _run_watched(robot: RobotTeammate) -> None:
 
 
 async def run(
-    scenario: Scenario, name: str, bus_config: BusConfig, team: str, faults: FaultPlan | None = None, seed: int = 0
+    scenario: Scenario, name: str, bus_config: BusConfig, team: str, faults: FaultPlan | None = None, seed: int = 0,
+    recording: Recording | None = None,
 ) -> int:
     """Process entry: one robot in the process shell (its bus session closed on every exit path)."""
 
@@ -498,7 +500,7 @@ async def run(
         robot.connect()
         return await _work(robot)
 
-    return await Shell(bus_config, team, name, watch_world=True, faults=faults).run(start)
+    return await Shell(bus_config, team, name, watch_world=True, faults=faults, recording=recording).run(start)
 
 
 def _report_gaps(robot: RobotTeammate) -> None:

@@ -12,6 +12,8 @@ from collections.abc import Awaitable, Callable
 from contextlib import AsyncExitStack
 from typing import TYPE_CHECKING, Protocol
 
+from bus.recording import Recording
+
 if TYPE_CHECKING:
     from bus.config import BusConfig
     from bus.faults import FaultPlan
@@ -133,15 +135,17 @@ async def unless_world_gone(
 class Shell:
     """One process's life on the bus: ``run`` opens the session, announces ``name``'s liveliness (when ``alive``),
     starts the process's logic and runs it to its exit code (``EXIT_WORLD_GONE`` when ``watch_world`` and the world
-    server goes), and on every exit path runs the logic's teardowns, newest first, then closes the session.
-    Cancellation (a signal, through ``serve``) ends it with exit code 0."""
+    server goes), and on every exit path runs the logic's teardowns, newest first, then hands its part of the run's
+    ``recording`` to the recorder and closes the session. Cancellation (a signal, through ``serve``) ends it with
+    exit code 0."""
 
     def __init__(self, config: BusConfig, team: str, name: str, *, alive: bool = False, watch_world: bool = False,
-                 faults: FaultPlan | None = None) -> None:
+                 faults: FaultPlan | None = None, recording: Recording | None = None) -> None:
         from bus.session import Bus
 
         self.name = name
         self.bus = Bus(config, team, faults=faults)
+        self.recording = recording if recording is not None else Recording.off(name)
         self._alive = alive
         self._watch_world = watch_world
         self._teardowns = AsyncExitStack()
@@ -170,4 +174,7 @@ class Shell:
             try:
                 await self._teardowns.aclose()
             finally:
-                self.bus.close()
+                try:
+                    self.recording.close()
+                finally:
+                    self.bus.close()

@@ -28,6 +28,7 @@ import numpy as np
 from bus.config import BusConfig
 from bus.lifecycle import Shell
 from bus.messages import CameraHeader, GraspScores, ObjectGrasp, Pose, WorldState, decode_frame
+from bus.recording import Recording
 from bus.session import Bus
 from grasping.candidates import complete_by_half_turn
 from grasping.filters import Delivery, Reachability
@@ -458,7 +459,7 @@ class GraspModule:
 
 async def run(
     scenario: Scenario, robot: str, bus_config: BusConfig, team: str, seed: int = 0, camera: str = "sim",
-    camera_hz: float | None = None,
+    camera_hz: float | None = None, recording: Recording | None = None,
 ) -> int:
     """Serve ``robot``'s grasp scores to ``team`` until cancelled (0) or the world server goes (EXIT_WORLD_GONE);
     the bus session is always closed. ``camera``: "sim" renders the head camera here (at ``camera_hz`` frames per
@@ -489,7 +490,8 @@ async def run(
         log.info("grasp module for %s up (%s gripper)", robot, scenario.robot(robot).gripper.orientation)
         return await _serving(module)
 
-    return await Shell(bus_config, team, f"grasp-{robot}", alive=not blind, watch_world=True).run(start)
+    return await Shell(bus_config, team, f"grasp-{robot}", alive=not blind, watch_world=True,
+                       recording=recording).run(start)
 
 
 async def _serving(module: GraspModule) -> int:

@@ -36,6 +36,7 @@ from bus.messages import (
     Pose,
     WorldState,
 )
+from bus.recording import Recording
 from bus.security import grasp_member
 from bus.session import Bus
 from scenarios.schema import Scenario
@@ -371,7 +372,7 @@ def _connect(gui: bool) -> int:
 
 async def run(
     scenario: Scenario, bus_config: BusConfig, team: str, speed: float = 1.0, gui: bool = False,
-    state_hz: float = 30.0, seed: int = 0,
+    state_hz: float = 30.0, seed: int = 0, recording: Recording | None = None,
 ) -> int:
     """Serve the world of ``scenario`` to ``team`` until SIGTERM/SIGINT or cancellation; returns 0."""
 
@@ -395,7 +396,7 @@ async def run(
         await server.loop(speed, state_hz)
         return 0
 
-    return await Shell(bus_config, team, WORLD, alive=True).run(start)
+    return await Shell(bus_config, team, WORLD, alive=True, recording=recording).run(start)
 
 
 def _disconnect(client: int) -> None:

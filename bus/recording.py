@@ -1,0 +1,163 @@
+"""One process's part of the run's rerun recording: every process of a run logs into the same recording (its id is
+the run's id) by streaming to the run's recorder (``rerun --save``, started by the launcher, or on another host
+for a distributed run), on two timelines: ``sim`` (simulated seconds) and ``wall`` (the wall clock).
+
+Logging never blocks the process: rerun batches on its own threads and its gRPC sink drops, not waits, when the
+recorder is slow or gone. A process with no recorder address gets ``Recording.off()``, whose calls do nothing and
+which never imports rerun (a second of start-up and 100 MB a process). The entity paths every process uses are
+defined here, once, so the viewer's layout and the tests that read a recording back agree with the loggers.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+log = logging.getLogger("hrteam.recording")
+
+APPLICATION = "hrteam"
+SIM, WALL = "sim", "wall"  # the two timelines
+FLUSH_WALL_S = 3.0  # how long closing waits for the recorder to take what is queued
+
+
+def world_object(name: str) -> str:
+    return f"world/objects/{name}"
+
+
+def world_base(robot: str) -> str:
+    return f"world/robots/{robot}/base"
+
+
+def world_link(robot: str, link: str) -> str:
+    return f"world/robots/{robot}/links/{link}"
+
+
+def joint_state(robot: str, joint: str) -> str:
+    return f"joints/{robot}/{joint}"
+
+
+def world_hand(person: str) -> str:
+    return f"world/people/{person}/hand"
+
+
+def camera_image(robot: str, kind: str) -> str:
+    """``kind``: colour, depth or segmentation."""
+    return f"cameras/{robot}/{kind}"
+
+
+def crop_cloud(robot: str, obj: str) -> str:
+    return f"world/grasp/{robot}/{obj}/crop"
+
+
+def grasp_candidates(robot: str, obj: str) -> str:
+    return f"world/grasp/{robot}/{obj}/candidates"
+
+
+def published_grasp(robot: str, obj: str) -> str:
+    return f"world/grasp/{robot}/{obj}/published"
+
+
+def grasp_score(robot: str, obj: str, which: str) -> str:
+    """``which``: filtered or raw."""
+    return f"scores/{robot}/{obj}/{which}"
+
+
+def grasp_log(robot: str) -> str:
+    return f"logs/grasp/{robot}"
+
+
+def activation(robot: str, behavior: str, which: str) -> str:
+    """``which``: potential or level."""
+    return f"activation/{robot}/{which}/{behavior}"
+
+
+def tree_graph(teammate: str) -> str:
+    return f"trees/{teammate}"
+
+
+def claims_log(robot: str) -> str:
+    return f"logs/claims/{robot}"
+
+
+def commands_log(robot: str) -> str:
+    return f"logs/commands/{robot}"
+
+
+def intent_estimate(robot: str, person: str) -> str:
+    return f"logs/intent/{robot}/{person}"
+
+
+def true_intent(person: str) -> str:
+    return f"logs/people/{person}/intent"
+
+
+def dialog_log(person: str) -> str:
+    return f"logs/people/{person}/dialog"
+
+
+EVENTS = "logs/events"
+SUMMARY = "summary"
+
+
+class Recording:
+    """A process's logging into the run's recording, or nothing when ``off``; ``urls`` are recorders' or viewers'
+    addresses (``rerun+http://...``) or a file to write (a process's own part, e.g. in a test). ``log`` stamps each
+    entry with the simulated time given (or the newest given so far) and the wall clock; it is safe from any
+    thread."""
+
+    def __init__(self, run_id: str | None, urls: Sequence[str], process: str) -> None:
+        self.process = process
+        self.on = bool(run_id) and bool(urls)
+        self.sim_s = 0.0
+        self._lock = threading.Lock()
+        self._stream: Any = None
+        if not self.on:
+            return
+        import rerun as rr
+
+        self.rr = rr
+        self._stream = rr.RecordingStream(APPLICATION, recording_id=run_id, send_properties=False)
+        sinks = [rr.GrpcSink(url) if url.startswith("rerun") else rr.FileSink(url) for url in dict.fromkeys(urls)]
+        self._stream.set_sinks(*sinks)
+        log.info("recording %s into %s", run_id, ", ".join(urls))
+
+    @classmethod
+    def off(cls, process: str = "") -> Recording:
+        return cls(None, (), process)
+
+    def log(self, path: str, *entries: Any, sim_s: float | None = None, static: bool = False) -> None:
+        """Log rerun archetypes at ``path`` at simulated time ``sim_s`` (default: the newest seen)."""
+        if not self.on:
+            return
+        with self._lock:
+            if sim_s is not None:
+                self.sim_s = max(self.sim_s, sim_s)
+            if not static:
+                self._stream.set_time(SIM, duration=self.sim_s if sim_s is None else sim_s)
+                self._stream.set_time(WALL, timestamp=time.time())
+            try:
+                self._stream.log(path, *entries, static=static)
+            except Exception as exc:  # a bad entry must not end a teammate: it is the recording's loss only
+                log.warning("not recorded at %s: %s", path, exc)
+
+    def text(self, path: str, line: str, *, level: str = "INFO", sim_s: float | None = None) -> None:
+        if self.on:
+            self.log(path, self.rr.TextLog(line, level=level), sim_s=sim_s)
+
+    def scalar(self, path: str, value: float, *, sim_s: float | None = None) -> None:
+        if self.on:
+            self.log(path, self.rr.Scalars(float(value)), sim_s=sim_s)
+
+    def close(self) -> None:
+        """Hand what is queued to the recorder (waiting at most ``FLUSH_WALL_S``), then disconnect."""
+        if not self.on:
+            return
+        self.on = False
+        try:
+            self._stream.flush(timeout_sec=FLUSH_WALL_S)
+            self._stream.disconnect()
+        except Exception as exc:
+            log.warning("recording not flushed: %s", exc)
