@@ -113,6 +113,18 @@ class Keys:
     def answers(self) -> str:
         return f"{self.prefix}/dialog/answer/*"
 
+    # person <-> dashboard: a person played from the browser (``--human NAME=web``): what they may do now, and clicks
+    def person_prompt(self, human: str) -> str:
+        _check(human)
+        return f"{self.prefix}/person/prompt/{human}"
+
+    def person_prompts(self) -> str:
+        return f"{self.prefix}/person/prompt/*"
+
+    def person_input(self, human: str) -> str:
+        _check(human)
+        return f"{self.prefix}/person/input/{human}"
+
     # teammate <-> teammate: node status, claims, claim replies
     def status(self, agent: str) -> str:
         _check(agent)

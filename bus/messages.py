@@ -11,7 +11,7 @@ from itertools import pairwise
 from typing import Annotated
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from bus.vocabulary import Decision, HandAction, NodeState, Outcome, Reason, TruthState
 
@@ -215,6 +215,57 @@ class DialogAnswer(Message):
     decision: Decision
     wall_time: Finite
     timed_out: bool = False
+
+
+class OpenQuestion(Message):
+    """A robot's question waiting for the answer of a person played from the dashboard: the robot waits
+    ``timeout_s`` simulated seconds from ``asked_sim`` (the person's clock when it arrived), then takes silence as
+    "I continue"."""
+
+    id: Name
+    robot: Name
+    node: Name
+    object: Name
+    asked_sim: Finite
+    timeout_s: Annotated[float, Field(gt=0, le=600, allow_inf_nan=False)]
+
+
+Note = Annotated[str, Field(max_length=200)]
+
+
+class PersonPrompt(Message):
+    """What a person played from the dashboard may do now (published by the person's process, again whenever it
+    changes and once a second): the behaviors the task allows them (``contested``: those among them a robot works
+    on, by that robot, which the person may still turn to), the question waiting for their answer, and the
+    person's last line of news."""
+
+    human: Name
+    seq: int = Field(ge=0)
+    wall_time: Finite
+    sim_time: Finite = 0.0
+    choosing: bool = False
+    choices: Annotated[list[Name], Field(max_length=256)] = Field(default_factory=list)
+    contested: Annotated[dict[Name, Name], Field(max_length=256)] = Field(default_factory=dict)
+    question: OpenQuestion | None = None
+    doing: Name | None = None
+    note: Note = ""
+
+
+class PersonInput(Message):
+    """A click on the dashboard for a person played from it: the behavior to do next (``node``), or the answer
+    (``decision``) to the question ``question``; the person's process turns an answer into its ``DialogAnswer``."""
+
+    human: Name
+    node: Name | None = None
+    question: Name | None = None
+    decision: Decision | None = None
+    wall_time: Finite
+
+    @model_validator(mode="after")
+    def _one_thing(self) -> PersonInput:
+        if (self.node is None) == (self.question is None) or (self.question is None) != (self.decision is None):
+            raise ValueError("a choice (node) or an answer (question and decision), exactly one")
+        return self
 
 
 ModelAgent = Annotated[str, Field(min_length=1, max_length=96, pattern=r"^[A-Za-z0-9_.:-]+(/model:[A-Za-z0-9_.-]+)?$")]

@@ -241,8 +241,8 @@ def grants(member: Member, keys: Keys) -> Grants:
             token=k.alive(me))
     if member.role == "human":
         return Grants(
-            writes=(k.world_hand(me), k.truth(me), k.answers()),
-            reads=(k.world_state(), k.world_hand_reply(me), k.statuses(), k.question(me), *alive),
+            writes=(k.world_hand(me), k.truth(me), k.answers(), k.person_prompt(me)),
+            reads=(k.world_state(), k.world_hand_reply(me), k.statuses(), k.question(me), k.person_input(me), *alive),
             token=k.alive(me))
     if member.role == "grasp":
         robot = member.robot or me.removeprefix("grasp-")

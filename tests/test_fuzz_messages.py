@@ -52,7 +52,10 @@ from bus.messages import (
     NodeEvent,
     NodeReport,
     ObjectGrasp,
+    OpenQuestion,
     PeerStatus,
+    PersonInput,
+    PersonPrompt,
     PickPlace,
     PickPlaceResult,
     Pose,
@@ -145,6 +148,13 @@ SAMPLES: dict[type[Message], Message] = {
     ObjectGrasp: GRASP,
     GraspScores: GraspScores(robot="pr2", seq=2, frame_seq=4, sim_time=3.0, latency_ms=40.0, objects={"cup": GRASP}),
     CameraHeader: HEADER,
+    OpenQuestion: OpenQuestion(id="pr2-q1", robot="pr2", node="PLACE-cup", object="cup", asked_sim=3.5, timeout_s=8.0),
+    PersonPrompt: PersonPrompt(
+        human="human", seq=3, wall_time=1.7e9, sim_time=3.6, choosing=True, choices=["PLACE-cup", "PLACE-sugar"],
+        contested={"PLACE-cup": "pr2"}, note="you reach for the cup",
+        question=OpenQuestion(id="pr2-q1", robot="pr2", node="PLACE-cup", object="cup", asked_sim=3.5, timeout_s=8.0),
+    ),
+    PersonInput: PersonInput(human="human", question="pr2-q1", decision="continue", wall_time=1.7e9),
 }
 MODELS: list[type[Message]] = sorted(
     (v for v in vars(messages).values() if isinstance(v, type) and issubclass(v, Message) and v is not Message),
