@@ -490,6 +490,8 @@ def human(
     net: Network = NETWORK,
     seed: Annotated[int, typer.Option(help="fixes the person's choices, timing and answers")] = 0,
     interactive: Annotated[bool, typer.Option("--interactive", help="play this person from the terminal")] = False,
+    web: Annotated[bool, typer.Option(
+        "--web", help="play this person from the dashboard (`hrteam run --dashboard`): its clicks on the bus")] = False,
     robots_wait: Annotated[float | None, typer.Option(
         "--robots-wait", min=0.0,
         help="wall-clock seconds to wait for every robot to be ready before starting anyway "
@@ -502,9 +504,12 @@ def human(
     sc, _ = _load(scenario)
     people = [h.name for h in sc.humans]
     _one_of(name, people, f"no person {name!r} in {sc.name} (have {people})")
+    if interactive and web:
+        typer.echo("error: --interactive and --web: one or the other", err=True)
+        raise typer.Exit(2)
     wait_s = human_process.ROBOTS_WAIT_WALL_S if robots_wait is None else robots_wait
     _process(sc, net, member, name, seed, lambda cfg, rec: human_process.run(
-        sc, name, cfg, net.team, seed=seed, interactive=interactive, robots_wait=wait_s, recording=rec))
+        sc, name, cfg, net.team, seed=seed, interactive=interactive, robots_wait=wait_s, recording=rec, web=web))
 
 
 @command

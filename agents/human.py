@@ -1,4 +1,5 @@
-"""A person at the table as its own process: a simulated (or, with ``--interactive``, a real) human teammate.
+"""A person at the table as its own process: a simulated (or, with ``--interactive``, a real) human teammate,
+played from the terminal (``Console``) or, with ``--web``, from the dashboard (``agents.web_person``).
 
 The person knows the task (its own ``TaskTree``) and learns what the robots do only from what a person can see:
 the robots' ``PeerStatus`` (which object a robot goes for, what it has done) and the world (objects arriving at
@@ -33,6 +34,7 @@ from agents.human_policy import (
 )
 from agents.peer import apply_status
 from agents.tree import TaskTree
+from agents.web_person import WebPlayer
 from bus.config import BusConfig
 from bus.lifecycle import Shell
 from bus.messages import DialogAnswer, HandCommand, HandResult, HumanTruth, PeerStatus, Question, WorldState
@@ -170,6 +172,7 @@ class Human:
 
     def __init__(
         self, scenario: Scenario, spec: HumanSpec, bus: Bus, seed: int, console: Console | None = None,
+        web: WebPlayer | None = None,
     ) -> None:
         self.scenario = scenario
         self.spec = spec
@@ -178,6 +181,7 @@ class Human:
         self.bus = bus
         self.keys = bus.keys
         self.console = console
+        self.web = web  # played from the dashboard: choices and answers are its clicks
         self.tree = TaskTree.from_spec(scenario.task)
         self.rng = np.random.default_rng([seed, zlib.crc32(spec.name.encode())])
         self.robots = {t.name for t in scenario.teammates}
@@ -430,12 +434,12 @@ class Human:
                 self.console.say(f"{q.robot} asked about {q.object}; you are not doing it, so it may go ahead.")
             return decision
         self._hesitate(d)
-        if self.console is not None:
+        if self.console is not None or self.web is not None:
             decision = await self._ask(q)
             d = self._doing_on(q.node)
             if decision == "concede" and d is not None and d.holding:
                 decision = "continue"
-                self.console.say(f"you already hold the {q.object}; telling {q.robot} you continue")
+                self._tell(f"you already hold the {q.object}; telling {q.robot} you continue")
             return decision
         await self.sim_sleep(self.policy.answer_delay_s)
         d = self._doing_on(q.node)
@@ -457,7 +461,15 @@ class Human:
                 self.tree.set_working(q.node, q.robot)
             self._interrupt(f"conceded {q.object} to {q.robot}", conceded=True)
 
+    def _tell(self, text: str) -> None:
+        """A line for the person at the terminal or the dashboard."""
+        for out in (self.console, self.web):
+            if out is not None:
+                out.say(text)
+
     async def _ask(self, q: Question) -> Decision:
+        if self.web is not None:
+            return await self.web.ask(q)
         assert self.console is not None
         while True:
             self.console.say(f"{q.robot} also wants the {q.object}. Do you continue with it?"
@@ -481,12 +493,18 @@ class Human:
             if self.tree.behaviors[node].working_by is None:
                 del self.taken[node]
 
+    def _open_taken(self) -> dict[str, float]:
+        self._expire_taken()
+        return self.taken
+
     async def next_choice(self) -> Choice | None:
         """Wait the reaction time, then choose (the policy, or the person at the terminal); None when complete."""
         while not self.tree.complete:
             if self.gave_up:
                 raise GaveUp("the person gave up")
             self._expire_taken()
+            if self.web is not None:
+                return await self.web.choose(self.tree, self._open_taken, self.robots)
             if self.console is not None:
                 choice = await self._prompt()
                 if choice is not None:
@@ -701,15 +719,14 @@ class Human:
                 return 0
             return 1
         self.truth("done")
-        if self.console is not None:
-            self.console.say("the task is complete, thank you!")
+        self._tell("the task is complete, thank you!")
         return 0
 
 
 async def run(
     scenario: Scenario, name: str, bus_config: BusConfig, team: str, seed: int = 0, interactive: bool = False,
     stdin: TextIO | None = None, stdout: TextIO | None = None, robots_wait: float = ROBOTS_WAIT_WALL_S,
-    recording: Recording | None = None,
+    recording: Recording | None = None, web: bool = False,
 ) -> int:
     """Play person ``name`` of ``scenario`` on ``team`` until the task is complete, SIGTERM/SIGINT or giving up
     (starting once every robot is ready, or after ``robots_wait`` seconds).
@@ -723,6 +740,10 @@ async def run(
         if console is not None:
             shell.on_close(console.close)
         human = Human(scenario, spec, shell.bus, seed, console)
+        if web:
+            human.web = WebPlayer(shell.bus, name, scenario.intent.dialog_timeout_s, lambda: human.sim_time)
+            human.web.connect()
+            shell.on_close(human.web.close)
         shell.on_close(lambda: _drain(human))
         human.robots_wait = robots_wait
         human.connect()
