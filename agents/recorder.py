@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import ClassVar
 
@@ -36,6 +37,7 @@ class Recorder:
         self.scores: dict[str, GraspScores] = {}
         self.allocations: list[dict] = []
         self.asked: dict[str, float] = {}
+        self.listeners: list[Callable[[dict], None]] = []  # each row written, as written (the dashboard)
 
     # idle with a node: the person stopped that behavior (the object moved away, ...)
     TRUTH_STATE: ClassVar[dict[TruthState, NodeState]] = {
@@ -62,6 +64,8 @@ class Recorder:
         self.events.append(row)
         self._file.write(json.dumps(row) + "\n")
         self._file.flush()
+        for listener in self.listeners:
+            listener(row)
 
     def on_truth(self, msg: HumanTruth, _key: str = "") -> None:
         """A person's true state (ground truth, evaluation only) as a node event of that person."""
