@@ -42,6 +42,7 @@ MetricOpt = Annotated[
     str | None, typer.Option("--metric", help="distance or distance-and-grasp (default: the scenario's)")
 ]
 METRICS = ("distance", "distance-and-grasp")
+DASHBOARD_PORT = 8765
 Latency = Annotated[float, typer.Option("--latency", help="added delay on every message published, ms")]
 Jitter = Annotated[float, typer.Option("--jitter", help="uniform jitter around --latency, ms")]
 Loss = Annotated[float, typer.Option("--loss", help="probability that a published message is dropped")]
@@ -352,11 +353,17 @@ def run(
     metric: MetricOpt = None,
     human: Annotated[
         list[str] | None,
-        typer.Option("--human", help="NAME=interactive plays that person from this terminal (repeatable)"),
+        typer.Option("--human", help="NAME=interactive plays that person from this terminal, NAME=web from the "
+                                     "dashboard (which it turns on) (repeatable)"),
     ] = None,
     faults: Faults = FAULTS,
     tls: TlsDir = None,
     port: Annotated[int | None, typer.Option(help="the team router's loopback port (default: a free one)")] = None,
+    dashboard: Annotated[bool, typer.Option(
+        "--dashboard", help="serve the team's dashboard, live, at http://127.0.0.1:DASHBOARD_PORT/")] = False,
+    dashboard_port: Annotated[int, typer.Option(
+        "--dashboard-port", min=0, max=65535,
+        help="the dashboard's loopback port (0: a free one; not --port, the team router's)")] = DASHBOARD_PORT,
 ) -> None:
     """Launch the world server and every teammate of SCENARIO on this machine and run the task to the end."""
     from agents.team import RunOptions, run_team
@@ -364,13 +371,14 @@ def run(
     sc, path = _load(scenario)
     _check_metric(metric)
     interactive: list[str] = []
+    web: list[str] = []
     for item in human or []:
         who, _, how = item.partition("=")
-        if how != "interactive" or who not in {h.name for h in sc.humans}:
-            typer.echo(f"error: --human {item!r}: expected NAME=interactive with NAME one of "
+        if how not in ("interactive", "web") or who not in {h.name for h in sc.humans} or who in interactive + web:
+            typer.echo(f"error: --human {item!r}: expected NAME=interactive or NAME=web, once each, with NAME one of "
                        f"{[h.name for h in sc.humans]}", err=True)
             raise typer.Exit(2)
-        interactive.append(who)
+        (interactive if how == "interactive" else web).append(who)
     if speed <= 0:
         typer.echo("error: --speed must be > 0", err=True)
         raise typer.Exit(2)
@@ -386,7 +394,7 @@ def run(
             raise typer.Exit(2)
     opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=quiet or bool(interactive),
                       metric=metric, interactive=tuple(interactive), fault_args=tuple(faults.args()), tls=tls,
-                      port=port)
+                      port=port, dashboard_port=dashboard_port if dashboard or web else None, web=tuple(web))
     _interruptible()
     try:
         result = asyncio.run(run_team(sc, path, out_dir, opts))
@@ -394,6 +402,48 @@ def run(
         typer.echo(f"hrteam: interrupted; every process stopped; partial record in {out_dir}", err=True)
         raise typer.Exit(130) from None
     raise typer.Exit(result.exit_code)
+
+
+@command
+def dashboard(
+    run_dir: Annotated[Path, typer.Argument(help="a finished run's folder (events.jsonl, summary.json)")],
+    port: Annotated[int, typer.Option(min=0, max=65535, help="the page's loopback port (0: a free one)")]
+    = DASHBOARD_PORT,
+    scenario: Annotated[str | None, typer.Option(
+        help="the run's scenario (default: RUN_DIR/scenario.yaml, else the shipped one summary.json names)")] = None,
+) -> None:
+    """Serve a finished run's dashboard from its files until Ctrl-C."""
+    import json
+
+    from agents.dashboard_web import finished
+
+    if not (run_dir / "events.jsonl").is_file():
+        typer.echo(f"error: {run_dir}: no events.jsonl (not a run's folder?)", err=True)
+        raise typer.Exit(2)
+    if scenario is None and (run_dir / "scenario.yaml").is_file():
+        scenario = str(run_dir / "scenario.yaml")
+    if scenario is None and (run_dir / "summary.json").is_file():
+        scenario = json.loads((run_dir / "summary.json").read_text(encoding="utf-8")).get("scenario")
+    sc, _ = _load(scenario)
+    _logging()
+
+    async def serve() -> None:
+        try:
+            served = await finished(run_dir, sc, port=port)
+        except OSError as exc:
+            typer.echo(f"error: the dashboard cannot listen on port {port}: {exc}", err=True)
+            raise typer.Exit(1) from None
+        typer.echo(f"hrteam: dashboard of {run_dir} at {served.url} (Ctrl-C to stop)")
+        try:
+            await served.task
+        finally:
+            await served.stop()
+
+    _interruptible()
+    try:
+        asyncio.run(serve())
+    except KeyboardInterrupt:
+        raise typer.Exit(0) from None
 
 
 @command

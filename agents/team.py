@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -17,7 +18,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from agents.recorder import Recorder
 from agents.robot import EXIT_IMPOSSIBLE
@@ -27,6 +28,9 @@ from bus.lifecycle import LAUNCHER_ENV
 from bus.messages import WorldState
 from bus.session import Bus
 from scenarios.schema import Scenario
+
+if TYPE_CHECKING:
+    from agents.dashboard_web import Served
 
 log = logging.getLogger("hrteam.team")
 
@@ -104,6 +108,8 @@ class RunOptions:
     revive_after: float | None = None  # restart a killed teammate this many simulated seconds later
     tls: Path | None = None
     port: int | None = None
+    dashboard_port: int | None = None  # serve the dashboard on this loopback port (0: a free one); None: no dashboard
+    web: tuple[str, ...] = ()  # people played from the dashboard
 
 
 @dataclass
@@ -190,7 +196,9 @@ class Launch:
         bus = Bus(BusConfig(mode="router", listen=(endpoint,), tls=tls), self.opts.team).open()
         rec = Recorder(self.out_dir, self.scenario, self.started)
         ended = "timeout"
+        dashboard = None
         try:
+            dashboard = await self.dashboard(bus, rec)
             await self.start(bus, rec, endpoint)
             ended = await self.watch(rec)
         except (asyncio.CancelledError, KeyboardInterrupt):
@@ -200,7 +208,24 @@ class Launch:
             ended = str(exc)
         finally:
             summary = await self.close(bus, rec, ended)
+            if dashboard is not None:
+                dashboard.web.dash.on_end(summary)
+                await dashboard.stop()
         return self.summarise(summary, ended)
+
+    async def dashboard(self, bus: Bus, rec: Recorder) -> Served | None:
+        """With ``dashboard_port``, serve the dashboard from this process, following the bus and the recorder."""
+        if self.opts.dashboard_port is None:
+            return None
+        from agents.dashboard_web import live
+
+        try:
+            served = await live(bus, self.scenario, rec, speed=self.opts.speed, web_people=self.opts.web,
+                                port=self.opts.dashboard_port)
+        except OSError as exc:
+            raise RuntimeError(f"the dashboard cannot listen on port {self.opts.dashboard_port}: {exc}") from None
+        print(f"hrteam: dashboard at {served.url}", flush=True)
+        return served
 
     async def start(self, bus: Bus, rec: Recorder, endpoint: str) -> None:
         """Record from the bus, then start the world server (and wait for its first state), a grasp module per robot,
@@ -209,6 +234,8 @@ class Launch:
         bus.subscribe(bus.keys.world_state(), WorldState, self._on_world)
         bus.declare_alive("launcher")
         opts, out_dir, scen = self.opts, self.out_dir, str(self.scenario_path)
+        if self.scenario_path.resolve() != (out_dir / "scenario.yaml").resolve():
+            shutil.copyfile(self.scenario_path, out_dir / "scenario.yaml")  # for `hrteam dashboard RUN_DIR`
         common = ["--connect", endpoint, "--team", opts.team, "--verbose", *opts.fault_args]
         if opts.tls is not None:
             common += ["--tls", str(opts.tls.resolve())]
@@ -225,7 +252,8 @@ class Launch:
             self.members.append(self.children.start(name, self.member_args[name], out_dir / f"{name}.log"))
         for h in self.scenario.humans:
             play = h.name in opts.interactive
-            self.member_args[h.name] = ["human", h.name, scen, *common, *seed, *(["--interactive"] if play else [])]
+            how = ["--interactive"] if play else ["--web"] if h.name in opts.web else []
+            self.member_args[h.name] = ["human", h.name, scen, *common, *seed, *how]
             self.members.append(self.children.start(h.name, self.member_args[h.name], out_dir / f"{h.name}.log",
                                                     terminal=play))
         self.say(f"hrteam: {self.scenario.name} ({self.metric}): {len(self.children.items)} processes started, "
