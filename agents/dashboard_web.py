@@ -32,7 +32,7 @@ from scenarios.schema import Scenario
 
 log = logging.getLogger("hrteam.dashboard")
 
-PUSH_WALL_S = 0.2  # the page sees a change within this; the top view is sent at most this often
+PUSH_WALL_S = 0.1  # the page sees a change within this; the top view is sent at most this often
 KEEPALIVE_WALL_S = 10.0
 MAX_BODY = 4096
 

@@ -24,7 +24,7 @@ from bus.vocabulary import Decision
 log = logging.getLogger("hrteam.human")
 
 REPUBLISH_WALL_S = 1.0  # a dashboard that opens late, or lost a prompt, has the person's prompt within this
-POLL_WALL_S = 0.25  # how often the offer is checked against the tree while the person chooses
+POLL_WALL_S = 0.05  # how often the offer is checked against the tree while the person chooses
 
 
 def options(tree: TaskTree, taken: Collection[str], robots: Collection[str]) -> tuple[list[str], dict[str, str]]:

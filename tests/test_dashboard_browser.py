@@ -26,7 +26,7 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no chromium on this machine (Debian: apt-get install "
                                                           "chromium); the browser tests need it")
 SCENARIO = ROOT / "tests" / "scenarios" / "one-robot-one-person.yaml"
-SPEED = "2"
+SPEED = "1"
 
 
 def _free_port() -> int:
