@@ -15,6 +15,8 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 
 from agents.invariants import allocation
@@ -27,6 +29,7 @@ from scenarios.schema import Scenario, TaskNode
 TABLE_HALF_AT_SCALE_1 = (0.751, 0.501)
 TABLE_URDF_TOP = 0.625
 MAX_LIST = 200  # the newest this many claims lost, failures and dialogs are shown
+RATE_WINDOW_WALL_S = 3.0  # the world's speed for a countdown is measured over this much wall time
 
 
 def _goal_state(kind: str, children: list[str]) -> str:
@@ -50,7 +53,7 @@ class Dashboard:
     """Everything the page shows, from the run's messages; ``version`` counts the changes the page has to see."""
 
     def __init__(self, scenario: Scenario, *, live: bool = True, speed: float | None = None,
-                 web_people: tuple[str, ...] = ()) -> None:
+                 web_people: tuple[str, ...] = (), clock: Callable[[], float] = time.monotonic) -> None:
         self.scenario = scenario
         self.live = live
         self.speed = speed
@@ -67,7 +70,8 @@ class Dashboard:
         self.ended: str | None = None
         self.version = 0
         self.world_version = 0
-        self.started = time.time()
+        self.clock = clock
+        self._pace: deque[tuple[float, float]] = deque()  # (wall, simulated) of recent world states
 
     # ------------------------------------------------------------------ what arrives
     def on_row(self, row: dict) -> None:
@@ -96,6 +100,19 @@ class Dashboard:
             return
         self.world = msg
         self.world_version += 1
+        now = self.clock()
+        if not self._pace or now - self._pace[-1][0] >= 0.1:
+            self._pace.append((now, msg.sim_time))
+        while now - self._pace[0][0] > RATE_WINDOW_WALL_S:
+            self._pace.popleft()
+
+    def pace(self) -> float | None:
+        """Simulated seconds per wall second lately (the asked speed until a second of world states is in)."""
+        if len(self._pace) >= 2 and self._pace[-1][0] - self._pace[0][0] >= 1.0:
+            (w0, s0), (w1, s1) = self._pace[0], self._pace[-1]
+            if s1 > s0:
+                return (s1 - s0) / (w1 - w0)
+        return self.speed
 
     def on_prompt(self, msg: PersonPrompt, _key: str = "") -> None:
         last = self.prompts.get(msg.human)
@@ -184,7 +201,8 @@ class Dashboard:
             now = self.world.sim_time if self.world is not None else p.sim_time
             left = max(0.0, q.asked_sim + q.timeout_s - now)
             out["question"]["left_sim_s"] = round(left, 2)
-            out["question"]["left_wall_s"] = round(left / self.speed, 2) if self.speed else None
+            pace = self.pace()
+            out["question"]["left_wall_s"] = round(left / pace, 2) if pace else None
         out["objects"] = {n: self.object_of.get(n, n) for n in p.choices}
         return out
 

@@ -159,7 +159,8 @@ def test_potentials_come_from_robots_statuses_and_only_changes_count(tmp_path: P
 
 
 def test_a_web_persons_prompt_counts_the_robots_wait_down_in_world_time() -> None:
-    dash = Dashboard(_scenario(), speed=2.0, web_people=("human",))
+    wall = [100.0]
+    dash = Dashboard(_scenario(), speed=2.0, web_people=("human",), clock=lambda: wall[0])
     q = OpenQuestion(id="pr2-q1", robot="pr2", node="PLACE-cup", object="cup", asked_sim=10.0, timeout_s=8.0)
     dash.on_prompt(PersonPrompt(human="human", seq=5, wall_time=time.time(), sim_time=10.0, question=q))
     dash.on_prompt(PersonPrompt(human="human", seq=4, wall_time=time.time() - 5, choosing=True,
@@ -170,7 +171,11 @@ def test_a_web_persons_prompt_counts_the_robots_wait_down_in_world_time() -> Non
     assert p["question"]["id"] == "pr2-q1" and p["choices"] == []
     assert p["question"]["left_sim_s"] == 5.0 and p["question"]["left_wall_s"] == 2.5
     assert "ghost" not in dash.snapshot()["prompts"]
-    dash.on_world(WorldState(seq=2, sim_time=30.0, objects={}, effectors={}))
+    wall[0] += 2.0  # the world runs at 0.5x, not the 2x asked (waiting for grasp scores, say)
+    dash.on_world(WorldState(seq=2, sim_time=14.0, objects={}, effectors={}))
+    q = dash.snapshot()["prompts"]["human"]["question"]
+    assert q["left_sim_s"] == 4.0 and q["left_wall_s"] == 8.0
+    dash.on_world(WorldState(seq=3, sim_time=30.0, objects={}, effectors={}))
     assert dash.snapshot()["prompts"]["human"]["question"]["left_sim_s"] == 0.0
 
 
