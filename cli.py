@@ -360,7 +360,8 @@ def run(
     tls: TlsDir = None,
     port: Annotated[int | None, typer.Option(help="the team router's loopback port (default: a free one)")] = None,
     dashboard: Annotated[bool, typer.Option(
-        "--dashboard", help="serve the team's dashboard, live, at http://127.0.0.1:DASHBOARD_PORT/")] = False,
+        "--dashboard",
+        help="serve the team's dashboard, live, at http://127.0.0.1:PORT/ (PORT: --dashboard-port)")] = False,
     dashboard_port: Annotated[int, typer.Option(
         "--dashboard-port", min=0, max=65535,
         help="the dashboard's loopback port (0: a free one; not --port, the team router's)")] = DASHBOARD_PORT,
