@@ -357,8 +357,13 @@ def run(
     faults: Faults = FAULTS,
     tls: TlsDir = None,
     port: Annotated[int | None, typer.Option(help="the team router's loopback port (default: a free one)")] = None,
+    no_record: Annotated[bool, typer.Option("--no-record", help="write no OUT/recording.rrd")] = False,
+    view: Annotated[bool, typer.Option(
+        "--view", help="open a rerun viewer on the run as it starts (the web viewer, its address printed, where "
+                       "there is no display)")] = False,
 ) -> None:
-    """Launch the world server and every teammate of SCENARIO on this machine and run the task to the end."""
+    """Launch the world server and every teammate of SCENARIO on this machine and run the task to the end; every
+    process logs into OUT/recording.rrd (``hrteam view OUT`` replays it)."""
     from agents.team import RunOptions, run_team
 
     sc, path = _load(scenario)
@@ -386,7 +391,7 @@ def run(
             raise typer.Exit(2)
     opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=quiet or bool(interactive),
                       metric=metric, interactive=tuple(interactive), fault_args=tuple(faults.args()), tls=tls,
-                      port=port)
+                      port=port, record=not no_record, view=view)
     _interruptible()
     try:
         result = asyncio.run(run_team(sc, path, out_dir, opts))
@@ -405,15 +410,17 @@ def compare(
     team: Team = "team",
     timeout: Annotated[float, typer.Option(help="per run, wall-clock seconds")] = 900.0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no live progress")] = False,
+    no_record: Annotated[bool, typer.Option("--no-record", help="write no recording.rrd for either run")] = False,
 ) -> None:
-    """Run SCENARIO with --metric distance, then distance-and-grasp; print both allocations side by side."""
+    """Run SCENARIO with --metric distance, then distance-and-grasp; print both allocations side by side. Each run
+    writes its OUT/METRIC/recording.rrd."""
     from agents.compare import compare as run_compare
     from agents.team import RunOptions
 
     sc, path = _load(scenario)
     out_dir = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{sc.name}-compare"
     _logging()
-    opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=quiet)
+    opts = RunOptions(speed=speed, seed=seed, team=team, timeout=timeout, quiet=quiet, record=not no_record)
     try:
         text, summaries = asyncio.run(run_compare(sc, path, out_dir, opts))
     except KeyboardInterrupt:
@@ -422,6 +429,36 @@ def compare(
     typer.echo(text)
     typer.echo(f"timelines: {out_dir / 'compare.png'}")
     raise typer.Exit(0 if summaries["distance-and-grasp"]["success"] else 1)
+
+
+@command
+def view(
+    run_dir: Annotated[Path, typer.Argument(help="a run's output folder (or its recording.rrd)")],
+    web: Annotated[bool | None, typer.Option(
+        "--web/--native", help="the web viewer or a window (default: a window where there is a display)")] = None,
+    web_port: Annotated[int | None, typer.Option(help="the web viewer's port (default: a free one)")] = None,
+) -> None:
+    """Replay a recorded run in rerun's viewer until Ctrl-C (the web viewer prints its address)."""
+    from agents.viewer import RECORDING_FILE, start_viewer
+
+    path = run_dir / RECORDING_FILE if run_dir.is_dir() else run_dir
+    if not path.is_file():
+        typer.echo(f"error: {path}: no recording (was the run made with --no-record?)", err=True)
+        raise typer.Exit(2)
+    _interruptible()
+    try:
+        viewer = start_viewer(path, web=web, web_port=web_port)
+    except RuntimeError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(1) from None
+    try:
+        typer.echo(f"hrteam: viewing {path} at {viewer.address}; Ctrl-C to end", err=False)
+        viewer.proc.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        viewer.stop()
+    raise typer.Exit(0)
 
 
 def _process(sc: Scenario, net: Network, member: Member, who: str, seed: int,

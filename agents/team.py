@@ -8,12 +8,15 @@ asks the kernel for that itself at start-up: ``bus.lifecycle.end_with_launcher``
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import json
 import logging
 import os
 import signal
 import subprocess
 import sys
 import time
+import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,9 +25,11 @@ from typing import TextIO
 from agents.recorder import Recorder
 from agents.robot import EXIT_IMPOSSIBLE
 from agents.speed import SpeedMeter, busiest, cpu_seconds, team_speed
+from agents.viewer import RECORDING_FILE, RerunProcess, start_recorder, start_viewer
 from bus.config import BusConfig, loopback_endpoint
 from bus.lifecycle import LAUNCHER_ENV
 from bus.messages import WorldState
+from bus.recording import EVENTS, SUMMARY, Recording
 from bus.session import Bus
 from scenarios.schema import Scenario
 
@@ -104,6 +109,8 @@ class RunOptions:
     revive_after: float | None = None  # restart a killed teammate this many simulated seconds later
     tls: Path | None = None
     port: int | None = None
+    record: bool = False  # every process logs into OUT/recording.rrd (``hrteam run`` records unless --no-record)
+    view: bool = False  # and into a live viewer
 
 
 @dataclass
@@ -178,9 +185,14 @@ class Launch:
         self._cpu: tuple[float, dict[str, float]] = (time.monotonic(), {})
         self._cpu_before: tuple[float, dict[str, float]] = self._cpu
         self.say: Callable[[str], None] = (lambda _line: None) if opts.quiet else (lambda line: print(line, flush=True))
+        self.run_id = str(uuid.uuid4())
+        self.rerun: list[RerunProcess] = []  # the recorder, then the viewer
+        self.recording = Recording.off("launcher")
+        self._recorded_events = 0
 
     async def run(self) -> RunResult:
         """Launch world, grasp modules and robots; record the run; stop everything; write summary and pictures."""
+        self.start_recording()  # before the bus: rerun's processes are started with no Zenoh threads in this one
         endpoint = loopback_endpoint(self.opts.port)
         tls = None
         if self.opts.tls is not None:
@@ -202,6 +214,30 @@ class Launch:
             summary = await self.close(bus, rec, ended)
         return self.summarise(summary, ended)
 
+    def start_recording(self) -> None:
+        """Start the run's recorder (and the live viewer with ``view``); this process logs the events into it."""
+        if not (self.opts.record or self.opts.view):
+            return
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        if self.opts.record:
+            self.rerun.append(start_recorder(self.out_dir))
+        if self.opts.view:
+            viewer = start_viewer(log_path=self.out_dir / "viewer.log")
+            self.rerun.append(viewer)
+            self.say(f"hrteam: viewer: {viewer.address}")
+        self.recording = Recording(self.run_id, [r.url for r in self.rerun], "launcher")
+
+    def _record_args(self) -> list[str]:
+        if not self.recording.on:
+            return []
+        return [*(a for r in self.rerun for a in ("--record", r.url)), "--run-id", self.run_id]
+
+    def _record_events(self, rec: Recorder) -> None:
+        for row in rec.events[self._recorded_events:]:
+            text = " ".join(f"{k}={v}" for k, v in row.items() if k not in ("t", "sim_time"))
+            self.recording.text(EVENTS, text, sim_s=row.get("sim_time"))
+        self._recorded_events = len(rec.events)
+
     async def start(self, bus: Bus, rec: Recorder, endpoint: str) -> None:
         """Record from the bus, then start the world server (and wait for its first state), a grasp module per robot,
         the robots and the people."""
@@ -209,7 +245,7 @@ class Launch:
         bus.subscribe(bus.keys.world_state(), WorldState, self._on_world)
         bus.declare_alive("launcher")
         opts, out_dir, scen = self.opts, self.out_dir, str(self.scenario_path)
-        common = ["--connect", endpoint, "--team", opts.team, "--verbose", *opts.fault_args]
+        common = ["--connect", endpoint, "--team", opts.team, "--verbose", *opts.fault_args, *self._record_args()]
         if opts.tls is not None:
             common += ["--tls", str(opts.tls.resolve())]
         seed = ["--seed", str(opts.seed)]
@@ -251,6 +287,7 @@ class Launch:
                 self.say(f"[{time.time() - self.started:6.1f}s] {state} | {_speed_text(self.speed)}")
                 last, shown = state, now
             self.watch_speed(now)
+            self._record_events(rec)
             self.fault_schedule(rec)
             ended = self.reap(rec)
             if ended is not None:
@@ -339,11 +376,29 @@ class Launch:
         summary = rec.summary(
             self.scenario, ended=ended, wall_s=time.time() - self.started,
             extra={"metric": self.metric, "speed": self.opts.speed, "speed_achieved": _rounded(team_speed(rec.events)),
-                   "speed_warning": self.speed_warning, "seed": self.opts.seed, "crashed": self.crashed},
+                   "speed_warning": self.speed_warning, "seed": self.opts.seed, "crashed": self.crashed,
+                   "recording": {"file": RECORDING_FILE, "run_id": self.run_id} if self.opts.record else None},
         )
         rec.write_scores()
         rec.write_timeline(self.metric)
+        self.close_recording(rec, summary)
         return summary
+
+    def close_recording(self, rec: Recorder, summary: dict) -> None:
+        """The last events and the summary into the recording, then the recorder and the viewer ended."""
+        if self.recording.on:
+            import rerun as rr
+
+            self._record_events(rec)
+            self.recording.log(SUMMARY, rr.TextDocument(f"```json\n{json.dumps(summary, indent=1)}\n```",
+                                                        media_type="text/markdown"), sim_s=self.sim)
+            self.recording.close()
+        if self.opts.view and sys.stdin.isatty():
+            self.say("hrteam: the run is over; the viewer stays open until Enter or Ctrl-C")
+            with contextlib.suppress(EOFError, KeyboardInterrupt):
+                input()
+        for proc in self.rerun:
+            proc.stop()
 
     def summarise(self, summary: dict, ended: str) -> RunResult:
         """Say how the run went: success or not, why, the allocation, every crash and violation."""
