@@ -36,7 +36,7 @@ from agents.tree import TaskTree
 from bus.config import BusConfig
 from bus.lifecycle import Shell
 from bus.messages import DialogAnswer, HandCommand, HandResult, HumanTruth, PeerStatus, Question, WorldState
-from bus.recording import Recording
+from bus.recording import Recording, dialog_log, true_intent
 from bus.session import Bus
 from bus.vocabulary import TruthState
 from scenarios.goals import at_goal, goal_miss, tilt_deg
@@ -170,6 +170,7 @@ class Human:
 
     def __init__(
         self, scenario: Scenario, spec: HumanSpec, bus: Bus, seed: int, console: Console | None = None,
+        recording: Recording | None = None,
     ) -> None:
         self.scenario = scenario
         self.spec = spec
@@ -196,6 +197,7 @@ class Human:
         self.last_status: dict[str, int] = {}
         self.gave_up = False
         self.tasks: set[asyncio.Task] = set()
+        self.recording = recording if recording is not None else Recording.off(spec.name)
 
     # ------------------------------------------------------------------ wiring
     def connect(self) -> None:
@@ -218,6 +220,8 @@ class Human:
         )
         self.bus.publish(self.keys.truth(self.name), msg)
         log.info("%s %s %s", self.name, state, choice.node if choice else "")
+        self.recording.text(true_intent(self.name), f"{state} {choice.node if choice else ''}".strip(),
+                            sim_s=self.sim_time)
 
     # ------------------------------------------------------------------ what the person sees
     def _on_state(self, msg: WorldState, _key: str) -> None:
@@ -418,6 +422,8 @@ class Human:
                 id=q.id, human=self.name, robot=q.robot, node=q.node, decision=decision, wall_time=time.time(),
             ))
             log.info("%s answers %s on %s: %s", self.name, q.robot, q.node, decision)
+            self.recording.text(dialog_log(self.name), f"{self.name} answers {q.robot} ({q.id}) on {q.node}: "
+                                f"{decision}", sim_s=self.sim_time)
             self._after_answer(q, decision)
 
     async def _decide(self, q: Question) -> Decision:
@@ -722,7 +728,7 @@ async def run(
         console = Console(stdin or sys.stdin, stdout or sys.stdout) if interactive else None
         if console is not None:
             shell.on_close(console.close)
-        human = Human(scenario, spec, shell.bus, seed, console)
+        human = Human(scenario, spec, shell.bus, seed, console, recording=shell.recording)
         shell.on_close(lambda: _drain(human))
         human.robots_wait = robots_wait
         human.connect()

@@ -57,6 +57,7 @@ class PeerProtocol:
         )
         self.bus = bus
         self.keys = bus.keys
+        self.claim_log: Callable[[str], None] | None = None  # each claim's stamp, peers asked and outcome
         self.timing = timing
         self.sim_time = sim_time
         self.wake = asyncio.Event()
@@ -168,6 +169,10 @@ class PeerProtocol:
         loss the node's activation is lowered so that the update loop picks another, after ``hold_off``.
         """
         self.core.open_claim(node, self._now())
+        stamp = self.core.claims.stamp(node)
+        if self.claim_log is not None and stamp is not None:
+            self.claim_log(f"claim {node} stamped ({stamp.clock}, {stamp.agent}), asking "
+                           f"{', '.join(sorted(self.core.claims.missing(node))) or 'nobody'}")
         self._flush()
         deadline = time.monotonic() + self.core.resend_after(node)
         while self.core.outcome(node) == "pending":
@@ -179,6 +184,8 @@ class PeerProtocol:
                 self._flush()
                 deadline = time.monotonic() + self.core.resend_after(node)
         won = self.core.settle_claim(node, self._now())
+        if self.claim_log is not None:
+            self.claim_log(f"claim {node}: {self.core.settled}")
         self._flush()
         if not won:
             await asyncio.sleep(self.core.hold_off())

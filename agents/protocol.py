@@ -166,6 +166,7 @@ class PeerNode:
         self.alive: set[str] = set()
         self.heard: set[str] = set()
         self.claims_lost = 0
+        self.settled = ""  # how my last settled claim ended, in words
         self.loss_reasons: Counter[str] = Counter()  # why my claims were lost: a denial's reason, or "yielded"
         self._outbox: list[Outbound] = []
         self._reported: dict[str, str] = {}
@@ -363,7 +364,8 @@ class PeerNode:
             self.claims.close_claim(node)
             self._sent.pop(node, None)
             self._lost_to.pop(node, None)
-            self.emit_changes(at, {node: "claim won"})
+            self.settled = "claim won"
+            self.emit_changes(at, {node: self.settled})
             return True
         lost_to = self._lost_to.pop(node, None)
         self.loss_reasons["ineligible" if outcome == "won" else "yielded" if lost_to is None else lost_to[1]] += 1
@@ -373,6 +375,7 @@ class PeerNode:
         self.tree.lower_activation(node, self.lower_cycles)
         self.tree.behaviors[node].active = False
         by = f"{lost_to[0]} ({lost_to[1]})" if lost_to is not None else "a peer"
+        self.settled = f"claim-lost to {by}" if outcome == "lost" else "won, but no longer eligible"
         self.emit_changes(at, {node: f"claim-lost to {by}"})
         return False
 

@@ -20,6 +20,7 @@ from agents.feasibility import ObjectPose, Stillness, TableView, Verdict, ZeroCl
 from agents.metric import activation_potential, distance_metric
 from agents.peer import PeerProtocol, PeerTiming
 from agents.tree import TaskTree
+from agents.tree_log import TreeLog
 from agents.watch import PersonWatch
 from bus.config import BusConfig
 from bus.faults import FaultPlan
@@ -36,7 +37,7 @@ from bus.messages import (
     Question,
     WorldState,
 )
-from bus.recording import Recording
+from bus.recording import Recording, claims_log, commands_log, dialog_log, intent_estimate
 from bus.session import Bus
 from grasping.nominal import box_orientation, nominal_grasp, snap_to_gripper
 from scenarios.goals import at_goal, rest_height
@@ -69,6 +70,10 @@ FULL_SCORE = 100.0
 GRASP_NEAR = 0.3
 
 
+def _xyz(v: tuple[float, ...] | list[float]) -> str:
+    return "(" + ", ".join(f"{x:.3f}" for x in v) + ")"
+
+
 class TaskImpossible(Exception):
     """The task can no longer be completed (see ``agents.feasibility``), or nobody made progress for too long."""
 
@@ -84,6 +89,7 @@ class RobotTeammate:
         timing: RobotTiming = RobotTiming(),
         peer_timing: PeerTiming = PeerTiming(),
         seed: int = 0,
+        recording: Recording | None = None,
     ) -> None:
         self.scenario = scenario
         self.me = name
@@ -115,6 +121,9 @@ class RobotTeammate:
         self.zeros = ZeroClock(scenario.metric.min_grasp_score)
         self.still = Stillness()
         self._impossible_since: float | None = None
+        self.recording = recording if recording is not None else Recording.off(name)
+        self.tree_log = TreeLog(self.recording, name, self.tree)
+        self.peers.claim_log = lambda line: self.recording.text(claims_log(name), line)
 
     def connect(self) -> None:
         self.bus.subscribe(self.keys.world_state(), WorldState, self._on_world)
@@ -163,6 +172,8 @@ class RobotTeammate:
         for obs in self.watch.observe(world, robot_working):
             model = self.watch.models[obs.human]
             if obs.intent is not None and obs.node is not None:
+                self.recording.text(intent_estimate(self.me, obs.human), f"{obs.human} reaches for {obs.intent} "
+                                    f"({obs.node}, confidence {obs.confidence:.2f})", sim_s=world.sim_time)
                 self.bus.publish(self.keys.intent(self.me), IntentEvent(
                     robot=self.me, human=obs.human, object=obs.intent, node=obs.node, confidence=obs.confidence,
                     wall_time=time.time(), sim_time=world.sim_time,
@@ -277,9 +288,12 @@ class RobotTeammate:
             raise TaskImpossible(f"at {now:.1f} s simulated: {verdict.message()}")
 
     async def watch_feasibility(self) -> None:
-        """Check every cycle, also while this robot's own arm works: raises TaskImpossible (never returns)."""
+        """Check every cycle, also while this robot's own arm works: raises TaskImpossible (never returns); the tree
+        goes into the recording from here too, so it shows what happens while the arm works."""
         while True:
             self.check_possible()
+            if self.recording.on:
+                self.tree_log.update(self.potentials(), self._sim_time())
             await asyncio.sleep(self.timing.cycle)
 
     async def perform(self, node: str) -> PickPlaceResult:
@@ -299,6 +313,8 @@ class RobotTeammate:
             fut: asyncio.Future[PickPlaceResult] = asyncio.get_running_loop().create_future()
             self._results[rid] = fut
             cmd = PickPlace(request_id=rid, robot=self.me, object=b.object, grasp=grasp, goal=goal)
+            self.recording.text(commands_log(self.me), f"{rid} {node}: pick {b.object} at "
+                                f"{_xyz(grasp.position)}, place at {_xyz(goal)}")
             self.bus.publish(self.keys.world_command(self.me), cmd)
             try:
                 result, decision = await self._await_result(node, cmd, fut)
@@ -312,6 +328,8 @@ class RobotTeammate:
                 break
             await asyncio.sleep(self.timing.busy_retry)
         log.info("%s: %s -> %s %s", self.me, node, result.outcome, result.detail)
+        self.recording.text(commands_log(self.me), f"{result.request_id} {node}: {result.outcome} {result.detail}",
+                            level="INFO" if result.outcome == "placed" else "WARN")
         return result
 
     async def _hands_clear(self, obj: str) -> None:
@@ -375,19 +393,23 @@ class RobotTeammate:
         self.bus.publish(self.keys.question(human), Question(
             id=qid, robot=self.me, human=human, node=node, object=obj, wall_time=time.time(),
         ))
+        self.recording.text(dialog_log(human), f"{self.me} asks {human} ({qid}): do you want {node}?")
         asked = self._sim_time()
         try:
             while not fut.done() and self._sim_time() - asked < self.scenario.intent.dialog_timeout_s:
                 await asyncio.wait({fut}, timeout=self.timing.cycle)
         finally:
             self._answers.pop(qid, None)
-        decision = fut.result().decision if fut.done() else "continue"
-        if not fut.done():  # no answer in time: the person continues, and the record says it was the timeout
+        answered = fut.done()
+        decision = fut.result().decision if answered else "continue"
+        if not answered:  # no answer in time: the person continues, and the record says it was the timeout
             self.bus.publish(self.keys.answer(self.me), DialogAnswer(
                 id=qid, human=human, robot=self.me, node=node, decision="continue", wall_time=time.time(),
                 timed_out=True,
             ))
         log.info("%s asked %s about %s: %s", self.me, human, node, decision)
+        self.recording.text(dialog_log(human), f"{self.me} ({qid}): {human} "
+                            f"{'did not answer in time: continues' if not answered else decision + 's'}")
         return decision
 
     def person_has(self, node: str) -> str | None:
@@ -495,7 +517,7 @@ async def run(
     """Process entry: one robot in the process shell (its bus session closed on every exit path)."""
 
     async def start(shell: Shell) -> int:
-        robot = RobotTeammate(scenario, name, shell.bus, seed=seed)
+        robot = RobotTeammate(scenario, name, shell.bus, seed=seed, recording=shell.recording)
         shell.on_close(lambda: _report_gaps(robot))
         robot.connect()
         return await _work(robot)

@@ -1,8 +1,10 @@
-"""CPU share of the whole team and camera-to-score latency during a full `hrteam run` (real processes).
+"""CPU share of the whole team and camera-to-score latency during a full `hrteam run` (real processes), with and
+without the run's recording (recording.rrd, every process logging into it), in the same sitting.
 
 Runs a scenario with the grasp metric, samples every descendant process's CPU time from /proc, and reads
-each grasp module's per-frame latency (world render start to scores ready) from its log. Prints figures;
-asserts nothing.
+each grasp module's per-frame latency (world render start to scores ready) from its log. With ``--record both``
+(the default) each seed runs without and then with the recording, and the figures are given for each, with the
+CPU ratio and whether the allocations differ. Prints figures; asserts nothing.
 """
 
 from __future__ import annotations
@@ -43,11 +45,14 @@ def _role(pid: int) -> str:
     return Path(words[0]).name if words else "other (ended before it was seen)"
 
 
-def once(scenario: str, speed: float, seed: int) -> tuple[dict[str, float], float, list[float], dict]:
-    """CPU seconds per role, wall seconds, per-frame latencies (ms) and the run's summary."""
+def once(scenario: str, speed: float, seed: int, record: bool = False
+         ) -> tuple[dict[str, float], float, list[float], dict]:
+    """CPU seconds per role, wall seconds, per-frame latencies (ms) and the run's summary (with the recording's
+    size in bytes as ``recording_bytes``)."""
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "cli", "run", scenario, "--metric", "distance-and-grasp", "--speed",
-               str(speed), "--seed", str(seed), "--out", tmp, "--quiet", "--timeout", "600"]
+               str(speed), "--seed", str(seed), "--out", tmp, "--quiet", "--timeout", "600",
+               *([] if record else ["--no-record"])]
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         last: dict[int, tuple[str, float]] = {}
@@ -74,7 +79,57 @@ def once(scenario: str, speed: float, seed: int) -> tuple[dict[str, float], floa
             if (m := FRAME.search(line))
         ]
         summary = json.loads((Path(tmp) / "summary.json").read_text())
+        rrd = Path(tmp) / "recording.rrd"
+        summary["recording_bytes"] = rrd.stat().st_size if rrd.exists() else 0
     return roles, wall, latencies, summary
+
+
+class Condition:
+    """The figures of one condition (recording on or off) over its runs."""
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+        self.shares: list[float] = []
+        self.cpu: list[float] = []
+        self.walls: list[float] = []
+        self.lat: list[float] = []
+        self.per_role: dict[str, list[float]] = {}
+        self.allocations: dict[int, dict] = {}
+        self.bytes: list[int] = []
+
+    def add(self, seed: int, roles: dict[str, float], wall: float, lat: list[float], summary: dict) -> None:
+        cores = os.cpu_count() or 1
+        total = sum(roles.values())
+        self.shares.append(total / wall / cores)
+        self.cpu.append(total)
+        self.walls.append(wall)
+        self.lat.extend(lat)
+        self.allocations[seed] = summary.get("allocation", {})
+        self.bytes.append(summary.get("recording_bytes", 0))
+        for role, cpu in roles.items():
+            self.per_role.setdefault(role, []).append(cpu / wall)
+        outcome = "complete" if summary.get("success") else f"not complete ({summary.get('ended')})"
+        print(f"{self.label} seed {seed}: {wall:.1f} s wall, {outcome}, team CPU {total:.1f} s"
+              f" = {100 * total / wall / cores:.0f} % of {cores} cores; {len(lat)} scored frames"
+              + (f", camera to score median {statistics.median(lat):.0f} ms" if lat else "")
+              + (f"; recording {summary['recording_bytes'] / 1e6:.1f} MB" if summary.get("recording_bytes") else ""),
+              flush=True)
+
+    def report(self) -> None:
+        cores = os.cpu_count() or 1
+        print(f"  {self.label}: whole team CPU median {statistics.median(self.cpu):.1f} s a run, share "
+              f"{100 * statistics.median(self.shares):5.1f} % of {cores} cores (wall median "
+              f"{statistics.median(self.walls):.1f} s)" + (f", recording median "
+                                                            f"{statistics.median(self.bytes) / 1e6:.1f} MB"
+                                                            if any(self.bytes) else ""))
+        for role, vals in sorted(self.per_role.items(), key=lambda kv: -statistics.median(kv[1])):
+            print(f"    {role:24s} {100 * statistics.median(vals):5.1f} % of one core")
+        if self.lat:
+            q = statistics.quantiles(self.lat, n=10)
+            print(f"    camera to score (render start to scores ready), {len(self.lat)} frames:"
+                  f" median {statistics.median(self.lat):.0f} ms, p90 {q[-1]:.0f} ms, max {max(self.lat):.0f} ms")
+        else:
+            print("    no scored frames found in the grasp modules' logs")
 
 
 def main() -> None:
@@ -82,33 +137,23 @@ def main() -> None:
     ap.add_argument("--scenario", default="paper-1")
     ap.add_argument("--speed", type=float, default=1.0)
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--record", choices=("both", "on", "off"), default="both",
+                    help="with the run's recording, without, or each seed both ways (off first)")
     args = ap.parse_args()
-    cores = os.cpu_count() or 1
-    shares, lat_all, walls = [], [], []
-    per_role: dict[str, list[float]] = {}
+    modes = {"both": (False, True), "on": (True,), "off": (False,)}[args.record]
+    conditions = {m: Condition("recording" if m else "no recording") for m in modes}
     for i in range(args.runs):
-        roles, wall, lat, summary = once(args.scenario, args.speed, i)
-        total = sum(roles.values())
-        shares.append(total / wall / cores)
-        walls.append(wall)
-        lat_all.extend(lat)
-        for role, cpu in roles.items():
-            per_role.setdefault(role, []).append(cpu / wall)
-        outcome = "complete" if summary.get("success") else f"not complete ({summary.get('ended')})"
-        print(f"run {i} (seed {i}): {wall:.1f} s wall, {outcome}, team CPU {total:.1f} s"
-              f" = {100 * total / wall / cores:.0f} % of {cores} cores; {len(lat)} scored frames"
-              + (f", camera to score median {statistics.median(lat):.0f} ms" if lat else ""))
-    print(f"{args.scenario} with distance-and-grasp at --speed {args.speed:g}, {args.runs} runs")
-    print(f"  whole team CPU share     median {100 * statistics.median(shares):5.1f} % of {cores} cores"
-          f" (wall median {statistics.median(walls):.1f} s)")
-    for role, vals in sorted(per_role.items(), key=lambda kv: -statistics.median(kv[1])):
-        print(f"    {role:24s} {100 * statistics.median(vals):5.1f} % of one core")
-    if lat_all:
-        q = statistics.quantiles(lat_all, n=10)
-        print(f"  camera to score (render start to scores ready), {len(lat_all)} frames:"
-              f" median {statistics.median(lat_all):.0f} ms, p90 {q[-1]:.0f} ms, max {max(lat_all):.0f} ms")
-    else:
-        print("  no scored frames found in the grasp modules' logs")
+        for m in modes:
+            conditions[m].add(i, *once(args.scenario, args.speed, i, record=m))
+    print(f"{args.scenario} with distance-and-grasp at --speed {args.speed:g}, {args.runs} runs each")
+    for c in conditions.values():
+        c.report()
+    if len(conditions) == 2:
+        off, on = conditions[False], conditions[True]
+        ratio = statistics.median(a / b for a, b in zip(on.cpu, off.cpu, strict=True))
+        same = sum(on.allocations[s] == off.allocations[s] for s in off.allocations)
+        print(f"  recording costs {100 * (ratio - 1):+.1f} % team CPU (median of per-seed ratios); allocations the "
+              f"same in {same}/{len(off.allocations)} seeds")
 
 
 if __name__ == "__main__":
