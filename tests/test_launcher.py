@@ -67,6 +67,11 @@ def test_a_crashed_robot_is_reported_and_the_team_finishes_without_it(tmp_path: 
     assert processes_with(team) == []
 
 
+def _recording(tmp_path: Path) -> str:
+    """What the run's rerun recorder has on its command line."""
+    return str(tmp_path / "run" / "recording.rrd")
+
+
 def _signal_the_launcher(tmp_path: Path, team: str, sig: signal.Signals) -> tuple[subprocess.Popen, str, str]:
     """A launch signalled ``sig`` once a teammate works (every child then running); the launcher, its output."""
     launcher = _start(tmp_path, team)
@@ -74,6 +79,7 @@ def _signal_the_launcher(tmp_path: Path, team: str, sig: signal.Signals) -> tupl
         _wait_for_work(tmp_path, launcher)
         children = [pid for pid, _ in processes_with(team) if pid != launcher.pid]
         assert len(children) == 5, processes_with(team)  # world, two grasp modules, two robots
+        assert len(processes_with(_recording(tmp_path))) == 1, "no rerun recorder"
         launcher.send_signal(sig)
         out, err = launcher.communicate(timeout=60)
     finally:
@@ -89,7 +95,7 @@ def test_ctrl_c_ends_every_child(tmp_path: Path) -> None:
     assert launcher.returncode == 130, out + err
     assert "Traceback" not in err, err
     time.sleep(0.5)
-    assert processes_with(team) == []
+    assert processes_with(team) == [] and processes_with(_recording(tmp_path)) == []
     assert (tmp_path / "run" / "summary.json").exists()
 
 
@@ -128,10 +134,10 @@ def test_kill_9_of_the_launcher_ends_every_child(tmp_path: Path) -> None:
         launcher, _, _ = _signal_the_launcher(tmp_path, team, signal.SIGKILL)
         assert launcher.returncode == -signal.SIGKILL
         deadline = time.monotonic() + 30
-        while processes_with(team) and time.monotonic() < deadline:
+        while (processes_with(team) or processes_with(_recording(tmp_path))) and time.monotonic() < deadline:
             time.sleep(0.2)
-        left = processes_with(team)
+        left = processes_with(team) + processes_with(_recording(tmp_path))
     finally:
-        for pid, _ in processes_with(team):  # not to leave them to other tests
+        for pid, _ in processes_with(team) + processes_with(_recording(tmp_path)):  # not to leave them to others
             os.kill(pid, signal.SIGKILL)
     assert left == []
