@@ -9,7 +9,9 @@ instead (a real camera; frames that arrive while one is being scored are dropped
 For each frame it builds the cloud, detects and crops every object (``perception``), completes each single-view crop by
 symmetry, scores it with ``grasping.score`` (this robot's gripper and IK reachability) and publishes
 ``GraspScores`` on ``keys.grasp_scores(robot)``; objects not seen, or held up in the air by an arm according
-to the world state, score 0 with no grasp. Scoring runs in a worker thread so the bus stays responsive.
+to the world state, score 0 with no grasp. Scoring runs in a worker thread so the bus stays responsive. With the
+run's recording on, each frame and scoring pass also go into it (``grasping.grasp_log``), logged in the worker
+once the pass's scores are handed back for publishing.
 """
 
 from __future__ import annotations
@@ -32,9 +34,10 @@ from bus.recording import Recording
 from bus.session import Bus
 from grasping.candidates import complete_by_half_turn
 from grasping.filters import Delivery, Reachability
+from grasping.grasp_log import TOP_CANDIDATES, GraspLog, Scored
 from grasping.nominal import box_orientation
 from grasping.rescoring import Reach, Rescoring, Surroundings
-from grasping.score import ScoringParams, score_object
+from grasping.score import GraspResult, ScoringParams, score_object
 from perception.cloud import SensorNoise, depth_to_points
 from perception.crops import Crop, ObjectCrops
 from perception.detect import detect_objects, visible_pixels
@@ -113,6 +116,14 @@ class GraspScorer:
         self.own: dict[str, float] = {}  # each object's score in the frame last scored, before smoothing
         self.statuses: tuple[set[str], set[str]] = (set(), set())  # (held, placed) as last scored
         self.world_scored: WorldState | None = None  # the world state of the last frame scored
+        # for a run's recording (``grasping.grasp_log``): the best candidates each result keeps (0: none), and what
+        # the last pass did with each object it scored (kept only when ``keep``)
+        self.keep = 0
+        self.passed: dict[str, Scored] = {}
+
+    def _note(self, name: str, status: str, crop: Crop | None = None, result: GraspResult | None = None) -> None:
+        if self.keep:
+            self.passed[name] = Scored(status, crop, result)
 
     def smoothed(self, name: str, latest: ObjectGrasp) -> ObjectGrasp:
         """The median filtered score of the object's last few frames (single noisy frames flip marginal grasps),
@@ -268,14 +279,17 @@ class GraspScorer:
         centre = crop.to_world(crop.centre[None])[0] if crop is not None else None
         self.own.pop(name, None)
         if not held and self._hidden(name, seen, centre, world):
+            self._note(name, "hidden", crop)
             return self._kept(name, world)
         if crop is None or centre is None or seen < MIN_CROP_POINTS or held:
+            self._note(name, "held" if held else "unseen", None if held else crop)
             return ObjectGrasp(object=name, score=0.0)
         cloud = complete_by_half_turn(crop.points) if self.complete else crop.points
         result = score_object(
             cloud, crop.obstacles, table_height(crop), self.gripper, self._delivery(name, centre, world),
-            self.rng, base=base, params=self.params,
+            self.rng, base=base, params=self.params, keep=self.keep,
         )
+        self._note(name, "scored", crop, result)
         latest = result.message(name, (float(centre[0]), float(centre[1]), float(centre[2])))
         self.own[name] = latest.score
         self.last[name] = self.smoothed(name, latest)
@@ -291,6 +305,8 @@ class GraspScorer:
         t0 = time.perf_counter()
         held, placed = self._held(world), self._placed(world)
         self.statuses, self.world_scored = (held, placed), world
+        if self.keep:
+            self.passed = {}
         self._place_obstacles(world)
         names = list(self.scenario.objects if only is None else only)
         pixels = visible_pixels(frame.depth, frame.seg, h.labels, h.near, h.far) if world is not None else {}
@@ -302,6 +318,7 @@ class GraspScorer:
                 self.kept.pop(name, None)
                 if name in placed:
                     objects[name] = ObjectGrasp(object=name, score=0.0)
+                    self._note(name, "placed")
                 continue
             now[name] = self._surroundings(name, world, pixels) if world is not None else None
             still = self._still(name, now[name], world)
@@ -361,11 +378,16 @@ class GraspModule:
 
     def __init__(
         self, bus: Bus, scorer: GraspScorer, worker: ThreadPoolExecutor, camera: HeadCamera | None = None,
+        recording: Recording | None = None,
     ) -> None:
         self.bus = bus
         self.scorer = scorer
         self.worker = worker
         self.camera = camera  # None: frames come on the bus
+        # the run's recording of frames and passes (``grasping.grasp_log``); none at all when it is off
+        self.grasp_log = GraspLog(recording, scorer.robot, scorer.gripper) if recording and recording.on else None
+        if self.grasp_log is not None:
+            scorer.keep = TOP_CANDIDATES
         self.world: WorldState | None = None
         self.latest: Frame | None = None
         self.pending = asyncio.Event()
@@ -400,7 +422,26 @@ class GraspModule:
     def _rendered(self, state: WorldState) -> GraspScores:
         """Render the camera in ``state`` and score the frame (in the worker thread: both hold the GIL in C)."""
         assert self.camera is not None
-        return self.scorer.score_frame(self.camera.render(state), state)
+        return self._score(self.camera.render(state), state)
+
+    def _score(self, frame: Frame, world: WorldState | None) -> GraspScores:
+        """Score ``frame`` (in the worker thread); with a recording, log the frame and the pass next in the worker,
+        after the scores are handed back to be published (logging delays neither them nor the bus)."""
+        scores = self.scorer.score_frame(frame, world)
+        if self.grasp_log is not None:
+            try:
+                self.worker.submit(self._log, frame, self.scorer.passed, scores)
+            except RuntimeError:  # the worker is shutting down
+                pass
+        return scores
+
+    def _log(self, frame: Frame, passed: Mapping[str, Scored], scores: GraspScores) -> None:
+        assert self.grasp_log is not None
+        try:
+            self.grasp_log.images(frame.header, frame.depth, frame.seg)
+            self.grasp_log.scored(passed, scores)
+        except Exception:  # noqa: BLE001 - the recording's loss only, never this robot's scores
+            log.exception("frame %d not recorded", frame.header.seq)
 
     def _republished(self, state: WorldState) -> GraspScores | None:
         """The last scores again, for a still world at ``state``'s simulated time; None before any."""
@@ -430,7 +471,7 @@ class GraspModule:
             if self.camera is None:
                 frame, self.latest = self.latest, None
                 if frame is not None:
-                    scores = await self._scored(self.scorer.score_frame, frame, self.world)
+                    scores = await self._scored(self._score, frame, self.world)
             elif (state := self.world) is not None and self.camera.due(state):
                 if (self.camera.still(state) or not self.scorer.frame_needed(state)) and (
                         again := self._republished(state)) is not None:
@@ -446,6 +487,8 @@ class GraspModule:
             self.published += 1
             self.scores = scores
             if not new:
+                if self.grasp_log is not None:  # a still world's scores again: only the series, kept continuous
+                    self.grasp_log.series(scores)
                 continue
             planned = self.scorer.reach.plans_made if self.scorer.reach is not None else 0
             log.info(
@@ -485,7 +528,7 @@ async def run(
             log.info("camera %s: %dx%d, a frame at most every %.2f simulated s", robot, spec.width, spec.height,
                      head.period)
         module = GraspModule(shell.bus, GraspScorer(scenario, robot, Reachability(ik, robot), seed=seed), worker,
-                             head)
+                             head, shell.recording)
         module.connect()
         log.info("grasp module for %s up (%s gripper)", robot, scenario.robot(robot).gripper.orientation)
         return await _serving(module)

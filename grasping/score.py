@@ -45,6 +45,17 @@ class ScoringParams:
         return int(min(self.max_samples, max(self.num_samples, self.sample_budget // max(points, 1))))
 
 
+@dataclass(frozen=True)
+class TopCandidates:
+    """The best few candidates on quality (world frame, best first, as the filters left them) with their chord
+    widths: kept only when ``score_object`` is asked to (a run's recording draws them)."""
+
+    positions: Floats
+    rotations: Floats
+    scores: Floats
+    widths: Floats
+
+
 @dataclass
 class GraspResult:
     """What the pipeline concluded about one object: filtered and raw scores, their grasps (world frame) and why."""
@@ -58,6 +69,7 @@ class GraspResult:
     orientation_ok: bool
     ik_checks: int = 0
     timings_ms: dict[str, float] = field(default_factory=dict)
+    top: TopCandidates | None = None
 
     def message(self, name: str, position: tuple[float, float, float] | None = None) -> ObjectGrasp:
         return ObjectGrasp(
@@ -170,11 +182,13 @@ def score_object(
     rng: np.random.Generator,
     base: Pose | None = None,
     params: ScoringParams = ScoringParams(),
+    keep: int = 0,
 ) -> GraspResult:
     """Score one object crop (Nx3, in the frame whose world pose is ``base``; world if None) for a gripper.
 
     ``obstacle_points`` are other bodies' points and ``table_z`` the table height, both in the crop's frame.
-    Without ``reach`` the reachability filter passes everything (pure geometry and orientation).
+    Without ``reach`` the reachability filter passes everything (pure geometry and orientation). ``keep``: how
+    many of the best candidates the result keeps (``GraspResult.top``; none by default).
     """
     t0 = time.perf_counter()
     rb, tb = _frame(base)
@@ -209,6 +223,10 @@ def score_object(
     timings["filters"] = (time.perf_counter() - t3) * 1e3
 
     pos_w, rot_w, scores = ranked.positions, ranked.rotations, ranked.scores
+    top = None
+    if keep > 0:
+        first, widths = ranked.order[:keep], cands.widths[positive]
+        top = TopCandidates(pos_w[first].copy(), rot_w[first].copy(), scores[first].copy(), widths[first].copy())
     return GraspResult(
         score=float(scores[best]) if best is not None else 0.0,
         raw_score=float(scores[raw]),
@@ -219,4 +237,5 @@ def score_object(
         orientation_ok=bool(ranked.oriented.any()),
         ik_checks=checks,
         timings_ms=timings,
+        top=top,
     )
