@@ -658,6 +658,9 @@ def record(
     out: Annotated[Path | None, typer.Option(help="output folder (default: a new folder under runs/)")] = None,
     tls: TlsDir = None,
     verbose: Verbose = False,
+    rerun_port: Annotated[int | None, typer.Option(
+        help="also host the run's rerun recorder on this port, for every host (OUT/recording.rrd); prints the "
+             "--record and --run-id to give every process")] = None,
 ) -> None:
     """Record a team running on other hosts (events.jsonl, summary.json) until its robots have all left."""
     from agents.record import record as run_record
@@ -669,7 +672,7 @@ def record(
     out_dir = out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{sc.name}-record"
     _logging(verbose)
     cfg = _bus("client", [], connect, tls=_tls(tls, "launcher", team))
-    raise typer.Exit(_serve(lambda: run_record(sc, cfg, team, out_dir)))
+    raise typer.Exit(_serve(lambda: run_record(sc, cfg, team, out_dir, rerun_port=rerun_port)))
 
 
 @command

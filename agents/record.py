@@ -13,12 +13,15 @@ from __future__ import annotations
 
 import asyncio
 import json
+import socket
 import sys
 import time
+import uuid
 from pathlib import Path
 
 from agents.recorder import Recorder
 from agents.team import goal_count
+from agents.viewer import grpc_url, start_recorder
 from bus.config import BusConfig
 from bus.lifecycle import Shell
 from bus.messages import WorldState
@@ -44,9 +47,18 @@ async def _stdin_line() -> str:
         transport.close()
 
 
-async def record(sc: Scenario, config: BusConfig, team: str, out: Path, connect_wait: float = 30.0) -> int:
-    """Record one run until the robots have all left, or stdin says how it ended; write events and summary."""
+async def record(sc: Scenario, config: BusConfig, team: str, out: Path, connect_wait: float = 30.0,
+                 rerun_port: int | None = None) -> int:
+    """Record one run until the robots have all left, or stdin says how it ended; write events and summary. With
+    ``rerun_port``, also host the run's rerun recorder there for every host (``OUT/recording.rrd``), printing
+    the ``--record`` and ``--run-id`` every process of the run is to be given."""
     started = time.time()
+    recorder = None
+    if rerun_port is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        recorder = start_recorder(out, rerun_port, bind="0.0.0.0")  # before the bus: no Zenoh threads yet
+        print(f"rerun recorder: --record {grpc_url(rerun_port, socket.gethostname())} --run-id {uuid.uuid4()}",
+              flush=True)
     rec = Recorder(out, sc, started)
     robots = {t.name for t in sc.teammates}
     seen: set[str] = set()
@@ -104,5 +116,7 @@ async def record(sc: Scenario, config: BusConfig, team: str, out: Path, connect_
         return 0
 
     shell = Shell(config, team, "recorder", alive=True)
+    if recorder is not None:
+        shell.on_close(recorder.stop)
     shell.on_close(summarise)  # before the session opens: written even when it cannot
     return await shell.run(start)

@@ -25,7 +25,7 @@ from typing import TextIO
 from agents.recorder import Recorder
 from agents.robot import EXIT_IMPOSSIBLE
 from agents.speed import SpeedMeter, busiest, cpu_seconds, team_speed
-from agents.viewer import RECORDING_FILE, RerunProcess, start_recorder, start_viewer
+from agents.viewer import RECORDING_FILE, RerunProcess, layout, start_recorder, start_viewer
 from bus.config import BusConfig, loopback_endpoint
 from bus.lifecycle import LAUNCHER_ENV
 from bus.messages import WorldState
@@ -226,6 +226,7 @@ class Launch:
             self.rerun.append(viewer)
             self.say(f"hrteam: viewer: {viewer.address}")
         self.recording = Recording(self.run_id, [r.url for r in self.rerun], "launcher")
+        self.recording.blueprint(layout(self.robot_names))
 
     def _record_args(self) -> list[str]:
         if not self.recording.on:

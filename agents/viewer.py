@@ -17,6 +17,7 @@ import time
 import urllib.parse
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from bus.config import free_port
 
@@ -125,3 +126,28 @@ def start_viewer(source: Path | None = None, *, web: bool | None = None, web_por
     address = f"http://127.0.0.1:{page}/?url=" + urllib.parse.quote(grpc_url(port).replace("/proxy", "/relay"),
                                                                       safe="")
     return RerunProcess(proc, grpc_url(port), address)
+
+
+def layout(robots: list[str]) -> Any:
+    """The viewer's default layout of a run: the world in 3D beside each robot's head camera, every teammate's
+    tree, the activation and grasp-score series, and the logs."""
+    import rerun.blueprint as rrb
+
+    from bus.recording import EVENTS, camera_image, tree_graph
+
+    cameras = [rrb.Spatial2DView(origin=f"cameras/{r}", name=f"{r} camera",
+                                 contents=[f"+ {camera_image(r, 'segmentation')}"]) for r in robots]
+    trees = [rrb.GraphView(origin=tree_graph(r), name=f"{r}'s tree") for r in robots]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(rrb.Spatial3DView(origin="world", name="world"), rrb.Horizontal(*cameras),
+                         row_shares=[3, 1]),
+            rrb.Vertical(rrb.Horizontal(*trees), rrb.TimeSeriesView(origin="activation", name="activation"),
+                         rrb.TimeSeriesView(origin="scores", name="grasp scores")),
+            rrb.Vertical(rrb.TextLogView(origin=EVENTS, name="events"),
+                         rrb.TextLogView(origin="logs", name="claims, commands, dialogs", contents=[
+                             "+ logs/**", f"- {EVENTS}"])),
+            column_shares=[3, 3, 2],
+        ),
+        rrb.TimePanel(state="expanded"), collapse_panels=True,
+    )

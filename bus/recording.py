@@ -151,6 +151,11 @@ class Recording:
         if self.on:
             self.log(path, self.rr.Scalars(float(value)), sim_s=sim_s)
 
+    def blueprint(self, blueprint: Any) -> None:
+        """The viewer's default layout for this recording (the launcher's to send)."""
+        if self.on:
+            self._stream.send_blueprint(blueprint, make_active=False, make_default=True)
+
     def close(self) -> None:
         """Hand what is queued to the recorder (waiting at most ``FLUSH_WALL_S``), then disconnect."""
         if not self.on:
@@ -161,3 +166,8 @@ class Recording:
             self._stream.disconnect()
         except Exception as exc:
             log.warning("recording not flushed: %s", exc)
+
+
+def world_log() -> str:
+    """The world's replies to pick-and-place commands, one text line each."""
+    return "logs/world"
