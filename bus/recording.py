@@ -23,6 +23,9 @@ SIM, WALL = "sim", "wall"  # the two timelines
 FLUSH_WALL_S = 3.0  # how long closing waits for the recorder to take what is queued
 
 
+WORLD_TABLE = "world/table"
+
+
 def world_object(name: str) -> str:
     return f"world/objects/{name}"
 

@@ -8,6 +8,8 @@ Each person of the scenario has a hand (``world.hand``) driven by ``HandCommand`
 robot's pick-and-place where it is (fingers open, weld released, a short retreat up) and answers it "stopped".
 With ``world.park_s`` an arm that has finished waits above where it let go for its robot's next command, which
 then sets out via home, or goes home when the wait is over (``Parked``).
+When the run is recorded, the world logs its scene into the recording (``world.scene_log``) and each command's
+outcome as a line at ``logs/world``.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from bus.messages import (
     Pose,
     WorldState,
 )
-from bus.recording import Recording
+from bus.recording import Recording, world_log
 from bus.security import grasp_member
 from bus.session import Bus
 from scenarios.schema import Scenario
@@ -45,6 +47,7 @@ from world.hand import HandController, build_hands
 from world.motion import Arm, ArmMotion, IKSolver, MotionResult
 from world.pacing import ScorePacer
 from world.scene import TIMESTEP, Scene, build_scene
+from world.scene_log import SceneLog
 
 log = logging.getLogger("hrteam.world")
 
@@ -90,9 +93,10 @@ class WorldServer:
 
     def __init__(
         self, scene: Scene, ik: IKSolver, bus: Bus, track_hz: float = HAND_TRACK_HZ,
-        pacer: ScorePacer | None = None,
+        pacer: ScorePacer | None = None, recording: Recording | None = None,
     ) -> None:
         self.scene = scene
+        self.recording = recording if recording is not None else Recording.off("world")
         self.ik = ik
         self.bus = bus
         self.jobs: dict[str, Job] = {}
@@ -107,6 +111,7 @@ class WorldServer:
         self.held_by: list[str] = []  # grasp modules the pacer holds simulated time for, as last logged
         self.hands: HandController = build_hands(scene)
         self.track_every = max(1, round(1.0 / (track_hz * TIMESTEP)))
+        self.scene_log: SceneLog | None = None  # the scene's part of the run's recording, when it is recorded
 
     @property
     def sim_time(self) -> float:
@@ -123,6 +128,10 @@ class WorldServer:
             self.answered[cmd.request_id] = result
         self.bus.publish(self.bus.keys.world_reply(cmd.robot), result)
         log.info("%s %s %s: %s %s", cmd.request_id, cmd.robot, cmd.object, outcome, detail)
+        if self.recording.on:
+            level = "INFO" if outcome in ("placed", "stopped") else "DEBUG" if outcome == "busy" else "WARN"
+            self.recording.text(world_log(), f"{cmd.request_id} {cmd.robot} {cmd.object}: {outcome} {detail}",
+                                level=level, sim_s=self.sim_time)
 
     def on_command(self, cmd: PickPlace, key: str) -> None:
         if key.rsplit("/", 1)[-1] != cmd.robot:
@@ -331,6 +340,8 @@ class WorldServer:
 
     def _publish_state(self) -> None:
         self.bus.publish(self.bus.keys.world_state(), self.state(), reliable=False)
+        if self.scene_log is not None:
+            self.scene_log.sample(self.sim_time)
 
     async def loop(self, speed: float, state_hz: float) -> None:
         """Advance simulated time ``speed`` times as fast as wall time (never past what the grasp scores allow),
@@ -385,7 +396,10 @@ async def run(
         ik = IKSolver(scene)
         shell.on_close(ik.close)
         bus = shell.bus
-        server = WorldServer(scene, ik, bus, track_hz=state_hz)
+        server = WorldServer(scene, ik, bus, track_hz=state_hz, recording=shell.recording)
+        if shell.recording.on:
+            server.scene_log = SceneLog(scene, server.hands, shell.recording)
+            server.scene_log.statics()
         bus.subscribe(bus.keys.world_commands(), PickPlace, server.on_command)
         bus.subscribe(bus.keys.world_hands(), HandCommand, server.on_hand)
         bus.subscribe(bus.keys.world_stops(), ArmStop, server.on_stop)
