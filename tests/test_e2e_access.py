@@ -105,7 +105,8 @@ def test_outsiders_are_refused_while_the_team_completes(tmp_path: Path, procs: P
     endpoint = f"tls/127.0.0.1:{port}"
 
     started = time.monotonic()
-    run = procs.start([sys.executable, "-m", "cli", "run", str(SMALL), "--speed", "10", "--out", str(out),
+    run = procs.start([sys.executable, "-m", "cli", "run", "--no-record", str(SMALL), "--speed", "10", "--out",
+                       str(out),
                        "--team", team, "--timeout", "180", "--tls", str(certs), "--port", str(port)])
     wait_for_port(port, 60)
     outsider = procs.python(

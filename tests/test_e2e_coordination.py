@@ -48,7 +48,8 @@ def _scenario(tmp_path: Path, policy: dict[str, Any], objects: dict[str, dict[st
 def _run(tmp_path: Path, scenario: Path, seed: int = 1) -> tuple[list[dict], dict]:
     team = "case" + uuid.uuid4().hex[:8]
     out = tmp_path / "run"
-    r = subprocess.run([sys.executable, "-m", "cli", "run", str(scenario), "--speed", "3", "--seed", str(seed),
+    r = subprocess.run([sys.executable, "-m", "cli", "run", "--no-record", str(scenario), "--speed", "3", "--seed",
+                        str(seed),
                         "--out", str(out), "--team", team, "--timeout", "150"],
                        cwd=ROOT, capture_output=True, text=True, timeout=200)
     assert "hrteam: " in r.stdout, r.stdout[-3000:] + r.stderr[-2000:]
@@ -182,7 +183,7 @@ def test_interactive_person_plays_from_the_terminal(tmp_path: Path) -> None:
     team = "play" + uuid.uuid4().hex[:8]
     out = tmp_path / "run"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "cli", "run", str(BASE), "--speed", "3", "--seed", "1", "--out", str(out),
+        [sys.executable, "-m", "cli", "run", "--no-record", str(BASE), "--speed", "3", "--seed", "1", "--out", str(out),
          "--team", team, "--timeout", "150", "--human", "person=interactive"],
         cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
     )

@@ -23,7 +23,8 @@ def _run(tmp_path: Path, *args: str) -> tuple[subprocess.CompletedProcess, Path,
     team = "e2e" + uuid.uuid4().hex[:8]
     out = tmp_path / "run"
     r = subprocess.run(
-        [sys.executable, "-m", "cli", "run", *args, "--out", str(out), "--team", team, "--timeout", "240"],
+        [sys.executable, "-m", "cli", "run", "--no-record", *args, "--out", str(out), "--team", team, "--timeout",
+        "240"],
         cwd=ROOT, capture_output=True, text=True, timeout=280,
     )
     return r, out, team
@@ -74,6 +75,10 @@ def test_compare_failed_action_distance_fails_and_recovers_grasp_score_avoids(tm
                        timeout=380)
     assert "PLACE-sandwich" in r.stdout and "distance-and-grasp" in r.stdout, r.stdout[-3000:] + r.stderr[-2000:]
     task = load_scenario(SMALL).task
+
+    for metric in ("distance", "distance-and-grasp"):  # each run's own recording, of its own run
+        run_id = json.loads((out / metric / "summary.json").read_text())["recording"]["run_id"]
+        assert (out / metric / "recording.rrd").stat().st_size > 0 and run_id
 
     by_distance = _events(out / "distance")
     assert check(task, by_distance, require_complete=False) == []

@@ -88,7 +88,8 @@ async def test_team_completes_under_garbage_oversized_out_of_schema_and_replayed
     out = tmp_path / "run"
     log = (tmp_path / "launcher.log").open("w")
     run = subprocess.Popen(
-        [sys.executable, "-m", "cli", "run", str(SMALL), "--speed", "10", "--port", str(port), "--team", team,
+        [sys.executable, "-m", "cli", "run", "--no-record", str(SMALL), "--speed", "10", "--port", str(port),
+         "--team", team,
          "--out", str(out), "--timeout", "180", "-q", "--seed", "4"],
         cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, text=True,
     )

@@ -48,7 +48,8 @@ def test_multi_robot_task_completes_and_the_sideways_robot_keeps_off_what_it_can
     team = "e2e" + uuid.uuid4().hex[:8]
     out = tmp_path / "run"
     r = subprocess.run(
-        [sys.executable, "-m", "cli", "run", "multi-robot-1", "--metric", "distance-and-grasp", "--speed", "10",
+        [sys.executable, "-m", "cli", "run", "--no-record", "multi-robot-1", "--metric", "distance-and-grasp",
+         "--speed", "10",
          "--out", str(out), "--team", team, "--timeout", "240"],
         cwd=ROOT, capture_output=True, text=True, timeout=280,
     )

@@ -26,7 +26,8 @@ def test_a_bottle_tipped_at_start_ends_the_run_within_seconds_naming_it(tmp_path
     team = "tip" + uuid.uuid4().hex[:8]
     out_dir = tmp_path / "run"
     launcher = subprocess.run(
-        [sys.executable, "-m", "cli", "run", str(TIPPED), "--speed", "5", "--out", str(out_dir), "--team", team,
+        [sys.executable, "-m", "cli", "run", "--no-record", str(TIPPED), "--speed", "5", "--out", str(out_dir),
+         "--team", team,
          "--timeout", "120"],
         cwd=ROOT, capture_output=True, text=True, timeout=140,
     )

@@ -28,7 +28,8 @@ def test_paper_1_allocates_as_on_a_quiet_machine_beside_cpu_hogs(procs: Procs, t
         procs.python("-c", "while True: pass", stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     out = tmp_path / "run"
     run = subprocess.run(
-        [sys.executable, "-m", "cli", "run", "paper-1", "--metric", "distance-and-grasp", "--speed", "10",
+        [sys.executable, "-m", "cli", "run", "--no-record", "paper-1", "--metric", "distance-and-grasp", "--speed",
+         "10",
          "--seed", "1", "--out", str(out), "--quiet", "--timeout", "360"],
         cwd=ROOT, capture_output=True, text=True, timeout=400, check=False,
     )
