@@ -123,7 +123,7 @@ class RobotTeammate:
         self._impossible_since: float | None = None
         self.recording = recording if recording is not None else Recording.off(name)
         self.tree_log = TreeLog(self.recording, name, self.tree)
-        self.peers.claim_log = lambda line: self.recording.text(claims_log(name), line)
+        self.peers.claim_log = lambda line: self.recording.text(claims_log(name), line, sim_s=self._sim_time())
 
     def connect(self) -> None:
         self.bus.subscribe(self.keys.world_state(), WorldState, self._on_world)
@@ -314,7 +314,7 @@ class RobotTeammate:
             self._results[rid] = fut
             cmd = PickPlace(request_id=rid, robot=self.me, object=b.object, grasp=grasp, goal=goal)
             self.recording.text(commands_log(self.me), f"{rid} {node}: pick {b.object} at "
-                                f"{_xyz(grasp.position)}, place at {_xyz(goal)}")
+                                f"{_xyz(grasp.position)}, place at {_xyz(goal)}", sim_s=self._sim_time())
             self.bus.publish(self.keys.world_command(self.me), cmd)
             try:
                 result, decision = await self._await_result(node, cmd, fut)
@@ -329,7 +329,7 @@ class RobotTeammate:
             await asyncio.sleep(self.timing.busy_retry)
         log.info("%s: %s -> %s %s", self.me, node, result.outcome, result.detail)
         self.recording.text(commands_log(self.me), f"{result.request_id} {node}: {result.outcome} {result.detail}",
-                            level="INFO" if result.outcome == "placed" else "WARN")
+                            level="INFO" if result.outcome == "placed" else "WARN", sim_s=self._sim_time())
         return result
 
     async def _hands_clear(self, obj: str) -> None:
@@ -393,7 +393,8 @@ class RobotTeammate:
         self.bus.publish(self.keys.question(human), Question(
             id=qid, robot=self.me, human=human, node=node, object=obj, wall_time=time.time(),
         ))
-        self.recording.text(dialog_log(human), f"{self.me} asks {human} ({qid}): do you want {node}?")
+        self.recording.text(dialog_log(human), f"{self.me} asks {human} ({qid}): do you want {node}?",
+                            sim_s=self._sim_time())
         asked = self._sim_time()
         try:
             while not fut.done() and self._sim_time() - asked < self.scenario.intent.dialog_timeout_s:
@@ -409,7 +410,8 @@ class RobotTeammate:
             ))
         log.info("%s asked %s about %s: %s", self.me, human, node, decision)
         self.recording.text(dialog_log(human), f"{self.me} ({qid}): {human} "
-                            f"{'did not answer in time: continues' if not answered else decision + 's'}")
+                            f"{'did not answer in time: continues' if not answered else decision + 's'}",
+                            sim_s=self._sim_time())
         return decision
 
     def person_has(self, node: str) -> str | None:

@@ -133,7 +133,7 @@ def layout(robots: list[str]) -> Any:
     tree, the activation and grasp-score series, and the logs."""
     import rerun.blueprint as rrb
 
-    from bus.recording import EVENTS, camera_image, tree_graph
+    from bus.recording import EVENTS, SIM, camera_image, tree_graph
 
     cameras = [rrb.Spatial2DView(origin=f"cameras/{r}", name=f"{r} camera",
                                  contents=[f"+ {camera_image(r, 'segmentation')}"]) for r in robots]
@@ -149,5 +149,5 @@ def layout(robots: list[str]) -> Any:
                              "+ logs/**", f"- {EVENTS}"])),
             column_shares=[3, 3, 2],
         ),
-        rrb.TimePanel(state="expanded"), collapse_panels=True,
+        rrb.TimePanel(state="expanded", timeline=SIM), collapse_panels=True,
     )
