@@ -33,6 +33,7 @@ from agents.human_policy import (
 )
 from agents.peer import apply_status
 from agents.tree import TaskTree
+from agents.tree_log import TreeLog
 from bus.config import BusConfig
 from bus.lifecycle import Shell
 from bus.messages import DialogAnswer, HandCommand, HandResult, HumanTruth, PeerStatus, Question, WorldState
@@ -198,6 +199,7 @@ class Human:
         self.gave_up = False
         self.tasks: set[asyncio.Task] = set()
         self.recording = recording if recording is not None else Recording.off(spec.name)
+        self.tree_log = TreeLog(self.recording, spec.name, self.tree)  # the person's tree as they see it
 
     # ------------------------------------------------------------------ wiring
     def connect(self) -> None:
@@ -222,6 +224,8 @@ class Human:
         log.info("%s %s %s", self.name, state, choice.node if choice else "")
         self.recording.text(true_intent(self.name), f"{state} {choice.node if choice else ''}".strip(),
                             sim_s=self.sim_time)
+        if self.recording.on:
+            self.tree_log.graph(self.sim_time)
 
     # ------------------------------------------------------------------ what the person sees
     def _on_state(self, msg: WorldState, _key: str) -> None:
@@ -271,6 +275,8 @@ class Human:
         apply_status(self.tree, msg)
         self._check_doing()
         self.changed.set()
+        if self.recording.on:
+            self.tree_log.graph(self.sim_time)
 
     def _check_doing(self) -> None:
         d = self.doing

@@ -226,7 +226,7 @@ class Launch:
             self.rerun.append(viewer)
             self.say(f"hrteam: viewer: {viewer.address}")
         self.recording = Recording(self.run_id, [r.url for r in self.rerun], "launcher")
-        self.recording.blueprint(layout(self.robot_names))
+        self.recording.blueprint(layout(self.robot_names, tuple(h.name for h in self.scenario.humans)))
 
     def _record_args(self) -> list[str]:
         if not self.recording.on:

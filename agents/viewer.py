@@ -128,7 +128,7 @@ def start_viewer(source: Path | None = None, *, web: bool | None = None, web_por
     return RerunProcess(proc, grpc_url(port), address)
 
 
-def layout(robots: list[str]) -> Any:
+def layout(robots: list[str], people: tuple[str, ...] = ()) -> Any:
     """The viewer's default layout of a run: the world in 3D beside each robot's head camera, every teammate's
     tree, the activation and grasp-score series, and the logs."""
     import rerun.blueprint as rrb
@@ -137,7 +137,7 @@ def layout(robots: list[str]) -> Any:
 
     cameras = [rrb.Spatial2DView(origin=f"cameras/{r}", name=f"{r} camera",
                                  contents=[f"+ {camera_image(r, 'segmentation')}"]) for r in robots]
-    trees = [rrb.GraphView(origin=tree_graph(r), name=f"{r}'s tree") for r in robots]
+    trees = [rrb.GraphView(origin=tree_graph(r), name=f"{r}'s tree") for r in (*robots, *people)]
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(rrb.Spatial3DView(origin="world", name="world"), rrb.Horizontal(*cameras),
