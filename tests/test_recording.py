@@ -61,14 +61,27 @@ def _values(column: Any) -> list[Any]:
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The run, with --view: the live web viewer's page is served while the team works."""
     out = tmp_path_factory.mktemp("recorded") / "run"
     team = "rec" + uuid.uuid4().hex[:8]
-    done = subprocess.run(
+    run = subprocess.Popen(
         [sys.executable, "-m", "cli", "run", str(SMALL), "--speed", "10", "--out", str(out), "--team", team,
-         "--timeout", "150", "-q"], cwd=ROOT, capture_output=True, text=True, timeout=200,
+         "--timeout", "150", "--view"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )
-    assert done.returncode == 0, done.stdout + done.stderr
+    try:
+        assert run.stdout is not None
+        line = run.stdout.readline()
+        assert line.startswith("hrteam: viewer: http://127.0.0.1:"), line
+        with urllib.request.urlopen(line.split("viewer: ", 1)[1].strip(), timeout=10) as page:
+            assert page.status == 200
+        rest, _ = run.communicate(timeout=200)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    assert run.returncode == 0, line + rest
+    page_port = line.split("http://127.0.0.1:", 1)[1].split("/", 1)[0]
     assert processes_with(str(out)) == [], "the recorder outlived the run"
+    assert processes_with(f"--web-viewer-port {page_port}") == [], "the viewer outlived the run"
     return out
 
 
