@@ -85,7 +85,7 @@ class TreeLog:
                 before = self._series.get(path)
                 if before is None or abs(before - value) >= MOVED:
                     self._series[path] = value
-                    self.recording.scalar(path, value, sim_s=sim_s)
+                    self.recording.later(path, "scalar", (value,), sim_s)
 
     def graph(self, sim_s: float) -> None:
         """The tree graph again when any node's state or worker changed since it was last logged."""

@@ -16,11 +16,16 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 log = logging.getLogger("hrteam.recording")
 
 APPLICATION = "hrteam"
 SIM, WALL = "sim", "wall"  # the two timelines
 FLUSH_WALL_S = 3.0  # how long closing waits for the recorder to take what is queued
+# Poses and series held back by ``later`` go out at least this often (wall s), one columnar send an entity: a row
+# logged alone costs rerun's Python side about 115 us, a whole second of an entity's rows about as much.
+BATCH_WALL_S = 1.0
 
 
 WORLD_TABLE = "world/table"
@@ -117,6 +122,8 @@ class Recording:
         self.sim_s = 0.0
         self._lock = threading.Lock()
         self._stream: Any = None
+        self._held: dict[str, tuple[str, list[float], list[float], list[tuple[float, ...]]]] = {}
+        self._held_since = time.monotonic()
         if not self.on:
             return
         import rerun as rr
@@ -154,6 +161,41 @@ class Recording:
         if self.on:
             self.log(path, self.rr.Scalars(float(value)), sim_s=sim_s)
 
+    def later(self, path: str, kind: str, values: tuple[float, ...], sim_s: float) -> None:
+        """Hold a ``kind`` row ("transform": x, y, z, qx, qy, qz, qw; "scalar": one value) of ``path`` at
+        ``sim_s``, to go out with the others in one columnar send (``send_held``, at least every ``BATCH_WALL_S``).
+        For what is sampled many times a second (the world's poses and joints): a live viewer sees it up to
+        ``BATCH_WALL_S`` late."""
+        if not self.on:
+            return
+        with self._lock:
+            self.sim_s = max(self.sim_s, sim_s)
+            _, sims, walls, rows = self._held.setdefault(path, (kind, [], [], []))
+            sims.append(sim_s)
+            walls.append(time.time())
+            rows.append(values)
+        if time.monotonic() - self._held_since >= BATCH_WALL_S:
+            self.send_held()
+
+    def send_held(self) -> None:
+        """Send every row ``later`` holds, one columnar send an entity."""
+        if not self.on:
+            return
+        rr = self.rr
+        with self._lock:
+            held, self._held, self._held_since = self._held, {}, time.monotonic()
+            for path, (kind, sims, walls, rows) in held.items():
+                values = np.asarray(rows, dtype=float)
+                if kind == "transform":
+                    columns = rr.Transform3D.columns(translation=values[:, :3], quaternion=values[:, 3:])
+                else:
+                    columns = rr.Scalars.columns(scalars=values[:, 0])
+                times = [rr.TimeColumn(SIM, duration=sims), rr.TimeColumn(WALL, timestamp=walls)]
+                try:
+                    self._stream.send_columns(path, indexes=times, columns=columns)
+                except Exception as exc:  # the recording's loss only
+                    log.warning("not recorded at %s: %s", path, exc)
+
     def blueprint(self, blueprint: Any) -> None:
         """The viewer's default layout for this recording (the launcher's to send)."""
         if self.on:
@@ -163,6 +205,7 @@ class Recording:
         """Hand what is queued to the recorder (waiting at most ``FLUSH_WALL_S``), then disconnect."""
         if not self.on:
             return
+        self.send_held()
         self.on = False
         try:
             self._stream.flush(timeout_sec=FLUSH_WALL_S)

@@ -30,12 +30,13 @@ from world.geometry import quat_to_matrix
 
 TOP_CANDIDATES = 5  # candidates drawn per object (``score_object``'s ``keep``)
 CLOUD_POINTS = 500  # at most this many of a crop's points are logged
-# Measured (pr2's view of multi-robot-1, 320x240 frames, CPU time, file sink): one image set (depth and
-# segmentation at half resolution) costs 0.9 ms to log; one pass that scored all 7 objects 7-9 ms (about 35 log
-# calls of 0.1 ms each, rerun's per-call cost, whatever the size), of which 1.4-1.8 ms are the 14 score series; a
-# pass scoring all 7 takes 700 ms, so the grasp module's logging is about 1 % of its CPU. Half resolution is a quarter
-# of the bytes for a picture the viewer shows a few hundred pixels wide, and 2 a wall second shows every motion an
-# arm makes (a pick takes seconds) while bounding the image traffic of a world that runs faster than the clock.
+# Measured (pr2's view of multi-robot-1, 320x240 frames, CPU time, file sink): one image set (depth and segmentation
+# at half resolution) costs 0.9 ms to log; one pass that scored all 7 objects 7-9 ms (about 35 log calls of 0.1 ms
+# each, rerun's per-call cost, whatever the size), of which 1.4-1.8 ms were the 14 score series, now held and sent a
+# second at a time (``Recording.later``); a pass scoring all 7 takes 700 ms, so the grasp module's logging is about 1
+# % of its CPU. Half resolution is a quarter of the bytes for a picture the viewer shows a few hundred pixels wide,
+# and 2 a wall second shows every motion an arm makes (a pick takes seconds) while bounding the image traffic of a
+# world that runs faster than the clock.
 IMAGE_HZ_WALL = 2.0
 IMAGE_STRIDE = 2  # every second row and column
 CANDIDATE_RADIUS = 0.0008  # m: line thickness of a candidate's outline
@@ -132,9 +133,9 @@ class GraspLog:
 
     def series(self, scores: GraspScores) -> None:
         """Every object's filtered (published) and raw score at the message's simulated time."""
-        for name, g in scores.objects.items():
-            self.recording.scalar(grasp_score(self.robot, name, "filtered"), g.score, sim_s=scores.sim_time)
-            self.recording.scalar(grasp_score(self.robot, name, "raw"), g.raw_score, sim_s=scores.sim_time)
+        for name, g in scores.objects.items():  # held and sent a wall second at a time (``Recording.later``)
+            self.recording.later(grasp_score(self.robot, name, "filtered"), "scalar", (g.score,), scores.sim_time)
+            self.recording.later(grasp_score(self.robot, name, "raw"), "scalar", (g.raw_score,), scores.sim_time)
 
     def scored(self, passed: Mapping[str, Scored], scores: GraspScores) -> None:
         """One scoring pass: the series, and per object it scored its crop, candidates, grasp and zeroing filter."""

@@ -26,11 +26,10 @@ from world.hand import HAND_COLOR, HandController
 from world.scene import Robot, Scene
 
 # At most one sample per SAMPLE_SIM_S simulated seconds (smooth at --speed 1) and SAMPLE_HZ_WALL per wall second
-# (at --speed 10: one a simulated second). Cost of one sample of multi-robot-1 (7 objects, 2 arms), writing to a
-# file, over 200 samples on the 2 shared cores (load 3): 5.6 ms (6.3 ms of CPU with rerun's own threads) with
-# everything moving (49 log calls, 115 us each: 7 + 2 x 11 transforms, 2 x 9 joint scalars), median 4.8 ms while
-# both arms pick and place, 0.2 ms when nothing moves (a still pose or joint is not logged again). So at most
-# 63 ms of CPU a wall second (6 % of a core; 15 Hz would take 9 %), about 50 while both arms work, 3 at rest.
+# (at --speed 10: one a simulated second). A sample's poses and joints are held and sent once a wall second, one
+# columnar send an entity (``Recording.later``): multi-robot-1 (7 objects, 2 arms, 49 rows a sample with everything
+# moving) costs 0.28 ms a sample and 0.31 ms a sample to send, where logging a row at a time cost 5.6 ms a sample
+# (115 us a row, rerun's Python side): at most 6 ms of CPU a wall second; a still pose or joint is not logged again.
 SAMPLE_SIM_S = 0.05
 SAMPLE_HZ_WALL = 10.0
 # A pose that moved less than this (m, and quaternion component) since it was last logged is not logged again:
@@ -215,14 +214,14 @@ class SceneLog:
             states = p.getLinkStates(robot.body, [j for j, _ in links], computeForwardKinematics=1,
                                      physicsClientId=self.cid)
             poses.extend((path, s[4], s[5]) for (_, path), s in zip(links, states, strict=True))
-        rec, rr = self.recording, self.recording.rr
+        rec = self.recording
         for path, pos, orn in poses:
             pose = np.array((*pos, *orn))
             last = self._logged.get(path)
             if last is not None and float(np.abs(pose - last).max()) < STILL:
                 continue
             self._logged[path] = pose
-            rec.log(path, rr.Transform3D(translation=pos, quaternion=orn), sim_s=sim_s)
+            rec.later(path, "transform", (*pos, *orn), sim_s)
         for name, robot in self.scene.robots.items():
             self._sample_joints(name, robot, sim_s)
         return True
@@ -241,10 +240,10 @@ class SceneLog:
         else:
             moved = np.abs(values - last.values) >= STILL
             for k in np.flatnonzero(moved & ~last.logged):
-                self.recording.scalar(joints[k][1], float(last.values[k]), sim_s=last.sim_s)
+                self.recording.later(joints[k][1], "scalar", (float(last.values[k]),), last.sim_s)
             logged = moved | last.moved
         for k in np.flatnonzero(logged):
-            self.recording.scalar(joints[k][1], float(values[k]), sim_s=sim_s)
+            self.recording.later(joints[k][1], "scalar", (float(values[k]),), sim_s)
         self._still[name] = JointSample(values, sim_s, moved, logged)
 
 
