@@ -59,9 +59,9 @@ def test_dashboard_follows_the_run_and_plays_a_person(tmp_path: Path, procs: Pro
 
     out, port, team = tmp_path / "run", _free_port(), "dash" + uuid.uuid4().hex[:8]
     log = tmp_path / "launcher.out"
-    launcher = procs.python("-m", "cli", "run", str(SCENARIO), "--speed", SPEED, "--seed", "1", "--out", str(out),
-                            "--team", team, "--timeout", "120", "--human", "person=web", "--dashboard-port", str(port),
-                            stdout=log.open("w"), stderr=subprocess.STDOUT)
+    launcher = procs.python("-m", "cli", "run", "--no-record", str(SCENARIO), "--speed", SPEED, "--seed", "1",
+                            "--out", str(out), "--team", team, "--timeout", "120", "--human", "person=web",
+                            "--dashboard-port", str(port), stdout=log.open("w"), stderr=subprocess.STDOUT)
     url = _up(port, launcher, 30, log)
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
