@@ -4,7 +4,7 @@ to the robot's question) and the run's record has that answer; then ``hrteam das
 finished run from its files. One run serves every assertion.
 
 ``HRTEAM_DASHBOARD_SHOT=PATH`` also writes the page, with the robot's question on it, to PATH (the README's
-``dashboard.png`` is made so).
+``tests/screenshots/dashboard.png`` is made so).
 """
 
 from __future__ import annotations
