@@ -23,10 +23,11 @@ SMALL = str(ROOT / "tests" / "scenarios" / "two-robots-small.yaml")
 THREE = str(ROOT / "tests" / "scenarios" / "three-robots-small.yaml")
 
 
-def _start(tmp_path: Path, team: str, scenario: str = SMALL) -> subprocess.Popen:
+def _start(tmp_path: Path, team: str, scenario: str = SMALL, record: bool = False) -> subprocess.Popen:
+    """``hrteam run`` of ``scenario``; with ``record``, also its rerun recorder (whose end these tests check)."""
     return subprocess.Popen(
         [sys.executable, "-m", "cli", "run", scenario, "--speed", "10", "--out", str(tmp_path / "run"),
-         "--team", team, "--timeout", "120"],
+         "--team", team, "--timeout", "120", *([] if record else ["--no-record"])],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
 
@@ -74,7 +75,7 @@ def _recording(tmp_path: Path) -> str:
 
 def _signal_the_launcher(tmp_path: Path, team: str, sig: signal.Signals) -> tuple[subprocess.Popen, str, str]:
     """A launch signalled ``sig`` once a teammate works (every child then running); the launcher, its output."""
-    launcher = _start(tmp_path, team)
+    launcher = _start(tmp_path, team, record=True)
     try:
         _wait_for_work(tmp_path, launcher)
         children = [pid for pid, _ in processes_with(team) if pid != launcher.pid]

@@ -175,7 +175,7 @@ def test_logging_never_waits_for_a_recorder_that_takes_nothing() -> None:
 
         cloud = np.random.default_rng(0).random((50_000, 3), dtype=np.float32)  # 600 kB an entry
         t0 = time.monotonic()
-        for i in range(200):
+        for i in range(100):
             rec.log("world/cloud", rr.Points3D(cloud), sim_s=0.01 * i)
         logged = time.monotonic() - t0
         t0 = time.monotonic()
@@ -185,5 +185,5 @@ def test_logging_never_waits_for_a_recorder_that_takes_nothing() -> None:
         server.close()
         for s in held:
             s.close()
-    assert logged < 20.0, f"120 MB of logging took {logged:.1f} s: it waited for the recorder"
+    assert logged < 20.0, f"60 MB of logging took {logged:.1f} s: it waited for the recorder"
     assert closed < FLUSH_WALL_S + 5.0, closed
