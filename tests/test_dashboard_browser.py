@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from bus.config import free_port
 from tests.conftest import ROOT, Procs
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -27,12 +28,6 @@ pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no chromium on this ma
                                                           "chromium); the browser tests need it")
 SCENARIO = ROOT / "tests" / "scenarios" / "one-robot-one-person.yaml"
 SPEED = "1"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _up(port: int, proc: subprocess.Popen, timeout: float, log: Path) -> str:
@@ -57,7 +52,7 @@ def _state(page, agent: str, node: str) -> str | None:
 def test_dashboard_follows_the_run_and_plays_a_person(tmp_path: Path, procs: Procs) -> None:
     from playwright.sync_api import sync_playwright
 
-    out, port, team = tmp_path / "run", _free_port(), "dash" + uuid.uuid4().hex[:8]
+    out, port, team = tmp_path / "run", free_port(), "dash" + uuid.uuid4().hex[:8]
     log = tmp_path / "launcher.out"
     launcher = procs.python("-m", "cli", "run", "--no-record", str(SCENARIO), "--speed", SPEED, "--seed", "1",
                             "--out", str(out), "--team", team, "--timeout", "120", "--human", "person=web",
@@ -103,7 +98,7 @@ def test_dashboard_follows_the_run_and_plays_a_person(tmp_path: Path, procs: Pro
             assert [(a["agent"], a["decision"], a["timed_out"]) for a in answers] == [("person", "continue", False)]
 
             # the finished run, from its files
-            port2 = _free_port()
+            port2 = free_port()
             log2 = tmp_path / "dashboard.out"
             replay = procs.python("-m", "cli", "dashboard", str(out), "--port", str(port2), stdout=log2.open("w"),
                                   stderr=subprocess.STDOUT)
