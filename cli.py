@@ -371,7 +371,7 @@ def run(
         help="the dashboard's loopback port (0: a free one; not --port, the team router's)")] = DASHBOARD_PORT,
 ) -> None:
     """Launch the world server and every teammate of SCENARIO on this machine and run the task to the end; every
-    process logs into OUT/recording.rrd (``hrteam view OUT`` replays it)."""
+    process logs into OUT/recording.rrd (hrteam view OUT replays it)."""
     from agents.team import RunOptions, run_team
 
     sc, path = _load(scenario)
