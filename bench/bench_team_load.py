@@ -48,7 +48,8 @@ def _role(pid: int) -> str:
 def once(scenario: str, speed: float, seed: int, record: bool = False
          ) -> tuple[dict[str, float], float, list[float], dict]:
     """CPU seconds per role, wall seconds, per-frame latencies (ms) and the run's summary (with the recording's
-    size in bytes as ``recording_bytes``)."""
+    size in bytes as ``recording_bytes``, and the team's CPU seconds from its first event on, past its processes'
+    start-up, as ``working_cpu_s``)."""
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "cli", "run", scenario, "--metric", "distance-and-grasp", "--speed",
                str(speed), "--seed", str(seed), "--out", tmp, "--quiet", "--timeout", "600",
@@ -56,8 +57,12 @@ def once(scenario: str, speed: float, seed: int, record: bool = False
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         last: dict[int, tuple[str, float]] = {}
+        events = Path(tmp) / "events.jsonl"
+        at_first_event: float | None = None
         try:
             while proc.poll() is None:
+                if at_first_event is None and events.exists() and events.stat().st_size > 0:
+                    at_first_event = sum(cpu for _, cpu in last.values())
                 for pid in descendants(proc.pid):
                     cpu = cpu_seconds(pid)
                     if cpu is not None:
@@ -81,6 +86,7 @@ def once(scenario: str, speed: float, seed: int, record: bool = False
         summary = json.loads((Path(tmp) / "summary.json").read_text())
         rrd = Path(tmp) / "recording.rrd"
         summary["recording_bytes"] = rrd.stat().st_size if rrd.exists() else 0
+        summary["working_cpu_s"] = sum(roles.values()) - (at_first_event or 0.0)
     return roles, wall, latencies, summary
 
 
@@ -96,6 +102,7 @@ class Condition:
         self.per_role: dict[str, list[float]] = {}
         self.allocations: dict[int, dict] = {}
         self.bytes: list[int] = []
+        self.working: list[float] = []
 
     def add(self, seed: int, roles: dict[str, float], wall: float, lat: list[float], summary: dict) -> None:
         cores = os.cpu_count() or 1
@@ -106,6 +113,7 @@ class Condition:
         self.lat.extend(lat)
         self.allocations[seed] = summary.get("allocation", {})
         self.bytes.append(summary.get("recording_bytes", 0))
+        self.working.append(summary["working_cpu_s"])
         for role, cpu in roles.items():
             self.per_role.setdefault(role, []).append(cpu / wall)
         outcome = "complete" if summary.get("success") else f"not complete ({summary.get('ended')})"
@@ -117,7 +125,8 @@ class Condition:
 
     def report(self) -> None:
         cores = os.cpu_count() or 1
-        print(f"  {self.label}: whole team CPU median {statistics.median(self.cpu):.1f} s a run, share "
+        print(f"  {self.label}: whole team CPU median {statistics.median(self.cpu):.1f} s a run "
+              f"({statistics.median(self.working):.1f} s from the first event on), share "
               f"{100 * statistics.median(self.shares):5.1f} % of {cores} cores (wall median "
               f"{statistics.median(self.walls):.1f} s)" + (f", recording median "
                                                             f"{statistics.median(self.bytes) / 1e6:.1f} MB"
@@ -151,9 +160,11 @@ def main() -> None:
     if len(conditions) == 2:
         off, on = conditions[False], conditions[True]
         ratio = statistics.median(a / b for a, b in zip(on.cpu, off.cpu, strict=True))
+        working = statistics.median(a / b for a, b in zip(on.working, off.working, strict=True))
         same = sum(on.allocations[s] == off.allocations[s] for s in off.allocations)
-        print(f"  recording costs {100 * (ratio - 1):+.1f} % team CPU (median of per-seed ratios); allocations the "
-              f"same in {same}/{len(off.allocations)} seeds")
+        print(f"  recording costs {100 * (ratio - 1):+.1f} % team CPU over the whole run, {100 * (working - 1):+.1f} % "
+              f"from the first event on (medians of per-seed ratios); allocations the same in "
+              f"{same}/{len(off.allocations)} seeds")
 
 
 if __name__ == "__main__":

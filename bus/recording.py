@@ -23,9 +23,10 @@ log = logging.getLogger("hrteam.recording")
 APPLICATION = "hrteam"
 SIM, WALL = "sim", "wall"  # the two timelines
 FLUSH_WALL_S = 3.0  # how long closing waits for the recorder to take what is queued
-# Poses and series held back by ``later`` go out at least this often (wall s), one columnar send an entity: a row
-# logged alone costs rerun's Python side about 115 us, a whole second of an entity's rows about as much.
-BATCH_WALL_S = 1.0
+# Poses and series held back by ``later`` go out at least this often (wall s), one columnar send an entity: each send
+# costs the process about as much as a row logged alone (0.4-0.6 ms, rerun's Python side and its threads). 50 entities
+# sampled at 10 Hz cost 3.8 / 2.7 / 1.8 % of a core sent every 1 / 2 / 3 s; a live viewer sees them this late.
+BATCH_WALL_S = 2.0
 
 
 WORLD_TABLE = "world/table"
