@@ -133,7 +133,7 @@ class GraspLog:
 
     def series(self, scores: GraspScores) -> None:
         """Every object's filtered (published) and raw score at the message's simulated time."""
-        for name, g in scores.objects.items():  # held and sent a wall second at a time (``Recording.later``)
+        for name, g in scores.objects.items():  # held, sent in batches (``Recording.later``)
             self.recording.later(grasp_score(self.robot, name, "filtered"), "scalar", (g.score,), scores.sim_time)
             self.recording.later(grasp_score(self.robot, name, "raw"), "scalar", (g.raw_score,), scores.sim_time)
 

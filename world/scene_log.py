@@ -26,7 +26,7 @@ from world.hand import HAND_COLOR, HandController
 from world.scene import Robot, Scene
 
 # At most one sample per SAMPLE_SIM_S simulated seconds (smooth at --speed 1) and SAMPLE_HZ_WALL per wall second
-# (at --speed 10: one a simulated second). A sample's poses and joints are held and sent once a wall second, one
+# (at --speed 10: one a simulated second). A sample's poses and joints are held and sent every BATCH_WALL_S, one
 # columnar send an entity (``Recording.later``): multi-robot-1 (7 objects, 2 arms, 49 rows a sample with everything
 # moving) costs 0.28 ms a sample and 0.31 ms a sample to send, where logging a row at a time cost 5.6 ms a sample
 # (115 us a row, rerun's Python side): at most 6 ms of CPU a wall second; a still pose or joint is not logged again.
