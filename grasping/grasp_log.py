@@ -32,8 +32,8 @@ TOP_CANDIDATES = 5  # candidates drawn per object (``score_object``'s ``keep``)
 CLOUD_POINTS = 500  # at most this many of a crop's points are logged
 # Measured (pr2's view of multi-robot-1, 320x240 frames, CPU time, file sink): one image set (depth and segmentation
 # at half resolution) costs 0.9 ms to log; one pass that scored all 7 objects 7-9 ms (about 35 log calls of 0.1 ms
-# each, rerun's per-call cost, whatever the size), of which 1.4-1.8 ms were the 14 score series, now held and sent a
-# second in batches (``Recording.later``); a pass scoring all 7 takes 700 ms, so the grasp module's logging is about 1
+# each, rerun's per-call cost, whatever the size), of which 1.4-1.8 ms were the 14 score series, now held and sent in
+# batches (``Recording.later``); a pass scoring all 7 takes 700 ms, so the grasp module's logging is about 1
 # % of its CPU. Half resolution is a quarter of the bytes for a picture the viewer shows a few hundred pixels wide,
 # and 2 a wall second shows every motion an arm makes (a pick takes seconds) while bounding the image traffic of a
 # world that runs faster than the clock.
