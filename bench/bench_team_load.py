@@ -48,8 +48,8 @@ def _role(pid: int) -> str:
 def once(scenario: str, speed: float, seed: int, record: bool = False
          ) -> tuple[dict[str, float], float, list[float], dict]:
     """CPU seconds per role, wall seconds, per-frame latencies (ms) and the run's summary (with the recording's
-    size in bytes as ``recording_bytes``, and the team's CPU seconds from its first event on, past its processes'
-    start-up, as ``working_cpu_s``)."""
+    size in bytes as ``recording_bytes``, and the team's CPU seconds from the first behavior worked on, past its
+    processes' start-up, as ``working_cpu_s``)."""
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "cli", "run", scenario, "--metric", "distance-and-grasp", "--speed",
                str(speed), "--seed", str(seed), "--out", tmp, "--quiet", "--timeout", "600",
@@ -61,8 +61,8 @@ def once(scenario: str, speed: float, seed: int, record: bool = False
         at_first_event: float | None = None
         try:
             while proc.poll() is None:
-                if at_first_event is None and events.exists() and events.stat().st_size > 0:
-                    at_first_event = sum(cpu for _, cpu in last.values())
+                if at_first_event is None and events.exists() and '"working"' in events.read_text():
+                    at_first_event = sum(cpu for _, cpu in last.values())  # a teammate at work: all have started
                 for pid in descendants(proc.pid):
                     cpu = cpu_seconds(pid)
                     if cpu is not None:
@@ -126,7 +126,7 @@ class Condition:
     def report(self) -> None:
         cores = os.cpu_count() or 1
         print(f"  {self.label}: whole team CPU median {statistics.median(self.cpu):.1f} s a run "
-              f"({statistics.median(self.working):.1f} s from the first event on), share "
+              f"({statistics.median(self.working):.1f} s from the first work on), share "
               f"{100 * statistics.median(self.shares):5.1f} % of {cores} cores (wall median "
               f"{statistics.median(self.walls):.1f} s)" + (f", recording median "
                                                             f"{statistics.median(self.bytes) / 1e6:.1f} MB"
@@ -163,7 +163,7 @@ def main() -> None:
         working = statistics.median(a / b for a, b in zip(on.working, off.working, strict=True))
         same = sum(on.allocations[s] == off.allocations[s] for s in off.allocations)
         print(f"  recording costs {100 * (ratio - 1):+.1f} % team CPU over the whole run, {100 * (working - 1):+.1f} % "
-              f"from the first event on (medians of per-seed ratios); allocations the same in "
+              f"from the first work on (medians of per-seed ratios); allocations the same in "
               f"{same}/{len(off.allocations)} seeds")
 
 
