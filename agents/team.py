@@ -194,7 +194,6 @@ class Launch:
         self.run_id = str(uuid.uuid4())
         self.rerun: list[RerunProcess] = []  # the recorder, then the viewer
         self.recording = Recording.off("launcher")
-        self._recorded_events = 0
 
     async def run(self) -> RunResult:
         """Launch world, grasp modules and robots; record the run; stop everything; write summary and pictures."""
@@ -207,6 +206,8 @@ class Launch:
             tls, endpoint = MemberTls.load(self.opts.tls, "launcher", self.opts.team), tls_endpoint(endpoint)
         bus = Bus(BusConfig(mode="router", listen=(endpoint,), tls=tls), self.opts.team).open()
         rec = Recorder(self.out_dir, self.scenario, self.started)
+        if self.recording.on:
+            rec.listeners.append(self._record_event)
         ended = "timeout"
         dashboard = None
         try:
@@ -258,11 +259,10 @@ class Launch:
             return []
         return [*(a for r in self.rerun for a in ("--record", r.url)), "--run-id", self.run_id]
 
-    def _record_events(self, rec: Recorder) -> None:
-        for row in rec.events[self._recorded_events:]:
-            text = " ".join(f"{k}={v}" for k, v in row.items() if k not in ("t", "sim_time"))
-            self.recording.text(EVENTS, text, sim_s=row.get("sim_time"))
-        self._recorded_events = len(rec.events)
+    def _record_event(self, row: dict) -> None:
+        """One row of events.jsonl into the recording, as the recorder writes it."""
+        text = " ".join(f"{k}={v}" for k, v in row.items() if k not in ("t", "sim_time"))
+        self.recording.text(EVENTS, text, sim_s=row.get("sim_time"))
 
     async def start(self, bus: Bus, rec: Recorder, endpoint: str) -> None:
         """Record from the bus, then start the world server (and wait for its first state), a grasp module per robot,
@@ -316,7 +316,6 @@ class Launch:
                 self.say(f"[{time.time() - self.started:6.1f}s] {state} | {_speed_text(self.speed)}")
                 last, shown = state, now
             self.watch_speed(now)
-            self._record_events(rec)
             self.fault_schedule(rec)
             ended = self.reap(rec)
             if ended is not None:
@@ -410,15 +409,14 @@ class Launch:
         )
         rec.write_scores()
         rec.write_timeline(self.metric)
-        self.close_recording(rec, summary)
+        self.close_recording(summary)
         return summary
 
-    def close_recording(self, rec: Recorder, summary: dict) -> None:
-        """The last events and the summary into the recording, then the recorder and the viewer ended."""
+    def close_recording(self, summary: dict) -> None:
+        """The summary into the recording, then the recorder and the viewer ended."""
         if self.recording.on:
             import rerun as rr
 
-            self._record_events(rec)
             self.recording.log(SUMMARY, rr.TextDocument(f"```json\n{json.dumps(summary, indent=1)}\n```",
                                                         media_type="text/markdown"), sim_s=self.sim)
             self.recording.close()
