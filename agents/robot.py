@@ -292,8 +292,7 @@ class RobotTeammate:
         goes into the recording from here too, so it shows what happens while the arm works."""
         while True:
             self.check_possible()
-            if self.recording.on:
-                self.tree_log.update(self.potentials(), self._sim_time())
+            self.tree_log.update(self.potentials, self._sim_time())
             await asyncio.sleep(self.timing.cycle)
 
     async def perform(self, node: str) -> PickPlaceResult:

@@ -8,7 +8,7 @@ Series are logged when a value moved and at most ``SERIES_HZ_WALL`` times a wall
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 from agents.tree import BehaviorNode, GoalNode, TaskTree, TreeNode
 from bus.recording import Recording, activation, tree_graph
@@ -71,7 +71,8 @@ class TreeLog:
         self._series: dict[str, float] = {}
         self._series_at = 0.0
 
-    def update(self, potentials: Mapping[str, float], sim_s: float) -> None:
+    def update(self, potentials: Callable[[], Mapping[str, float]], sim_s: float) -> None:
+        """The graph if a state changed; the series if due, ``potentials`` computed only then."""
         if not self.recording.on:
             return
         self.graph(sim_s)
@@ -79,8 +80,9 @@ class TreeLog:
         if now - self._series_at < 1.0 / SERIES_HZ_WALL:
             return
         self._series_at = now
+        current = potentials()
         for name, b in self.tree.behaviors.items():
-            for which, value in (("level", b.activation_level), ("potential", potentials.get(name, 0.0))):
+            for which, value in (("level", b.activation_level), ("potential", current.get(name, 0.0))):
                 path = activation(self.me, name, which)
                 before = self._series.get(path)
                 if before is None or abs(before - value) >= MOVED:

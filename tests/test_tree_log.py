@@ -60,10 +60,10 @@ def test_the_graph_is_logged_when_a_state_changes_and_only_then(tmp_path: Path) 
     log = TreeLog(rec, "pr2", t)
     pots = {b: 1.0 for b in t.behaviors}
     t.update(pots)
-    log.update(pots, 0.0)
-    log.update(pots, 0.1)  # nothing changed
+    log.update(lambda: pots, 0.0)
+    log.update(lambda: pots, 0.1)  # nothing changed
     t.set_working("PLACE-cup", "pr2")
-    log.update(pots, 0.2)
+    log.update(lambda: pots, 0.2)
     rec.close()
     rows = read(tmp_path / "part.rrd")
     graphs = [r for r in rows[tree_graph("pr2")] if r.get("GraphNodes:node_ids")]
@@ -79,5 +79,5 @@ def test_the_graph_is_logged_when_a_state_changes_and_only_then(tmp_path: Path) 
 def test_nothing_is_logged_or_computed_with_the_recording_off() -> None:
     t = tree()
     log = TreeLog(Recording.off("pr2"), "pr2", t)
-    log.update({}, 0.0)
+    log.update(dict, 0.0)
     assert log._shown == ()
