@@ -23,6 +23,7 @@ from grasping.filters import Reachability
 from grasping.grasp_log import CLOUD_POINTS, IMAGE_STRIDE, TOP_CANDIDATES, GraspLog, gripper_outlines
 from grasping.module import Frame, GraspModule, GraspScorer
 from scenarios.schema import load_scenario, resolve
+from tests.rrd import entity_rows
 from world.camera import render_head_camera
 from world.geometry import quat_to_matrix
 from world.ik import IKSolver
@@ -68,19 +69,9 @@ def _module(ik: IKSolver, recording: Recording) -> GraspModule:
 
 def _read(path: Path) -> dict[str, list[dict[str, Any]]]:
     """Entity path -> its rows (component columns, and ``sim`` in seconds), from a recording file."""
-    from rerun.chunk import RrdReader
-
-    rows: dict[str, list[dict[str, Any]]] = {}
-    for chunk in RrdReader(path).stream():
-        batch = chunk.to_record_batch()
-        names = [n for n in batch.schema.names if ":" in n]
-        sim: list[Any] = batch.column("sim").to_pylist() if "sim" in batch.schema.names else [None] * chunk.num_rows
-        columns = {n: batch.column(n).to_pylist() for n in names}
-        for i in range(chunk.num_rows):
-            row = {n: columns[n][i] for n in names if columns[n][i] is not None}
-            row["sim"] = sim[i].total_seconds() if sim[i] is not None else None
-            rows.setdefault(chunk.entity_path.lstrip("/"), []).append(row)
-    return rows
+    return {entity: [{**{k: v for k, v in row.items() if ":" in k and v is not None},
+                      "sim": row["sim"] / 1e9 if row.get("sim") is not None else None} for row in rows]
+            for entity, rows in entity_rows(path).items()}
 
 
 def test_a_scored_pass_and_its_frame_go_into_the_recording(

@@ -10,15 +10,14 @@ import sys
 import time
 import urllib.request
 import uuid
-from collections import defaultdict
 from pathlib import Path
-from typing import Any
 
 import pytest
 
 from bus import recording as paths
 from scenarios.schema import load_scenario
 from tests.conftest import processes_with
+from tests.rrd import entity_rows
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALL = ROOT / "tests" / "scenarios" / "two-robots-small.yaml"
@@ -33,14 +32,8 @@ class Recorded:
     def __init__(self, path: Path) -> None:
         from rerun.chunk import RrdReader
 
-        reader = RrdReader(path)
-        self.stores = [(s.application_id, s.recording_id) for s in reader.recordings()]
-        self.rows: dict[str, list[dict[str, Any]]] = defaultdict(list)
-        for chunk in reader.stream():
-            batch = chunk.to_record_batch()
-            columns = {f.name: _values(batch.column(i)) for i, f in enumerate(batch.schema)}
-            for i in range(chunk.num_rows):
-                self.rows[chunk.entity_path.lstrip("/")].append({k: v[i] for k, v in columns.items()})
+        self.stores = [(s.application_id, s.recording_id) for s in RrdReader(path).recordings()]
+        self.rows = entity_rows(path)
 
     def texts(self, path: str) -> list[str]:
         return [t for row in self.rows.get(path, []) for t in (row.get("TextLog:text") or [])]
@@ -48,15 +41,6 @@ class Recorded:
     def sim_span(self, path: str) -> tuple[float, float]:
         secs = [row["sim"] / 1e9 for row in self.rows.get(path, []) if row.get("sim") is not None]
         return (min(secs), max(secs)) if secs else (float("nan"), float("nan"))
-
-
-def _values(column: Any) -> list[Any]:
-    """A column's values; times as integer nanoseconds (the timelines are nanosecond durations and timestamps)."""
-    import pyarrow as pa
-
-    if pa.types.is_timestamp(column.type) or pa.types.is_duration(column.type):
-        column = column.cast(pa.int64())
-    return column.to_pylist()
 
 
 @pytest.fixture(scope="module")

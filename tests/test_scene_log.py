@@ -10,13 +10,13 @@ from typing import Any
 
 import pybullet as p
 import pytest
-from rerun.chunk import RrdReader
 
 from bus.config import BusConfig
 from bus.messages import PickPlace, Pose
 from bus.recording import WORLD_TABLE, Recording, joint_state, world_hand, world_link, world_log, world_object
 from bus.session import Bus
 from scenarios.schema import load_scenario, resolve
+from tests.rrd import entity_rows
 from world import scene_log
 from world.hand import HandController, build_hands
 from world.motion import IKSolver
@@ -50,13 +50,10 @@ def world(request: pytest.FixtureRequest) -> Iterator[tuple[Scene, HandControlle
 def read(path: Path) -> dict[str, dict[str, list[Any]]]:
     """Every entity's columns (component or timeline name: values, row by row), over all its chunks."""
     out: dict[str, dict[str, list[Any]]] = defaultdict(lambda: defaultdict(list))
-    for chunk in RrdReader(path).stream():
-        batch = chunk.to_record_batch()
-        assert batch.num_rows == chunk.num_rows
-        for name in batch.schema.names:
-            column = batch.column(name)
-            values = column.cast("int64").to_pylist() if name in ("sim", "wall", "log_time") else column.to_pylist()
-            out[chunk.entity_path.lstrip("/")][name].extend(values)
+    for entity, rows in entity_rows(path).items():
+        for row in rows:
+            for name, value in row.items():
+                out[entity][name].append(value)
     return out
 
 

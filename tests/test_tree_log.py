@@ -10,6 +10,7 @@ import pytest
 from agents.tree import AndNode, OrNode, TaskTree, ThenNode, place
 from agents.tree_log import STATE_COLOURS, TreeLog, layout, node_state
 from bus.recording import Recording, activation, tree_graph
+from tests.rrd import entity_rows
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -17,20 +18,6 @@ pytestmark = pytest.mark.timeout(60)
 def tree() -> TaskTree:
     return TaskTree(ThenNode("serve", AndNode("first", place("cup"), place("burger")),
                              OrNode("last", place("sugar"), place("apple"))))
-
-
-def read(path: Path) -> dict[str, list[dict]]:
-    from rerun.chunk import RrdReader
-
-    rows: dict[str, list[dict]] = {}
-    for chunk in RrdReader(path).stream():
-        batch = chunk.to_record_batch()
-        names = [f.name for f in batch.schema if "Time" not in str(f.type) and f.name not in ("sim", "wall",
-                                                                                             "log_time")]
-        cols = {n: batch.column(n).to_pylist() for n in names}
-        for i in range(chunk.num_rows):
-            rows.setdefault(chunk.entity_path.lstrip("/"), []).append({n: c[i] for n, c in cols.items()})
-    return rows
 
 
 def test_layout_puts_each_goal_above_its_children_and_leaves_in_task_order() -> None:
@@ -65,7 +52,7 @@ def test_the_graph_is_logged_when_a_state_changes_and_only_then(tmp_path: Path) 
     t.set_working("PLACE-cup", "pr2")
     log.update(lambda: pots, 0.2)
     rec.close()
-    rows = read(tmp_path / "part.rrd")
+    rows = entity_rows(tmp_path / "part.rrd")
     graphs = [r for r in rows[tree_graph("pr2")] if r.get("GraphNodes:node_ids")]
     assert len(graphs) == 2
     last = graphs[-1]
