@@ -35,7 +35,7 @@ from world.camera import render_head_camera  # noqa: E402
 from world.geometry import half_height  # noqa: E402
 from world.ik import IKSolver  # noqa: E402
 from world.motion import ArmMotion, run_to_end  # noqa: E402
-from world.scene import HOME, build_scene, reset_arm, restore  # noqa: E402
+from world.scene import build_scene, reset_arm, restore  # noqa: E402
 
 OBJECTS = ("cup", "teapot", "burger", "sandwich", "apple")
 X, Y = (-0.40, 0.40), (-0.25, 0.25)
@@ -78,7 +78,7 @@ def main() -> None:
                         body, where, p.getQuaternionFromEuler((0, 0, yaw)), physicsClientId=client
                     )
                 for r in scene.robots.values():
-                    reset_arm(client, r, HOME)
+                    reset_arm(client, r)
                 for _ in range(60):
                     p.stepSimulation(physicsClientId=client)
                 header, depth, seg = render_head_camera(scene, robot, trial + 1, 0.0)

@@ -18,8 +18,9 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from grasping.candidates import generate_candidates, hand_for, local_axes, surface_cloud  # noqa: E402
+from grasping.candidates import generate_candidates, local_axes, surface_cloud  # noqa: E402
 from grasping.filters import Reachability  # noqa: E402
+from grasping.hands import hand_for  # noqa: E402
 from grasping.primitives import sample_object, true_normals  # noqa: E402
 from grasping.quality import PadBand, grasp_quality, pad_quality  # noqa: E402
 from grasping.score import ScoringParams, score_object  # noqa: E402

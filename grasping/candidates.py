@@ -20,7 +20,6 @@ import numpy as np
 import open3d as o3d
 
 from grasping.nominal import FINGERTIP_BEYOND, HAND_FRONT, HAND_HALF_THICKNESS
-from scenarios.schema import GripperSpec
 
 UP = np.array([0.0, 0.0, 1.0])
 NORMAL_MAX_NN = 30
@@ -30,7 +29,8 @@ _FAR = 1e30  # beyond any coordinate: what a masked-out value becomes before a r
 
 @dataclass(frozen=True)
 class HandModel:
-    """The panda hand as boxes in the grasp frame: two finger pads, the fingers they end, and the palm behind.
+    """A gripper as boxes in the grasp frame: two finger pads, the fingers they end, and the palm behind; the
+    defaults are the panda hand's (``grasping.hands`` builds every model's).
 
     The chord the jaws must span is measured between the two contact layers (the points within
     ``contact_depth`` of the outermost point on each side, averaged), so that sensor noise on the extremes
@@ -80,11 +80,6 @@ class HandModel:
             [self.wrist_thickness / 2.0, self.wrist_width / 2.0, self.wrist_depth / 2.0],
         ])
         return centres, halves
-
-
-def hand_for(gripper: GripperSpec) -> HandModel:
-    """The hand model of a teammate's gripper (its jaws open to ``max_opening``)."""
-    return HandModel(max_opening=float(gripper.max_opening))
 
 
 @dataclass

@@ -18,16 +18,13 @@ from numpy.typing import ArrayLike
 from grasping.nominal import snap_poses
 from scenarios.schema import GripperSpec
 from world.geometry import frame_quat, quat_to_matrix
-from world.ik import SEEDS, IKSolver
+from world.ik import IKSolver
 from world.plan import MotionAbort, Site, checked, plan_pick_place, pose, pregrasp_distance
 
 UP = np.array([0.0, 0.0, 1.0])
 POS_TOL = 0.005
 ORN_TOL_DEG = 5.0
 IK_ITERS = 12
-SHOULDER_HEIGHT = 0.333
-WRIST_BACK = 0.2
-WRIST_REACH = 0.82
 GOAL_SLACK = 0.01
 PLAN_CACHE = 4096
 PLAN_KEY_M = 0.01
@@ -75,13 +72,13 @@ class Reachability:
 
     def __init__(
         self, ik: IKSolver, robot: str, pos_tol: float = POS_TOL, orn_tol_deg: float = ORN_TOL_DEG,
-        seeds: Sequence[Sequence[float]] = SEEDS, iters: int = IK_ITERS,
+        seeds: Sequence[Sequence[float]] | None = None, iters: int = IK_ITERS,
     ) -> None:
         self.ik = ik
         self.robot = robot
         self.pos_tol = pos_tol
         self.orn_tol = math.radians(orn_tol_deg)
-        self.seeds: list[tuple[float, ...]] = [tuple(s) for s in seeds]
+        self.seeds: list[tuple[float, ...]] = [tuple(s) for s in (ik.seeds(robot) if seeds is None else seeds)]
         self.iters = iters
         self.checks = 0
         self.plans: dict[tuple, tuple] = {}  # grasps Delivery let through: (grasp, its checked configurations, layout)
@@ -91,7 +88,10 @@ class Reachability:
         self.layout: tuple[int, ...] = ()  # where the objects stood when last placed as obstacles (to PLAN_KEY_M)
         self.placed: dict[str, np.ndarray] = {}  # the same, per object (m)
         base_pos, base_orn = ik.bases[robot]
-        self.shoulder = np.asarray(base_pos, dtype=float) + SHOULDER_HEIGHT * (quat_to_matrix(base_orn) @ UP)
+        model = ik.models[robot]
+        self.shoulder = np.asarray(base_pos, dtype=float) + quat_to_matrix(base_orn) @ np.asarray(model.shoulder)
+        self.wrist_back = model.wrist_back
+        self.wrist_reach = model.wrist_reach
 
     def place_obstacles(
         self, poses: Mapping[str, tuple[Sequence[float], Sequence[float]]], carried_at_goal: bool = False,
@@ -118,11 +118,11 @@ class Reachability:
         return np.asarray(positions, dtype=float), np.asarray(rotations, dtype=float)
 
     def within_reach(self, positions: np.ndarray, rotations: np.ndarray) -> np.ndarray:
-        """A necessary condition, vectorised: the point ``WRIST_BACK`` behind each grasp along its approach lies
-        within ``WRIST_REACH`` of the shoulder (the farthest it gets over random joint configurations is 0.81 m),
-        so poses failing it are unreachable without asking IK."""
-        wrist = np.asarray(positions, dtype=float) - WRIST_BACK * np.asarray(rotations, dtype=float)[:, :, 2]
-        return np.linalg.norm(wrist - self.shoulder, axis=1) <= WRIST_REACH
+        """A necessary condition, vectorised: the wrist point (``ArmModel.wrist_back`` behind each grasp along its
+        approach) lies within the model's ``wrist_reach`` of the shoulder (the farthest it gets over random joint
+        configurations), so poses failing it are unreachable without asking IK."""
+        wrist = np.asarray(positions, dtype=float) - self.wrist_back * np.asarray(rotations, dtype=float)[:, :, 2]
+        return np.linalg.norm(wrist - self.shoulder, axis=1) <= self.wrist_reach
 
     def _solve(self, position: np.ndarray, rotation: np.ndarray, seeds: Sequence[ArrayLike]) -> np.ndarray | None:
         orn = frame_quat(rotation[:, 0], rotation[:, 1], rotation[:, 2])
@@ -202,8 +202,8 @@ class Delivery:
             radial = self.goal[:2] - np.asarray(self.base[:2], dtype=float)
             radial = radial / max(float(np.linalg.norm(radial)), 1e-9)
             approach = np.broadcast_to([radial[0], radial[1], 0.0], pos.shape)
-        wrist = place - WRIST_BACK * approach
-        at_goal = np.linalg.norm(wrist - self.reach.shoulder, axis=1) <= WRIST_REACH + GOAL_SLACK
+        wrist = place - self.reach.wrist_back * approach
+        at_goal = np.linalg.norm(wrist - self.reach.shoulder, axis=1) <= self.reach.wrist_reach + GOAL_SLACK
         return self.reach.within_reach(pos, rot) & at_goal
 
     def executed(self, positions: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

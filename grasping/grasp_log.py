@@ -22,7 +22,7 @@ import numpy as np
 
 from bus.messages import CameraHeader, GraspScores, ObjectGrasp
 from bus.recording import Recording, camera_image, crop_cloud, grasp_candidates, grasp_log, grasp_score, published_grasp
-from grasping.candidates import HandModel, hand_for
+from grasping.candidates import HandModel
 from grasping.score import GraspResult
 from perception.crops import Crop
 from scenarios.schema import GripperSpec
@@ -102,13 +102,13 @@ def zeroed_by(scored: Scored, published: ObjectGrasp, gripper: GripperSpec) -> s
 class GraspLog:
     """One grasp module's logging into an ``on`` recording (safe from the worker thread that scores)."""
 
-    def __init__(self, recording: Recording, robot: str, gripper: GripperSpec) -> None:
+    def __init__(self, recording: Recording, robot: str, gripper: GripperSpec, hand: HandModel) -> None:
         assert recording.on, "a GraspLog is for a recording that is on"
         self.recording = recording
         self.rr = recording.rr
         self.robot = robot
         self.gripper = gripper
-        self.hand = hand_for(gripper)
+        self.hand = hand
         self.image_wall = -math.inf  # when images were last logged (monotonic s)
         self.labelled = False  # whether the segmentation's labels went in
         self.zeroed: dict[str, str | None] = {}  # each object's filter last logged as zeroing it

@@ -35,6 +35,7 @@ from bus.session import Bus
 from grasping.candidates import complete_by_half_turn
 from grasping.filters import Delivery, Reachability
 from grasping.grasp_log import TOP_CANDIDATES, GraspLog, Scored
+from grasping.hands import hand_for
 from grasping.nominal import box_orientation
 from grasping.rescoring import Reach, Rescoring, Surroundings
 from grasping.score import GraspResult, ScoringParams, score_object
@@ -92,6 +93,7 @@ class GraspScorer:
         self.skip_placed = skip_placed  # objects at their goals score 0 unscored (``_placed``)
         self.robot = robot
         self.gripper = scenario.robot(robot).gripper
+        self.hand = hand_for(self.gripper, scenario.robot(robot).model)
         self.reach = reach
         self.params = params
         self.complete = complete
@@ -287,7 +289,7 @@ class GraspScorer:
         cloud = complete_by_half_turn(crop.points) if self.complete else crop.points
         result = score_object(
             cloud, crop.obstacles, table_height(crop), self.gripper, self._delivery(name, centre, world),
-            self.rng, base=base, params=self.params, keep=self.keep,
+            self.rng, base=base, params=self.params, keep=self.keep, hand=self.hand,
         )
         self._note(name, "scored", crop, result)
         latest = result.message(name, (float(centre[0]), float(centre[1]), float(centre[2])))
@@ -385,7 +387,8 @@ class GraspModule:
         self.worker = worker
         self.camera = camera  # None: frames come on the bus
         # the run's recording of frames and passes (``grasping.grasp_log``); none at all when it is off
-        self.grasp_log = GraspLog(recording, scorer.robot, scorer.gripper) if recording and recording.on else None
+        self.grasp_log = (GraspLog(recording, scorer.robot, scorer.gripper, scorer.hand)
+                          if recording and recording.on else None)
         if self.grasp_log is not None:
             scorer.keep = TOP_CANDIDATES
         self.world: WorldState | None = None

@@ -14,8 +14,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bus.messages import ObjectGrasp, Pose
-from grasping.candidates import HandModel, centre_on_chord, generate_candidates, hand_for, surface_cloud
+from grasping.candidates import HandModel, centre_on_chord, generate_candidates, surface_cloud
 from grasping.filters import ArmReach, orientation_ok
+from grasping.hands import hand_for
 from grasping.quality import grasp_quality
 from scenarios.schema import GripperSpec
 from world.geometry import frame_quat, quat_to_matrix
@@ -183,17 +184,19 @@ def score_object(
     base: Pose | None = None,
     params: ScoringParams = ScoringParams(),
     keep: int = 0,
+    hand: HandModel | None = None,
 ) -> GraspResult:
     """Score one object crop (Nx3, in the frame whose world pose is ``base``; world if None) for a gripper.
 
     ``obstacle_points`` are other bodies' points and ``table_z`` the table height, both in the crop's frame.
     Without ``reach`` the reachability filter passes everything (pure geometry and orientation). ``keep``: how
-    many of the best candidates the result keeps (``GraspResult.top``; none by default).
+    many of the best candidates the result keeps (``GraspResult.top``; none by default). ``hand``: the
+    gripper's hand model (``grasping.hands.hand_for``; the panda's by default).
     """
     t0 = time.perf_counter()
     rb, tb = _frame(base)
     up = rb.T @ UP
-    hand = hand_for(gripper)
+    hand = hand or hand_for(gripper)
     cloud = surface_cloud(np.asarray(crop_points, dtype=float).reshape(-1, 3), params.max_points)
     t1 = time.perf_counter()
     obstacles = None if obstacle_points is None else np.asarray(obstacle_points, dtype=float).reshape(-1, 3)

@@ -7,12 +7,16 @@ A scenario is the one input every process of a team reads; ``load_scenario`` tur
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Literal, get_args
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from bus.vocabulary import Decision
+
+# The arm models a teammate may be (``world.arms`` reads each from its robot description).
+ArmModelName = Literal["panda", "iiwa", "xarm6"]
+ARM_MODELS: tuple[str, ...] = get_args(ArmModelName)
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -140,7 +144,7 @@ class TeammateSpec(Strict):
 
     name: Annotated[str, Field(pattern=r"^[a-z][a-z0-9_-]{0,31}$")]
     kind: Literal["robot"] = "robot"
-    model: Literal["panda"] = "panda"
+    model: ArmModelName = "panda"
     base: Vec3
     gripper: GripperSpec
     camera: CameraSpec = CameraSpec()

@@ -18,9 +18,9 @@ from bus.recording import Recording, camera_image, crop_cloud, grasp_candidates,
 from bus.session import Bus
 from grasping import grasp_log as grasp_log_module
 from grasping import module as grasp_module
-from grasping.candidates import hand_for
 from grasping.filters import Reachability
 from grasping.grasp_log import CLOUD_POINTS, IMAGE_STRIDE, TOP_CANDIDATES, GraspLog, gripper_outlines
+from grasping.hands import hand_for
 from grasping.module import Frame, GraspModule, GraspScorer
 from scenarios.schema import load_scenario, resolve
 from tests.rrd import entity_rows

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from bus.messages import Pose
-from grasping.candidates import GraspCandidates, centre_on_chord, generate_candidates, hand_for, surface_cloud
+from grasping.candidates import GraspCandidates, HandModel, centre_on_chord, generate_candidates, surface_cloud
 from grasping.filters import Reachability, chain, orientation_ok
+from grasping.hands import hand_for
 from grasping.nominal import quat_to_matrix
 from grasping.primitives import sample_box, sample_cylinder, sample_object, sample_sphere
 from grasping.quality import best_grasp, grasp_quality
@@ -71,8 +72,7 @@ def test_sphere_wider_than_the_jaws_has_no_grasp_but_fits_the_wider_gripper() ->
 def test_thin_box_grasps_close_across_exactly_the_extents_that_fit(opening: float, graspable_axes: set[int]) -> None:
     size = (0.10, 0.075, 0.04)
     pts, _ = sample_box(size, 3000, _rng())
-    gripper = GripperSpec(orientation="any", max_opening=opening)
-    hand = hand_for(gripper)
+    hand = HandModel(max_opening=opening)  # the panda hand's boxes, jaws as wide as the case asks
     cloud = surface_cloud(pts)
     cands = generate_candidates(cloud, hand, _rng(1), num_samples=160)
     scores = grasp_quality(cands, cloud, hand).scores
@@ -132,11 +132,10 @@ def test_reachability_zeroes_a_grasp_out_of_reach(ik: IKSolver) -> None:
 
 @pytest.mark.timeout(30)
 def test_the_reach_bound_keeps_every_pose_the_arm_reaches(ik: IKSolver) -> None:
-    from world.ik import LOWER, UPPER
-
     reach = Reachability(ik, "pr2")
     rng = _rng(7)
-    poses = [ik.fk("pr2", rng.uniform(LOWER, UPPER).tolist()) for _ in range(500)]
+    model = ik.models["pr2"]
+    poses = [ik.fk("pr2", rng.uniform(model.lower, model.upper).tolist()) for _ in range(500)]
     positions = np.array([pos for pos, _ in poses])
     rotations = np.array([quat_to_matrix(orn) for _, orn in poses])
     assert reach.within_reach(positions, rotations).all()

@@ -13,9 +13,9 @@ from grasping.filters import Delivery, Reachability
 from grasping.nominal import box_orientation, nominal_grasp, snap_to_gripper
 from scenarios.schema import load_scenario, resolve
 from world.geometry import frame_quat, half_height, quat_to_matrix
-from world.ik import SEEDS, IKSolver
+from world.ik import IKSolver
 from world.plan import MotionAbort, Site, plan_pick_place
-from world.scene import HOME, Scene, build_scene
+from world.scene import Scene, build_scene
 
 pytestmark = pytest.mark.timeout(120)
 SCENARIO = load_scenario(resolve("paper-1"))
@@ -56,7 +56,8 @@ def _arm_plans(scene: Scene, world_ik: IKSolver, robot: str, grasp, pos, goal, s
     rest = goal[2] - SCENARIO.world.table_top + scene.table_top  # the arm rests objects on the measured table
     try:
         plan_pick_place(world_ik, robot, grasp, np.asarray(grasp.position) - np.asarray(pos) - [0.0, 0.0, settled],
-                        Site(scene.robots[robot].base_position, goal[:2], rest), [HOME, *SEEDS])
+                        Site(scene.robots[robot].base_position, goal[:2], rest),
+                        [scene.robots[robot].home, *world_ik.seeds(robot)])
         return True
     except MotionAbort:
         return False

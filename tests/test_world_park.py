@@ -17,9 +17,11 @@ from grasping.nominal import nominal_grasp
 from scenarios.goals import rest_height
 from scenarios.schema import Scenario, load_scenario, resolve
 from tests.in_process import served_world
-from world.scene import HOME, TIMESTEP
+from world.arms import arm_model
+from world.scene import TIMESTEP
 from world.server import WorldServer
 
+HOME = np.asarray(arm_model("panda").home)
 BASE: Scenario = load_scenario(resolve("multi-robot-1"))
 PARK_SIM_S = 2.0
 
@@ -83,7 +85,7 @@ def test_an_arm_parks_above_what_it_put_down_then_goes_home(served: tuple[WorldS
     x, y, z = hand.pose.position
     assert math.hypot(x - gx, y - gy) < 0.06, "the robot chooses its next object from where it put the cup"
     assert z > server.scene.table_top + 0.09, "risen above the cup"
-    assert float(np.max(np.abs(_joints(server, "baxter") - np.asarray(HOME)))) > 0.3
+    assert float(np.max(np.abs(_joints(server, "baxter") - HOME))) > 0.3
 
     server.step(int(PARK_SIM_S / TIMESTEP) + 8)
     assert server.parked["baxter"].homing is not None, "the wait is over: it sets out for home"
@@ -92,7 +94,7 @@ def test_an_arm_parks_above_what_it_put_down_then_goes_home(served: tuple[WorldS
             break
         server.step(8)
     assert "baxter" not in server.parked
-    assert float(np.max(np.abs(_joints(server, "baxter") - np.asarray(HOME)))) < 0.02
+    assert float(np.max(np.abs(_joints(server, "baxter") - HOME))) < 0.02
 
 
 @pytest.mark.timeout(120)
@@ -110,7 +112,7 @@ def test_a_parked_arm_sets_out_via_home_when_commanded(served: tuple[WorldServer
     for _ in range(4000):
         server.step(8)
         if "baxter" in server.jobs and not server.jobs["baxter"].arm.leaving:
-            passed_home = passed_home or float(np.max(np.abs(_joints(server, "baxter") - np.asarray(HOME)))) < 0.05
+            passed_home = passed_home or float(np.max(np.abs(_joints(server, "baxter") - HOME))) < 0.05
         if any(r.request_id == "b2" for r in replies.got):
             break
     second = next(r for r in replies.got if r.request_id == "b2")
@@ -145,7 +147,7 @@ def paper_1() -> Iterator[tuple[WorldServer, Replies]]:
 
 def _hand(server: WorldServer, robot: str) -> np.ndarray:
     r = server.scene.robots[robot]
-    return np.asarray(p.getLinkState(r.body, r.grasp_link, computeForwardKinematics=True,
+    return np.asarray(p.getLinkState(r.body, r.model.frame_link, computeForwardKinematics=True,
                                      physicsClientId=server.scene.client)[4])
 
 

@@ -5,8 +5,8 @@ them imports it and none imports another for its maths.
 Quaternions are pybullet's ``(x, y, z, w)``; rotation matrices are 3x3 with the frame's axes as columns; a
 transform is 4x4 (parent <- frame).
 
-Grasp-frame convention: a grasp pose is that of the panda's ``panda_grasptarget`` link (link 11, 0.105 m in front
-of the hand frame), position = the point midway between the fingertips, and its axes are
+Grasp-frame convention (each arm model's frame in ``world.arms``; on the panda its ``panda_grasptarget`` link,
+0.105 m in front of the hand frame): position = the point midway between the fingertips, and its axes are
   z: the approach direction, pointing out of the palm towards the object (``approach_axis``);
   y: the closing axis, along which the two fingers slide towards each other (``closing_axis``);
   x: y cross z (the hand's thin side).

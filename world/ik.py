@@ -1,4 +1,5 @@
-"""Inverse kinematics for the scenario's panda arms in a private DIRECT pybullet client (no simulated world needed).
+"""Inverse kinematics for the scenario's arms, each of its model (``world.arms``), in a private DIRECT pybullet client
+(no simulated world needed).
 
 Shared by the world server's motion (``world.motion``) and the grasp modules' reachability filter, which build it
 from a ``Scene`` or straight from a ``Scenario`` for a subset of the arms.
@@ -19,20 +20,9 @@ from numpy.typing import ArrayLike, NDArray
 from bus.messages import Pose
 from scenarios.goals import lifted, rest_height
 from scenarios.schema import Scenario
-from world.scene import (
-    ARM_JOINTS,
-    GRASP_LINK,
-    HOME,
-    TABLE_URDF,
-    TABLE_URDF_TOP,
-    Scene,
-    collision_shape,
-    load_panda,
-    robot_base,
-)
+from world.arms import ArmModel, arm_model, load
+from world.scene import TABLE_URDF, TABLE_URDF_TOP, Scene, collision_shape, offset_frame, robot_base
 
-LOWER = np.array([-2.9671, -1.8326, -2.9671, -3.1416, -2.9671, -0.0873, -2.9671])
-UPPER = np.array([2.9671, 1.8326, 2.9671, 0.0, 2.9671, 3.8223, 2.9671])
 POS_TOL = 0.001
 ORN_TOL = 0.02
 # An arm link this deep (m) in another object counts as hitting it; a graze of the object's rim (planned
@@ -42,19 +32,9 @@ OBSTACLE_DEPTH = 0.01
 # clearance rule keeps away); it is parked out of the way instead.
 PARKED = (0.0, 0.0, -10.0)
 
-FINGERS_OPEN = (0.02, 0.02)  # the fingers' joints as the Jacobian sees them (they do not move the grasp frame)
 DLS_DAMPING = 0.02  # keeps a step near a singularity (or out of reach) finite
 DLS_MAX_STEP = 0.3  # rad: the largest joint move of one step, so a solution stays on the seed's branch
 DLS_STEPS_PER_ITER = 3
-_DAMPING_6 = DLS_DAMPING**2 * np.eye(6)
-_ZEROS_9 = [0.0] * 9
-
-SEEDS: tuple[tuple[float, ...], ...] = (
-    HOME,
-    (0.0, 0.2, 0.0, -1.6, 0.0, 1.8, 0.785),
-    (0.0, 0.6, 0.0, -1.2, 0.0, 1.9, 0.785),
-    (0.0, -0.2, 0.0, -2.6, 0.0, 2.6, 0.785),
-)
 
 Q = tuple[float, float, float, float]
 Base = tuple[tuple[float, float, float], tuple[float, float, float, float]]
@@ -122,7 +102,13 @@ class IKSolver:
         if robots is not None:
             bases = {n: bases[n] for n in robots}
         self.bases = bases
-        self.bodies: dict[str, int] = {n: load_panda(self.client, pos, orn) for n, (pos, orn) in bases.items()}
+        models = {t.name: t.model for t in scenario.teammates}
+        self.models: dict[str, ArmModel] = {n: arm_model(models[n]) for n in bases}
+        self.bodies: dict[str, int] = {n: load(self.client, models[n], pos, orn) for n, (pos, orn) in bases.items()}
+        for name, body in self.bodies.items():
+            model = self.models[name]
+            for j, q in zip(model.gripper_joints, model.gripper_targets(model.max_opening), strict=True):
+                p.resetJointState(body, j, q, physicsClientId=self.client)
         self._scenario = scenario
         self.obstacles: dict[str, int] = {}  # the scenario's objects as fixed collision bodies, where last placed
 
@@ -169,15 +155,23 @@ class IKSolver:
         except p.error:
             pass
 
-    def _set(self, body: int, q: ArrayLike) -> None:
-        for j, v in enumerate(np.asarray(q, dtype=float)):
+    def seeds(self, robot: str) -> tuple[tuple[float, ...], ...]:
+        """IK seeds for ``robot``'s model, its home first."""
+        return self.models[robot].seeds
+
+    def _set(self, robot: str, q: ArrayLike) -> None:
+        body = self.bodies[robot]
+        for j, v in zip(self.models[robot].arm_joints, np.asarray(q, dtype=float), strict=True):
             p.resetJointState(body, j, float(v), physicsClientId=self.client)
 
     def fk(self, robot: str, q: ArrayLike) -> tuple[NDArray[np.float64], Q]:
-        body = self.bodies[robot]
-        self._set(body, q)
-        s = p.getLinkState(body, GRASP_LINK, computeForwardKinematics=True, physicsClientId=self.client)
-        return np.asarray(s[4], dtype=float), tuple(s[5])
+        """The grasp frame of ``robot`` at joints ``q``."""
+        self._set(robot, q)
+        model = self.models[robot]
+        s = p.getLinkState(self.bodies[robot], model.frame_link, computeForwardKinematics=True,
+                           physicsClientId=self.client)
+        pos, orn = offset_frame(model, s[4], s[5])
+        return np.asarray(pos, dtype=float), (orn[0], orn[1], orn[2], orn[3])
 
     def solve(
         self, robot: str, pos: ArrayLike, orn: ArrayLike, seeds: Sequence[ArrayLike], iters: int = 24,
@@ -191,19 +185,31 @@ class IKSolver:
         0.1 ms; pybullet's ``calculateInverseKinematics`` runs 50 iterations a call (0.37 ms) and plateaus millimetres
         short, so it took four or more calls per waypoint, and planning was a third of a grasp module's time."""
         body = self.bodies[robot]
+        model = self.models[robot]
         cid = self.client
-        tx, ty, tz = (float(v) for v in np.asarray(pos, dtype=float).reshape(3))
-        aim = tuple(float(v) for v in np.asarray(orn, dtype=float).reshape(4))
+        target_pos = np.asarray(pos, dtype=float).reshape(3).tolist()
+        target_orn = np.asarray(orn, dtype=float).reshape(4).tolist()
+        if not model.table.grasp_link:  # the frame link's pose that puts the grasp frame at the target
+            inv_pos, inv_orn = p.invertTransform(*model.frame_offset)
+            target_pos, target_orn = (list(v) for v in p.multiplyTransforms(target_pos, target_orn, inv_pos, inv_orn))
+        tx, ty, tz = target_pos
+        aim = tuple(target_orn)
+        lower, upper, arm, link = model.lower, model.upper, list(model.arm_joints), model.frame_link
+        n = len(arm)
+        dofs = model.dof_positions(model.home, model.max_opening)
+        columns = [model.movable.index(j) for j in arm]
+        zeros = [0.0] * len(dofs)
+        damping = DLS_DAMPING**2 * np.eye(6)
         half_tol = math.cos(orn_tol / 2.0)
         base = np.asarray(p.getMatrixFromQuaternion(self.bases[robot][1])).reshape(3, 3)
         to_world = np.zeros((6, 6))
         to_world[:3, :3] = to_world[3:, 3:] = base  # pybullet's Jacobian is in the base frame
         for seed in seeds:
-            q = np.clip(np.asarray(seed, dtype=float)[:7], LOWER, UPPER)
+            q = np.clip(np.asarray(seed, dtype=float)[:n], lower, upper)
             for _ in range(DLS_STEPS_PER_ITER * iters):
                 joints = q.tolist()
-                p.resetJointStatesMultiDof(body, list(ARM_JOINTS), [[v] for v in joints], physicsClientId=cid)
-                x, o = p.getLinkState(body, GRASP_LINK, computeForwardKinematics=True, physicsClientId=cid)[4:6]
+                p.resetJointStatesMultiDof(body, arm, [[v] for v in joints], physicsClientId=cid)
+                x, o = p.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=cid)[4:6]
                 ex, ey, ez = tx - x[0], ty - x[1], tz - x[2]
                 rx, ry, rz, rw = _turn(aim, o)
                 if ex * ex + ey * ey + ez * ez < pos_tol * pos_tol and rw > half_tol:
@@ -211,18 +217,19 @@ class IKSolver:
                 s = math.sqrt(rx * rx + ry * ry + rz * rz)
                 k = 2.0 * math.atan2(s, rw) / s if s > 1e-12 else 2.0
                 error = np.array([ex, ey, ez, k * rx, k * ry, k * rz])
-                lin, ang = p.calculateJacobian(body, GRASP_LINK, [0.0, 0.0, 0.0], [*joints, *FINGERS_OPEN],
-                                               _ZEROS_9, _ZEROS_9, physicsClientId=cid)
-                jac = to_world @ np.vstack([lin, ang])[:, :7]
-                dq = jac.T @ np.linalg.solve(jac @ jac.T + _DAMPING_6, error)
-                stuck = ((q <= LOWER) & (dq < 0)) | ((q >= UPPER) & (dq > 0))
+                for c, v in zip(columns, joints, strict=True):
+                    dofs[c] = v
+                lin, ang = p.calculateJacobian(body, link, [0.0, 0.0, 0.0], dofs, zeros, zeros, physicsClientId=cid)
+                jac = to_world @ np.vstack([lin, ang])[:, columns]
+                dq = jac.T @ np.linalg.solve(jac @ jac.T + damping, error)
+                stuck = ((q <= lower) & (dq < 0)) | ((q >= upper) & (dq > 0))
                 if stuck.any():
                     jac[:, stuck] = 0.0
-                    dq = jac.T @ np.linalg.solve(jac @ jac.T + _DAMPING_6, error)
+                    dq = jac.T @ np.linalg.solve(jac @ jac.T + damping, error)
                 largest = float(np.max(np.abs(dq)))
                 if largest > DLS_MAX_STEP:
                     dq *= DLS_MAX_STEP / largest
-                q = np.clip(q + dq, LOWER, UPPER)
+                q = np.clip(q + dq, lower, upper)
         return None
 
     def collides(self, robot: str, q: ArrayLike, holding: str | None = None, objects: bool = True) -> bool:
@@ -235,7 +242,7 @@ class IKSolver:
     ) -> Contact | None:
         """What the arm at ``q`` would hit (see ``collides``): the table first, else the first such object."""
         body = self.bodies[robot]
-        self._set(body, q)
+        self._set(robot, q)
         p.performCollisionDetection(physicsClientId=self.client)
         for c in p.getContactPoints(body, self.table, physicsClientId=self.client):
             if c[3] >= 2 and c[8] < -0.001:

@@ -23,9 +23,10 @@ import pybullet_data
 from bus.messages import CameraHeader, WorldState
 from perception.cloud import SensorNoise
 from scenarios.schema import CameraSpec, DepthNoiseSpec, Scenario
+from world.arms import MODELS
 from world.camera import render_head_camera
 from world.hand import add_hand
-from world.scene import PANDA_URDF, Scene, build_scene
+from world.scene import Scene, build_scene
 
 # Motion (m, or rad for joints and turns) below which a part of the scene counts as still: physics at rest jitters
 # by micrometres, an arm that moves at all moves millimetres per frame.
@@ -33,12 +34,16 @@ STILL = 1e-4
 
 
 @functools.cache
-def collision_visuals(urdf: str = PANDA_URDF) -> str:
-    """A copy of a pybullet_data URDF whose links are drawn with their collision meshes (fingers keep theirs, a
-    few hundred triangles that the grasp module's view of a grasped object depends on); its absolute path."""
-    source = Path(pybullet_data.getDataPath()) / urdf
-    meshes = source.parent / "meshes"
+def collision_visuals(model: str = "panda") -> str:
+    """A copy of a model's pybullet_data URDF whose links are drawn with their collision meshes (fingers keep
+    theirs, a few hundred triangles that the grasp module's view of a grasped object depends on); its absolute
+    path. A description without ``meshes/visual/`` files (an SDF, the xArm's) is drawn as it is."""
+    description = MODELS[model].description
+    source = Path(pybullet_data.getDataPath()) / description
     text = source.read_text()
+    if not description.endswith(".urdf") or "meshes/visual/" not in text:
+        return description
+    meshes = source.parent / "meshes"
 
     def visual(block: re.Match[str]) -> str:
         inner = block.group(0)
@@ -63,7 +68,9 @@ class SceneMirror:
 
     def __init__(self, scenario: Scenario) -> None:
         self.client = p.connect(p.DIRECT)
-        self.scene: Scene = build_scene(scenario, self.client, settle_steps=0, arm_urdf=collision_visuals())
+        models = {t.model for t in scenario.teammates}
+        self.scene: Scene = build_scene(scenario, self.client, settle_steps=0,
+                                        descriptions={m: collision_visuals(m) for m in models})
         self.hands = {h.name: add_hand(self.scene, h).body for h in scenario.humans}
         self._plain_table()
 

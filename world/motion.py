@@ -1,8 +1,10 @@
 """Pick-and-place as real arm motion: one generator per command that yields once per simulation step.
 
 The caller owns ``p.stepSimulation``, so several arms' generators can be interleaved in one simulation.
-Poses follow the grasp-frame convention of ``world.geometry`` (panda link 11, z = approach, y = closing
-axis). The outcome is read back from the physics: nothing is ever teleported.
+Poses follow the grasp-frame convention of ``world.geometry`` (z = approach, y = closing axis; each model's
+frame from ``world.arms``). Joints move no faster than ``JOINT_SPEED_SHARE`` of their description's speed, so
+a pick-and-place takes as long as that arm makes it. The outcome is read back from the physics: nothing is ever
+teleported.
 """
 
 from __future__ import annotations
@@ -19,16 +21,14 @@ from bus.messages import Pose
 from bus.vocabulary import Outcome
 from scenarios.goals import at_goal, upright
 from world.geometry import closing_axis, half_height, tilt_deg, width_along
-from world.ik import SEEDS, IKSolver
+from world.ik import IKSolver
 from world.plan import MotionAbort, Site, offset, plan_pick_place, plan_place, pose
-from world.scene import HOME, Robot, Scene, wake
-
-ARM_FORCES = [87.0] * 4 + [12.0] * 3
-ARM_GAINS = [0.3] * 7
-FINGER_FORCE = 20.0
+from world.scene import ARM_GAIN, TIMESTEP, Robot, Scene, hold_fingers, wake
 
 CM_STEPS = 4
-JOINT_STEP = 0.03
+# Share of each joint's rated speed a move uses (0.03 rad a waypoint of CM_STEPS on the panda's 2.175 rad/s joints,
+# the pace its motions were tuned at).
+JOINT_SPEED_SHARE = 0.8276
 RETREAT = 0.12
 # Stopping: hold the arm this many steps; a held object lifted more than PUT_BACK_MIN (m) goes back where it was
 # picked, PUT_BACK_GAP above it.
@@ -64,10 +64,14 @@ class Arm:
         self.name = robot
         self.steps = 0
         self.q = self._joints()
+        model = self.robot.model
+        self._forces = list(model.max_force)
+        self._gains = [ARM_GAIN] * len(model.arm_joints)
+        self._per_step = JOINT_SPEED_SHARE * np.asarray(model.max_speed) * TIMESTEP  # rad a joint may move a step
 
     def home(self) -> Generator[None, None, None]:
         """From wherever the arm is to its home pose, one ``yield`` per simulation step."""
-        yield from self._joint_move(np.asarray(HOME))
+        yield from self._joint_move(np.asarray(self.robot.home))
 
     def _joints(self) -> np.ndarray:
         states = p.getJointStates(self.robot.body, list(self.robot.arm_joints), physicsClientId=self.cid)
@@ -77,14 +81,12 @@ class Arm:
         p.setJointMotorControlArray(
             self.robot.body, list(self.robot.arm_joints), p.POSITION_CONTROL,
             targetPositions=np.asarray(q, dtype=float).tolist(),
-            forces=ARM_FORCES, positionGains=ARM_GAINS, physicsClientId=self.cid,
+            forces=self._forces, positionGains=self._gains, physicsClientId=self.cid,
         )
 
-    def _fingers(self, width: float) -> None:
-        p.setJointMotorControlArray(
-            self.robot.body, list(self.robot.finger_joints), p.POSITION_CONTROL, targetPositions=[width, width],
-            forces=[FINGER_FORCE, FINGER_FORCE], physicsClientId=self.cid,
-        )
+    def _fingers(self, opening: float) -> None:
+        """Drive the jaws towards ``opening`` m apart (0 closes them)."""
+        hold_fingers(self.cid, self.robot, opening)
 
     def _wait(self, n: int) -> Generator[None, None, None]:
         for _ in range(n):
@@ -94,9 +96,13 @@ class Arm:
     def _follow(
         self, qs: Sequence[np.ndarray], steps_each: int = CM_STEPS, settle: int = 80,
     ) -> Generator[None, None, None]:
+        """Through waypoints ``qs``, each held ``steps_each`` steps or as long as the joints' speeds need."""
+        last = self._joints()
         for q in qs:
             self._command(q)
-            yield from self._wait(steps_each)
+            need = int(math.ceil(float(np.max(np.abs(np.asarray(q) - last) / self._per_step))))
+            yield from self._wait(max(steps_each, need))
+            last = np.asarray(q)
         target = qs[-1]
         for _ in range(settle // 10):
             if float(np.max(np.abs(self._joints() - target))) < 2e-3:
@@ -106,13 +112,12 @@ class Arm:
 
     def _joint_move(self, target: np.ndarray) -> Generator[None, None, None]:
         start = self._joints()
-        n = max(2, int(math.ceil(float(np.max(np.abs(target - start))) / JOINT_STEP)))
+        n = max(2, int(math.ceil(float(np.max(np.abs(target - start) / (self._per_step * CM_STEPS))))))
         yield from self._follow([start + (target - start) * (i / n) for i in range(1, n + 1)])
 
     def _hand_pose(self) -> tuple[np.ndarray, Q]:
-        s = p.getLinkState(self.robot.body, self.robot.grasp_link, computeForwardKinematics=True,
-                           physicsClientId=self.cid)
-        return np.asarray(s[4], dtype=float), tuple(s[5])
+        pos, orn = self.robot.grasp_frame(self.cid)
+        return np.asarray(pos, dtype=float), (orn[0], orn[1], orn[2], orn[3])
 
 
 class ArmMotion(Arm):
@@ -144,10 +149,11 @@ class ArmMotion(Arm):
         return np.asarray(pos, dtype=float), tuple(orn)
 
     def _touching(self) -> tuple[bool, bool]:
-        a, b = self.robot.finger_joints
-        ta = bool(p.getContactPoints(self.robot.body, self.obj, a, -1, physicsClientId=self.cid))
-        tb = bool(p.getContactPoints(self.robot.body, self.obj, b, -1, physicsClientId=self.cid))
-        return ta, tb
+        a, b = self.robot.model.finger_links
+        return self._touches(a), self._touches(b)
+
+    def _touches(self, links: tuple[int, ...]) -> bool:
+        return any(p.getContactPoints(self.robot.body, self.obj, link, -1, physicsClientId=self.cid) for link in links)
 
     def _attach(self) -> None:
         hp, ho = p.getLinkState(self.robot.body, self.robot.hand_link, physicsClientId=self.cid)[0:2]
@@ -175,7 +181,7 @@ class ArmMotion(Arm):
 
     def _retreat(self, home: bool = True) -> Generator[None, None, None]:
         """Fingers open, straight up ``RETREAT``, then home, or parked there when not ``home``."""
-        self._fingers(self.robot.finger_open)
+        self._fingers(self.robot.opening)
         yield from self._wait(60)
         pos, orn = self._hand_pose()
         here = pose(pos, orn)
@@ -253,13 +259,13 @@ class ArmMotion(Arm):
 
     def _run(self) -> Generator[None, None, MotionResult]:
         self.set_out = True
-        opening = 2.0 * self.robot.finger_open
+        opening = self.robot.opening
         obj_pos0, obj_orn0 = self._object_pose()
         self.ik.place_obstacles({n: p.getBasePositionAndOrientation(b, physicsClientId=self.cid)
                                  for n, b in self.scene.objects.items()})
         try:
             g, planned = plan_pick_place(self.ik, self.name, self.grasp, np.asarray(self.grasp.position) - obj_pos0,
-                                         self._site(), [self.q, *SEEDS], self.obj_name)
+                                         self._site(), [self.q, *self.ik.seeds(self.name)], self.obj_name)
         except MotionAbort as exc:
             return self._result("refused", str(exc))
         grasp, down, approach, q_hover = g.grasp, g.down, g.approach, g.q_hover
@@ -267,7 +273,7 @@ class ArmMotion(Arm):
         width = width_along(self.spec, obj_orn0, closing)
         too_wide = width > opening - 0.002
 
-        self._fingers(self.robot.finger_open)
+        self._fingers(self.robot.opening)
         yield from self._joint_move(q_hover)
         if down:
             yield from self._follow(down, settle=20)

@@ -4,7 +4,7 @@ put-down, planned over an ``IKSolver`` alone (no physics stepping).
 One planner for the arm that executes (``world.motion``) and for the grasp module's reachability filter
 (``grasping.filters.Delivery``): a grasp the filter lets through is one the arm can carry out, because both
 ask the same question with the same seeds. Poses follow the grasp-frame convention of ``world.geometry``
-(panda link 11, z = approach, y = closing axis).
+(each model's grasp frame, ``world.arms``: z = approach, y = closing axis).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from bus.messages import Pose
 from world.geometry import approach_axis, flipped, quat_to_matrix, yawed
-from world.ik import SEEDS, Contact, IKSolver
+from world.ik import Contact, IKSolver
 
 APPROACH = 0.10
 SIDE_APPROACH = 0.07
@@ -190,7 +190,7 @@ def _room_at_goal(
 
 def plan_pick_place(
     ik: IKSolver, robot: str, grasp: Pose, held_offset: NDArray[np.float64], site: Site,
-    seeds: Sequence[ArrayLike] = SEEDS, obj: str | None = None, margin: float = 0.0,
+    seeds: Sequence[ArrayLike] | None = None, obj: str | None = None, margin: float = 0.0,
 ) -> tuple[GraspPlan, PlacePlan]:
     """The whole pick-and-place, trying each IK seed in turn until one plans every phase (a seed whose grasp
     configuration cannot carry to the goal is another arm posture, not a reason to give up); raises
@@ -201,7 +201,7 @@ def plan_pick_place(
     contradicted by the arm."""
     why: MotionAbort | None = None
     blockers: frozenset[str] = frozenset()
-    for seed in seeds:
+    for seed in ik.seeds(robot) if seeds is None else seeds:
         try:
             g = plan_grasp(ik, robot, grasp, seed, obj)
         except MotionAbort as exc:

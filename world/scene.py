@@ -1,4 +1,4 @@
-"""Builds the pybullet world of a scenario: floor, table, primitive objects and fixed-base panda arms.
+"""Builds the pybullet world of a scenario: floor, table, primitive objects and fixed-base arms of their models.
 
 Pure pybullet and no bus, so the world server, the tests and the benchmarks share one scene definition.
 Friction and solver settings follow the measured recipe in ``/work/shared/notes/pybullet.md``.
@@ -6,28 +6,25 @@ Friction and solver settings follow the measured recipe in ``/work/shared/notes/
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import pybullet as p
 import pybullet_data
 
 from scenarios.schema import ObjectSpec, Scenario, TeammateSpec
+from world.arms import ArmModel, arm_model, load
 from world.geometry import Quat, Vec3, half_height, yaw_quaternion
 
 TIMESTEP = 1.0 / 240.0
 # Bullet's constraint solver is three quarters of a step with the arms moving; 20 iterations hold a friction grasp as
 # well as 50 did (bench/bench_execution.py: placed where scored 99.5 / 97.1 % against 99.0 / 97.1 %, baxter / pr2)
 SOLVER_ITERATIONS = 20
-PANDA_URDF = "franka_panda/panda.urdf"
 TABLE_URDF = "table/table.urdf"
 TABLE_URDF_TOP = 0.625
-
-ARM_JOINTS: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6)
-FINGER_JOINTS: tuple[int, int] = (9, 10)
-HAND_LINK = 8
-GRASP_LINK = 11
-FINGER_MAX = 0.04
-HOME: tuple[float, ...] = (0.0, -0.5, 0.0, -2.2, 0.0, 1.75, 0.785)
+# Arm motors' position gain, every model: joints follow their waypoints without overshoot at the paces
+# ``world.motion`` sets.
+ARM_GAIN = 0.3
 
 OBJECT_FRICTION = dict(lateralFriction=1.0, spinningFriction=0.001, rollingFriction=0.0005)
 # Fruit is not a billiard ball: real apples and oranges stop within a centimetre or two of where they are set down.
@@ -42,18 +39,50 @@ SLEEP_THRESHOLD = 0.01
 
 @dataclass
 class Robot:
-    """One arm in the scene: body id, its spec, and the widest finger target its jaws may open to."""
+    """One arm in the scene: body id, its spec, its model (``world.arms``) and how wide (m) its jaws open."""
 
     name: str
     body: int
     spec: TeammateSpec
     base_position: tuple[float, float, float]
     base_orientation: tuple[float, float, float, float]
-    finger_open: float
-    arm_joints: tuple[int, ...] = ARM_JOINTS
-    finger_joints: tuple[int, int] = FINGER_JOINTS
-    hand_link: int = HAND_LINK
-    grasp_link: int = GRASP_LINK
+    model: ArmModel
+    opening: float
+
+    @property
+    def arm_joints(self) -> tuple[int, ...]:
+        return self.model.arm_joints
+
+    @property
+    def finger_joints(self) -> tuple[int, ...]:
+        """Every joint of the gripper (driven and held), in the order the world publishes them."""
+        return self.model.gripper_joints
+
+    @property
+    def pad_links(self) -> tuple[int, int]:
+        return self.model.pad_links
+
+    @property
+    def hand_link(self) -> int:
+        return self.model.hand_link
+
+    @property
+    def home(self) -> tuple[float, ...]:
+        return self.model.home
+
+    def grasp_frame(self, client: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The grasp frame (position, orientation quaternion) from the joints as they are now."""
+        s = p.getLinkState(self.body, self.model.frame_link, computeForwardKinematics=True, physicsClientId=client)
+        return offset_frame(self.model, s[4], s[5])
+
+
+def offset_frame(model: ArmModel, position: Sequence[float], orientation: Sequence[float]
+                 ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The grasp frame of ``model`` given its frame link's pose (the link itself where the model has no offset)."""
+    if model.table.grasp_link:
+        return tuple(position), tuple(orientation)
+    pos, orn = p.multiplyTransforms(position, orientation, *model.frame_offset)
+    return tuple(pos), tuple(orn)
 
 
 @dataclass
@@ -86,24 +115,13 @@ class Scene:
 
     def grasp_frame(self, robot: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """The arm's grasp frame (position, orientation quaternion), from its joints as they are now."""
-        r = self.robots[robot]
-        s = p.getLinkState(r.body, r.grasp_link, computeForwardKinematics=True, physicsClientId=self.client)
-        return s[4], s[5]
+        return self.robots[robot].grasp_frame(self.client)
 
 
 def robot_base(spec: TeammateSpec, table_top: float) -> tuple[Vec3, Quat]:
-    """Where a teammate's panda is mounted: its base frame at table height, yawed by ``base[2]`` degrees."""
+    """Where a teammate's arm is mounted: its base frame at table height, yawed by ``base[2]`` degrees."""
     x, y, yaw = spec.base
     return (x, y, table_top), yaw_quaternion(yaw)
-
-
-def load_panda(client: int, position: Vec3, orientation: Quat, urdf: str = PANDA_URDF) -> int:
-    """A fixed-base panda without self collision (link 6 touches the hand in sideways poses otherwise)."""
-    p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
-    return p.loadURDF(
-        urdf, position, orientation, useFixedBase=True,
-        flags=p.URDF_ENABLE_CACHED_GRAPHICS_SHAPES, physicsClientId=client,
-    )
 
 
 def collision_shape(client: int, spec: ObjectSpec) -> int:
@@ -142,25 +160,35 @@ def restore(scene: Scene, state: int) -> None:
         wake(scene.client, body)
 
 
-def reset_arm(client: int, robot: Robot, joints: tuple[float, ...] = HOME) -> None:
-    """Put an arm at ``joints`` with open fingers and hold it there."""
+def reset_arm(client: int, robot: Robot, joints: tuple[float, ...] | None = None) -> None:
+    """Put an arm at ``joints`` (its home without) with open jaws and hold it there."""
+    model = robot.model
+    joints = model.home if joints is None else joints
     for j, q in zip(robot.arm_joints, joints, strict=False):
         p.resetJointState(robot.body, j, q, physicsClientId=client)
-    for j in robot.finger_joints:
-        p.resetJointState(robot.body, j, robot.finger_open, physicsClientId=client)
+    fingers = model.gripper_targets(robot.opening)
+    for j, q in zip(robot.finger_joints, fingers, strict=True):
+        p.resetJointState(robot.body, j, q, physicsClientId=client)
     p.setJointMotorControlArray(
         robot.body, list(robot.arm_joints), p.POSITION_CONTROL, targetPositions=list(joints),
-        forces=[87.0] * 4 + [12.0] * 3, positionGains=[0.3] * 7, physicsClientId=client,
+        forces=list(model.max_force), positionGains=[ARM_GAIN] * len(robot.arm_joints), physicsClientId=client,
     )
+    hold_fingers(client, robot, robot.opening)
+
+
+def hold_fingers(client: int, robot: Robot, opening: float) -> None:
+    """Drive the gripper's joints towards jaws ``opening`` m apart, each at its description's force."""
+    model = robot.model
     p.setJointMotorControlArray(
-        robot.body, list(robot.finger_joints), p.POSITION_CONTROL, targetPositions=[robot.finger_open] * 2,
-        forces=[20.0, 20.0], physicsClientId=client,
+        robot.body, list(robot.finger_joints), p.POSITION_CONTROL, targetPositions=model.gripper_targets(opening),
+        forces=list(model.gripper_force), physicsClientId=client,
     )
 
 
-def build_scene(scenario: Scenario, client: int, settle_steps: int = 60, arm_urdf: str = PANDA_URDF) -> Scene:
-    """Populate an empty pybullet client with the scenario's world and let objects settle on the table (the arms
-    from ``arm_urdf``, a panda description)."""
+def build_scene(scenario: Scenario, client: int, settle_steps: int = 60,
+                descriptions: Mapping[str, str] | None = None) -> Scene:
+    """Populate an empty pybullet client with the scenario's world and let objects settle on the table (each arm
+    from its model's description, or from ``descriptions[model]`` where given)."""
     p.resetSimulation(physicsClientId=client)
     p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
     p.setGravity(0, 0, -9.81, physicsClientId=client)
@@ -194,12 +222,13 @@ def build_scene(scenario: Scenario, client: int, settle_steps: int = 60, arm_urd
 
     for team in scenario.teammates:
         pos, orn = robot_base(team, table_top)
-        body = load_panda(client, pos, orn, arm_urdf)
-        for link in FINGER_JOINTS:
+        model = arm_model(team.model)
+        body = load(client, team.model, pos, orn, (descriptions or {}).get(team.model))
+        for link in (*model.finger_links[0], *model.finger_links[1]):
             p.changeDynamics(body, link, **FINGER_FRICTION, physicsClientId=client)
         robot = Robot(
-            name=team.name, body=body, spec=team, base_position=pos, base_orientation=orn,
-            finger_open=min(FINGER_MAX, team.gripper.max_opening / 2.0),
+            name=team.name, body=body, spec=team, base_position=pos, base_orientation=orn, model=model,
+            opening=min(model.max_opening, team.gripper.max_opening),
         )
         reset_arm(client, robot)
         scene.robots[team.name] = robot

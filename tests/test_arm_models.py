@@ -1,0 +1,188 @@
+"""Arm models read from their descriptions (``world.arms``): limits as the files give them, jaws that open as
+measured, IK and the reach bound for every model, and a pick-and-place of a cylinder by each, in real physics."""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from collections.abc import Generator, Iterator
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+import pybullet_data
+import pytest
+
+from grasping.candidates import HandModel
+from grasping.filters import Reachability
+from grasping.hands import hand_for
+from grasping.nominal import nominal_grasp
+from scenarios.schema import ARM_MODELS, GripperSpec, Scenario, ScenarioError, load_scenario, parse_scenario
+from world.arms import MODELS, arm_model, load
+from world.geometry import quat_to_matrix
+from world.ik import IKSolver, orn_error
+from world.motion import ArmMotion, MotionResult, run_to_end
+from world.scene import Scene, build_scene
+
+SCENARIO: Scenario = load_scenario(Path(__file__).parent / "scenarios" / "arm-models.yaml")
+# robot of each model in SCENARIO and the cylinder in front of it
+PICKS = {"panda": ("franka", "tin"), "iiwa": ("kuka", "can"), "xarm6": ("ufactory", "jar")}
+
+
+@pytest.fixture(scope="module")
+def ik() -> Iterator[IKSolver]:
+    solver = IKSolver(SCENARIO)
+    yield solver
+    solver.close()
+
+
+def _pad_gap(model_name: str, opening: float) -> float:
+    """The pads' gap less their gap when closed, measured in a fresh client with the jaws driven to ``opening``."""
+    model = arm_model(model_name)
+    cid = p.connect(p.DIRECT)
+    try:
+        body = load(cid, model_name, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+
+        def gap(width: float) -> float:
+            for j, q in zip(model.gripper_joints, model.gripper_targets(width), strict=True):
+                p.resetJointState(body, j, q, physicsClientId=cid)
+            p.performCollisionDetection(physicsClientId=cid)
+            pts = p.getClosestPoints(body, body, 1.0, *model.pad_links, physicsClientId=cid)
+            return min(c[8] for c in pts)
+
+        return gap(opening) - gap(0.0)
+    finally:
+        p.disconnect(cid)
+
+
+def test_every_model_the_schema_allows_has_a_table() -> None:
+    assert set(MODELS) == set(ARM_MODELS) == {"panda", "iiwa", "xarm6"}
+
+
+def test_an_unknown_model_is_a_one_line_error_naming_the_field() -> None:
+    data = SCENARIO.model_dump()
+    data["teammates"][0]["model"] = "ur5"
+    with pytest.raises(ScenarioError) as err:
+        parse_scenario(data, "team.yaml")
+    message = str(err.value)
+    assert "\n" not in message and "team.yaml" in message and "model" in message
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("name", ["panda", "xarm6"])
+def test_joint_limits_and_speeds_are_the_urdfs(name: str) -> None:
+    model = arm_model(name)
+    root = ET.parse(Path(pybullet_data.getDataPath()) / MODELS[name].description).getroot()
+    joints = [j for j in root.iter("joint") if j.find("child") is not None]  # not a transmission's
+    by_child = {j.find("child").get("link"): j.find("limit") for j in joints}  # type: ignore[union-attr]
+    for i, j in enumerate(model.arm_joints):
+        limit = by_child[model.link_names[j]]
+        assert limit is not None
+        assert model.lower[i] == pytest.approx(float(limit.get("lower", "nan")), abs=1e-4)
+        assert model.upper[i] == pytest.approx(float(limit.get("upper", "nan")), abs=1e-4)
+        assert model.max_speed[i] == pytest.approx(float(limit.get("velocity", "nan")), abs=1e-4)
+    assert len(model.arm_joints) == len(model.home)
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("name", ["panda", "iiwa", "xarm6"])
+def test_the_jaws_open_as_far_as_the_model_says(name: str) -> None:
+    model = arm_model(name)
+    assert 0.06 < model.max_opening < 0.12
+    for width in (0.02, 0.05, model.max_opening):
+        assert _pad_gap(name, width) == pytest.approx(width, abs=0.0015)
+    wide = GripperSpec(orientation="top-down", max_opening=0.2)
+    assert hand_for(wide, name).max_opening == pytest.approx(model.max_opening)
+    narrow = GripperSpec(orientation="top-down", max_opening=0.05)
+    assert hand_for(narrow, name).max_opening == 0.05
+
+
+@pytest.mark.timeout(60)
+def test_the_panda_hand_boxes_agree_with_its_description() -> None:
+    measured = arm_model("panda").hand
+    boxes = HandModel(max_opening=0.08)
+    assert measured.max_opening == pytest.approx(boxes.max_opening, abs=1e-4)
+    assert measured.fingertip == pytest.approx(boxes.fingertip, abs=0.005)
+    assert measured.palm_front == pytest.approx(boxes.palm_front, abs=0.005)
+    assert measured.palm_width == pytest.approx(boxes.palm_width, abs=0.015)
+
+
+@pytest.mark.timeout(60)
+def test_derived_hands_differ_where_the_grippers_do() -> None:
+    hands = {n: hand_for(GripperSpec(orientation="any", max_opening=0.2), n) for n in ("iiwa", "xarm6")}
+    assert hands["iiwa"].palm_front > hands["xarm6"].palm_front + 0.05  # the iiwa's fingers are long
+    assert hands["iiwa"].max_opening > hands["xarm6"].max_opening + 0.01
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("name", ["panda", "iiwa", "xarm6"])
+def test_ik_reaches_poses_the_arm_can_take_and_the_reach_bound_keeps_them(ik: IKSolver, name: str) -> None:
+    robot = PICKS[name][0]
+    model = ik.models[robot]
+    rng = np.random.default_rng(3)
+    home = np.asarray(model.home)
+    solved = 0
+    for _ in range(20):
+        q = np.clip(home + rng.uniform(-0.4, 0.4, len(home)), model.lower, model.upper)
+        pos, orn = ik.fk(robot, q)
+        sol = ik.solve(robot, pos, orn, ik.seeds(robot))
+        if sol is None:
+            continue
+        solved += 1
+        got_pos, got_orn = ik.fk(robot, sol)
+        assert np.linalg.norm(got_pos - pos) < 0.002 and orn_error(got_orn, orn) < 0.03
+    assert solved >= 16, f"{name}: IK found {solved} of 20 poses the arm takes"
+    reach = Reachability(ik, robot)
+    poses = [ik.fk(robot, rng.uniform(np.maximum(model.lower, -math.pi), np.minimum(model.upper, math.pi)))
+             for _ in range(300)]
+    positions = np.array([pos for pos, _ in poses])
+    rotations = np.array([quat_to_matrix(orn) for _, orn in poses])
+    assert reach.within_reach(positions, rotations).all()
+    assert not reach.within_reach(positions + np.array([0.0, 2.5, 0.0]), rotations).any()
+
+
+@pytest.fixture
+def scene() -> Iterator[tuple[Scene, IKSolver]]:
+    client = p.connect(p.DIRECT)
+    built = build_scene(SCENARIO, client)
+    solver = IKSolver(built)
+    try:
+        yield built, solver
+    finally:
+        solver.close()
+        p.disconnect(client)
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("name", ["panda", "iiwa", "xarm6"])
+def test_each_model_picks_a_cylinder_and_places_it_upright_at_its_goal(
+        scene: tuple[Scene, IKSolver], name: str) -> None:
+    world, solver = scene
+    robot, obj = PICKS[name]
+    cid = world.client
+    pos, orn = p.getBasePositionAndOrientation(world.objects[obj], physicsClientId=cid)
+    team, spec = SCENARIO.robot(robot), SCENARIO.objects[obj]
+    grasp = nominal_grasp(pos, orn, spec, team.gripper, team.base, world.table_top)
+    motion = ArmMotion(world, solver, robot, obj, grasp, spec.goal)
+    model = world.robots[robot].model
+    rated = np.asarray(model.max_speed)
+    ratios: list[float] = []  # each step, the fastest joint's speed over its rating
+
+    def watched() -> Generator[None, None, MotionResult]:
+        run = motion.run()
+        while True:
+            try:
+                next(run)
+            except StopIteration as stop:
+                return stop.value
+            v = [s[1] for s in p.getJointStates(world.robots[robot].body, list(model.arm_joints), physicsClientId=cid)]
+            ratios.append(float(np.max(np.abs(v) / rated)))
+            yield
+
+    (result,) = run_to_end(world, [watched()])
+    assert result.outcome == "placed", f"{name}: {result.detail}"
+    at, _ = p.getBasePositionAndOrientation(world.objects[obj], physicsClientId=cid)
+    assert math.hypot(at[0] - spec.goal[0], at[1] - spec.goal[1]) <= SCENARIO.world.goal_tolerance
+    # paced by the model's own joint speeds (waypoints at JOINT_SPEED_SHARE of each rating): the joints keep to
+    # their ratings but for the position motors' catching up after a waypoint, measured at up to 1.3x
+    assert np.percentile(ratios, 90) <= 1.0 and max(ratios) <= 1.4, np.percentile(ratios, [50, 90, 98, 100])
