@@ -75,12 +75,14 @@ MODELS: dict[str, ModelTable] = {
     ),
     # KUKA LBR iiwa 7 R800 with pybullet's two-finger gripper: payload 7 kg; the SDF's 10 rad/s for every joint is
     # a placeholder, KUKA's datasheet gives 98, 98, 100, 130, 140, 180, 180 deg/s. The fingers turn opposite ways
-    # (kuka.py), their tips are passive and held straight, the flange joint is held.
+    # (kuka.py), their tips are passive and held straight, the flange joint is held; squeezing at the SDF's 100 N m
+    # the turning fingers pried a held can out of the weld, at 5 N m they hold it (tests/test_arm_models.py).
     "iiwa": ModelTable(
         description="kuka_iiwa/kuka_with_gripper2.sdf", hand_link="base_link",
         pads=("right_finger_tip", "left_finger_tip"), drive_joint="base_left_finger_joint",
         drive=(("base_left_finger_joint", -1.0), ("base_right_finger_joint", 1.0)), open=0.3, closed=0.0,
-        held=(("gripper_to_arm", 0.0), ("left_base_tip_joint", 0.0), ("right_base_tip_joint", 0.0)), passive_force=100.0, grip_force=5.0,
+        held=(("gripper_to_arm", 0.0), ("left_base_tip_joint", 0.0), ("right_base_tip_joint", 0.0)),
+        passive_force=100.0, grip_force=5.0,
         home=(0.0, 0.45, 0.0, -1.55, 0.0, 1.15, 0.0), wrist_link="lbr_iiwa_link_7", payload_kg=7.0,
         joint_speed=tuple(math.radians(d) for d in (98, 98, 100, 130, 140, 180, 180)),
         seeds=((0.0, 0.8, 0.0, -1.2, 0.0, 1.1, 0.0), (0.0, 0.2, 0.0, -1.9, 0.0, 1.0, 0.0)),
