@@ -293,6 +293,7 @@ class ObjectGrasp(Message):
     candidates: int = Field(default=0, ge=0)
     reachable: bool = False
     orientation_ok: bool = False
+    liftable: bool = Field(default=True, description="False: heavier than the arm's payload, so not scored")
     position: Vec3 | None = None
 
 

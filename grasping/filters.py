@@ -66,6 +66,12 @@ class ArmReach(Protocol):
     def reachable(self, position: ArrayLike, rotation: np.ndarray) -> bool: ...
 
 
+def within_payload(mass_kg: float, payload_kg: float) -> bool:
+    """The payload filter: an arm lifts an object no heavier than its model's payload (``ArmModel.payload_kg``);
+    a heavier one scores 0 for it, whatever its grasps, beside the reachability and orientation filters."""
+    return mass_kg <= payload_kg
+
+
 class Reachability:
     """Whether one robot's arm reaches a grasp: IK within ``pos_tol``/``orn_tol_deg`` at the grasp and at its
     pre-grasp (either jaw flip, as motion tries both), and no arm link in the table at either configuration."""

@@ -81,6 +81,8 @@ def zeroed_by(scored: Scored, published: ObjectGrasp, gripper: GripperSpec) -> s
     result = scored.result
     if scored.status == "placed":
         return "placed: at its goal, not scored"
+    if scored.status == "payload":
+        return "payload: heavier than the arm's payload, not scored"
     if scored.status == "held":
         return "held: up in a hand, not scored"
     if scored.status == "unseen":

@@ -33,7 +33,7 @@ from bus.messages import CameraHeader, GraspScores, ObjectGrasp, Pose, WorldStat
 from bus.recording import Recording
 from bus.session import Bus
 from grasping.candidates import complete_by_half_turn
-from grasping.filters import Delivery, Reachability
+from grasping.filters import Delivery, Reachability, within_payload
 from grasping.grasp_log import TOP_CANDIDATES, GraspLog, Scored
 from grasping.hands import hand_for
 from grasping.nominal import box_orientation
@@ -44,6 +44,7 @@ from perception.crops import Crop, ObjectCrops
 from perception.detect import detect_objects, visible_pixels
 from scenarios.goals import at_goal, lifted, rest_height
 from scenarios.schema import CameraSpec, Scenario
+from world.arms import arm_model
 from world.geometry import quat_to_matrix
 from world.ik import IKSolver
 from world.mirror import STILL, SceneMirror, depth_noise, view_change
@@ -94,6 +95,7 @@ class GraspScorer:
         self.robot = robot
         self.gripper = scenario.robot(robot).gripper
         self.hand = hand_for(self.gripper, scenario.robot(robot).model)
+        self.payload_kg = arm_model(scenario.robot(robot).model).payload_kg
         self.reach = reach
         self.params = params
         self.complete = complete
@@ -277,6 +279,9 @@ class GraspScorer:
     def _score_one(self, name: str, crop: Crop | None, held: bool, world: WorldState | None,
                    base: Pose) -> ObjectGrasp:
         """Today's full scoring of one object from its crop (or 0, or the better view's grasp)."""
+        if not within_payload(self.scenario.objects[name].mass, self.payload_kg):
+            self._note(name, "payload")
+            return ObjectGrasp(object=name, score=0.0, liftable=False)
         seen = len(crop.points) if crop is not None else 0
         centre = crop.to_world(crop.centre[None])[0] if crop is not None else None
         self.own.pop(name, None)

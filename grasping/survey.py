@@ -48,6 +48,8 @@ class Verdict:
     def of(g: ObjectGrasp) -> Verdict:
         if g.score > 0:
             why = ""
+        elif not g.liftable:
+            why = "payload"
         elif g.candidates == 0 and g.raw_score <= 0:
             why = "no grasp"
         elif not g.reachable:

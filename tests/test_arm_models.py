@@ -1,5 +1,6 @@
 """Arm models read from their descriptions (``world.arms``): limits as the files give them, jaws that open as
-measured, IK and the reach bound for every model, and a pick-and-place of a cylinder by each, in real physics."""
+measured, IK and the reach bound for every model, a pick-and-place of a cylinder by each in real physics, and the
+payload filter."""
 
 from __future__ import annotations
 
@@ -13,10 +14,14 @@ import pybullet as p
 import pybullet_data
 import pytest
 
+from bus.messages import Pose
 from grasping.candidates import HandModel
-from grasping.filters import Reachability
+from grasping.filters import Reachability, within_payload
+from grasping.grasp_log import zeroed_by
 from grasping.hands import hand_for
+from grasping.module import GraspScorer
 from grasping.nominal import nominal_grasp
+from grasping.survey import Verdict
 from scenarios.schema import ARM_MODELS, GripperSpec, Scenario, ScenarioError, load_scenario, parse_scenario
 from world.arms import MODELS, arm_model, load
 from world.geometry import quat_to_matrix
@@ -186,3 +191,26 @@ def test_each_model_picks_a_cylinder_and_places_it_upright_at_its_goal(
     # paced by the model's own joint speeds (waypoints at JOINT_SPEED_SHARE of each rating): the joints keep to
     # their ratings but for the position motors' catching up after a waypoint, measured at up to 1.3x
     assert np.percentile(ratios, 90) <= 1.0 and max(ratios) <= 1.4, np.percentile(ratios, [50, 90, 98, 100])
+
+
+@pytest.mark.timeout(60)
+def test_an_object_heavier_than_the_payload_scores_zero_for_that_arm_only() -> None:
+    data = SCENARIO.model_dump()
+    data["objects"]["pot"]["mass"] = 5.5  # over the panda's 3 kg and the xArm6's 5 kg, within the iiwa's 7 kg
+    heavy = parse_scenario(data, "heavy.yaml")
+    assert within_payload(5.5, arm_model("iiwa").payload_kg) and not within_payload(5.5, arm_model("panda").payload_kg)
+    base = Pose(position=(0.0, 0.0, 0.0), orientation=(0.0, 0.0, 0.0, 1.0))
+    verdicts = {}
+    for robot in ("franka", "kuka", "ufactory"):
+        scorer = GraspScorer(heavy, robot, reach=None)
+        scorer.keep = 1
+        verdicts[robot] = scorer._score_one("pot", None, False, None, base)
+        assert scorer._score_one("tin", None, False, None, base).liftable  # light: scored (unseen here)
+    assert [v.liftable for v in verdicts.values()] == [False, True, False]
+    assert Verdict.of(verdicts["franka"]).why == "payload" and verdicts["franka"].score == 0.0
+    assert Verdict.of(verdicts["kuka"]).why != "payload"
+    scored = GraspScorer(heavy, "franka", reach=None)
+    scored.keep = 1
+    scored._score_one("pot", None, False, None, base)
+    assert (zeroed_by(scored.passed["pot"], verdicts["franka"], heavy.robot("franka").gripper) or "").startswith(
+        "payload")
