@@ -6,7 +6,8 @@ head-camera frame rendered and scored by that robot's grasp module pipeline (``G
 included), then the published grasp executed in the physics (``ArmMotion``) from the arm's home pose. Prints
 success rates by verdict and robot, and the scoring time median; asserts nothing.
 
-    .venv/bin/python bench/bench_execution.py [TRIALS]      (default 50 per robot and object kind)
+    .venv/bin/python bench/bench_execution.py [TRIALS] [--scenario S]   (default 50 per robot and object kind,
+        multi-robot-1's two pandas; bench/scenarios/arm-models.yaml has one arm of each model)
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
+import argparse  # noqa: E402
 import math  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
@@ -37,7 +39,7 @@ from world.ik import IKSolver  # noqa: E402
 from world.motion import ArmMotion, run_to_end  # noqa: E402
 from world.scene import build_scene, reset_arm, restore  # noqa: E402
 
-OBJECTS = ("cup", "teapot", "burger", "sandwich", "apple")
+OBJECTS = ("cup", "teapot", "burger", "sandwich", "apple")  # every scenario this runs on has them
 X, Y = (-0.40, 0.40), (-0.25, 0.25)
 
 
@@ -52,8 +54,12 @@ def _state(scene) -> WorldState:
 
 
 def main() -> None:
-    trials = int(sys.argv[1]) if len(sys.argv) > 1 else 50
-    scenario = load_scenario(resolve("multi-robot-1"))
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("trials", type=int, nargs="?", default=50)
+    ap.add_argument("--scenario", default="multi-robot-1")
+    args = ap.parse_args()
+    trials = args.trials
+    scenario = load_scenario(resolve(args.scenario))
     client = p.connect(p.DIRECT)
     scene = build_scene(scenario, client)
     world_ik, module_ik = IKSolver(scene), IKSolver(scenario)
@@ -108,10 +114,10 @@ def main() -> None:
     module_ik.close()
     p.disconnect(client)
     print(f"execution vs filtered score: {trials} random poses x {len(OBJECTS)} objects ({', '.join(OBJECTS)}) "
-          f"per robot, multi-robot-1 goals, {time.perf_counter() - t_start:.0f} s")
+          f"per robot, {scenario.name} goals, {time.perf_counter() - t_start:.0f} s")
     for (robot, verdict), c in sorted(outcomes.items()):
         n = sum(c.values())
-        print(f"  {robot:7s} {verdict:8s} {n:4d} trials: placed {c['placed'] / n:5.1%}  "
+        print(f"  {robot:8s} {scenario.robot(robot).model:6s} {verdict:8s} {n:4d} trials: placed {c['placed'] / n:5.1%}  "
               + "; ".join(f"{k}: {v}" for k, v in c.most_common() if k != "placed"))
     print(f"  camera frame to scores (one object on the table, IK filters, single thread): median "
           f"{statistics.median(frame_ms):.0f} ms, p90 {sorted(frame_ms)[int(0.9 * (len(frame_ms) - 1))]:.0f} ms")
