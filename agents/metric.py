@@ -15,7 +15,13 @@ MIN_DISTANCE = 0.05
 
 def distance_metric(effector: Sequence[float], target: Sequence[float]) -> float:
     """Inverse Euclidean distance between the end effector and the object, floored at 5 cm so it stays finite."""
-    return 1.0 / max(math.dist(effector, target), MIN_DISTANCE)
+    return inverse_distance(math.dist(effector, target))
+
+
+def inverse_distance(metres: float) -> float:
+    """The distance term of a way ``metres`` long (a mobile manipulator's: its drive to the station plus its
+    arm's reach from there), floored at 5 cm as ``distance_metric`` is."""
+    return 1.0 / max(metres, MIN_DISTANCE)
 
 
 def activation_potential(distance: float, grasp_score: float | None, weights: MetricSpec) -> float:

@@ -13,11 +13,12 @@ import itertools
 import logging
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from agents.feasibility import ObjectPose, Stillness, TableView, Verdict, ZeroClock, judge
-from agents.metric import activation_potential, distance_metric
+from agents.metric import activation_potential, distance_metric, inverse_distance
 from agents.peer import PeerProtocol, PeerTiming
 from agents.tree import TaskTree
 from agents.tree_log import TreeLog
@@ -41,7 +42,10 @@ from bus.recording import Recording, claims_log, commands_log, dialog_log, inten
 from bus.session import Bus
 from grasping.nominal import box_orientation, nominal_grasp, snap_to_gripper
 from scenarios.goals import at_goal, rest_height
-from scenarios.schema import Scenario
+from scenarios.schema import MOBILE_MODELS, Scenario
+
+if TYPE_CHECKING:
+    from world.mobile import Stations
 
 log = logging.getLogger("hrteam.robot")
 
@@ -94,6 +98,11 @@ class RobotTeammate:
         self.scenario = scenario
         self.me = name
         self.spec = scenario.robot(name)
+        self.stations: Stations | None = None
+        if self.spec.model in MOBILE_MODELS:  # the simulator's geometry only for a mobile base
+            from world.mobile import Stations
+
+            self.stations = Stations(scenario, name)
         self.bus = bus
         self.keys = bus.keys
         self.timing = timing
@@ -224,13 +233,30 @@ class RobotTeammate:
         for name, b in self.tree.behaviors.items():
             pose = world.objects.get(b.object)
             if pose is not None:
-                distance = distance_metric(effector, pose.position)
+                distance = self._distance(b.object, effector, pose.position)
                 score = self.grasp_score(b.object)
                 if not b.done and at_goal(self.scenario, b.object, pose.position, pose.orientation):
                     # not scored there, but nothing to grasp: e.g. a teammate placed it and died before saying so
                     score = FULL_SCORE
                 out[name] = activation_potential(distance, score, self.scenario.metric)
         return out
+
+    def _distance(self, obj: str, effector: Sequence[float], at: Sequence[float]) -> float:
+        """The distance term: inverse distance from the end effector to the object for a fixed arm; for a mobile
+        manipulator, from the drive to its station for the object plus the arm's reach from there (0 when no
+        station reaches the object and its goal)."""
+        if self.stations is None:
+            return distance_metric(effector, at)
+        st = self.stations.find(self.world, at[:2], self.scenario.objects[obj].goal)
+        return 0.0 if st is None else inverse_distance(st.travel + st.reach)
+
+    def _base_for(self, obj: str, at: Sequence[float]) -> tuple[float, float, float]:
+        """The arm base a grasp is snapped for: where it is mounted, or the mobile base's station for ``obj``."""
+        if self.stations is not None:
+            st = self.stations.find(self.world, at[:2], self.scenario.objects[obj].goal)
+            if st is not None:
+                return self.stations.base_triple(st.u)
+        return self.spec.base
 
     def grasp_for(self, obj: str) -> Pose:
         """The grasp to execute: the grasp module's best filtered grasp, moved with the object since its frame;
@@ -249,13 +275,14 @@ class RobotTeammate:
             if finite and math.dist(position, pose.position) <= GRASP_NEAR:
                 grasp = Pose(position=position, orientation=g.grasp.orientation)
                 return snap_to_gripper(
-                    grasp, self.spec.gripper, self.spec.base, self.scenario.world.table_top,
+                    grasp, self.spec.gripper, self._base_for(obj, pose.position), self.scenario.world.table_top,
                     box_orientation(self.scenario.objects[obj], pose.orientation),
                 )
             log.warning("%s: published grasp for %s is %s; using the nominal grasp", self.me, obj,
                         "nowhere near it" if finite else "not finite")
         spec = self.scenario.objects[obj]
-        return nominal_grasp(pose.position, pose.orientation, spec, self.spec.gripper, self.spec.base)
+        return nominal_grasp(pose.position, pose.orientation, spec, self.spec.gripper,
+                             self._base_for(obj, pose.position))
 
     def feasibility(self) -> Verdict:
         """Whether the team can still complete the task, from this robot's tree and the latest world and scores."""

@@ -20,7 +20,6 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import argparse  # noqa: E402
 import math  # noqa: E402
 import statistics  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from collections import Counter  # noqa: E402
 
@@ -117,7 +116,8 @@ def main() -> None:
           f"per robot, {scenario.name} goals, {time.perf_counter() - t_start:.0f} s")
     for (robot, verdict), c in sorted(outcomes.items()):
         n = sum(c.values())
-        print(f"  {robot:8s} {scenario.robot(robot).model:6s} {verdict:8s} {n:4d} trials: placed {c['placed'] / n:5.1%}  "
+        model = scenario.robot(robot).model
+        print(f"  {robot:8s} {model:6s} {verdict:8s} {n:4d} trials: placed {c['placed'] / n:5.1%}  "
               + "; ".join(f"{k}: {v}" for k, v in c.most_common() if k != "placed"))
     print(f"  camera frame to scores (one object on the table, IK filters, single thread): median "
           f"{statistics.median(frame_ms):.0f} ms, p90 {sorted(frame_ms)[int(0.9 * (len(frame_ms) - 1))]:.0f} ms")

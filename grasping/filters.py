@@ -99,6 +99,19 @@ class Reachability:
         self.wrist_back = model.wrist_back
         self.wrist_reach = model.wrist_reach
 
+    def move_base(self, position: Sequence[float], orientation: Sequence[float]) -> None:
+        """Judge from another arm base (a mobile manipulator's station): the answers kept from the last one go."""
+        pos = tuple(float(v) for v in position)
+        orn = tuple(float(v) for v in orientation)
+        if (pos, orn) == self.ik.bases[self.robot]:
+            return
+        self.ik.move_base(self.robot, pos, orn)
+        model = self.ik.models[self.robot]
+        self.shoulder = np.asarray(pos, dtype=float) + quat_to_matrix(orn) @ np.asarray(model.shoulder)
+        self.plans.clear()
+        self.refusals.clear()
+        self.unplannable.clear()
+
     def place_obstacles(
         self, poses: Mapping[str, tuple[Sequence[float], Sequence[float]]], carried_at_goal: bool = False,
         working_on: Collection[str] = (),

@@ -81,6 +81,8 @@ def zeroed_by(scored: Scored, published: ObjectGrasp, gripper: GripperSpec) -> s
     result = scored.result
     if scored.status == "placed":
         return "placed: at its goal, not scored"
+    if scored.status == "no station":
+        return "reachability: no station around the table reaches it and its goal"
     if scored.status == "payload":
         return "payload: heavier than the arm's payload, not scored"
     if scored.status == "held":

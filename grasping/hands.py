@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from grasping.candidates import HandModel
 from scenarios.schema import ArmModelName, GripperSpec
-from world.arms import arm_model
+from world.arms import MODELS, arm_model
 
 
 def hand_for(gripper: GripperSpec, model: ArmModelName | str = "panda") -> HandModel:
@@ -18,7 +18,7 @@ def hand_for(gripper: GripperSpec, model: ArmModelName | str = "panda") -> HandM
     range and the scenario's ``max_opening``."""
     measured = arm_model(model)
     opening = min(float(gripper.max_opening), measured.max_opening)
-    if model == "panda":
+    if MODELS[model].fitted_hand:
         return HandModel(max_opening=opening)
     g = measured.hand
     return HandModel(

@@ -44,10 +44,11 @@ from perception.crops import Crop, ObjectCrops
 from perception.detect import detect_objects, visible_pixels
 from scenarios.goals import at_goal, lifted, rest_height
 from scenarios.schema import CameraSpec, Scenario
-from world.arms import arm_model
+from world.arms import MODELS, arm_model
 from world.geometry import quat_to_matrix
 from world.ik import IKSolver
 from world.mirror import STILL, SceneMirror, depth_noise, view_change
+from world.mobile import Stations
 from world.pacing import max_frame_period
 
 log = logging.getLogger("hrteam.grasp")
@@ -96,6 +97,11 @@ class GraspScorer:
         self.gripper = scenario.robot(robot).gripper
         self.hand = hand_for(self.gripper, scenario.robot(robot).model)
         self.payload_kg = arm_model(scenario.robot(robot).model).payload_kg
+        # a mobile manipulator judges each object from the station its base would drive to for it
+        self.stations = Stations(scenario, robot) if MODELS[scenario.robot(robot).model].mobile is not None else None
+        self.stood: dict[str, float | None] = {}  # object -> the station (arc length) it was last scored from
+        self.standing: dict[str, float | None] = {}  # object -> its station in the world state now
+        self.base_of: dict[str, tuple[float, float, float]] = {}  # object -> the arm base judged from (x, y, yaw)
         self.reach = reach
         self.params = params
         self.complete = complete
@@ -155,7 +161,7 @@ class GraspScorer:
             centre = np.asarray(pose.position, dtype=float)  # as the arm will hold it: the world's pose, not the crop's
         square = box_orientation(spec, pose.orientation) if pose is not None else None
         return Delivery(
-            self.reach, self.gripper, self.scenario.robot(self.robot).base, top, centre,
+            self.reach, self.gripper, self.base_of.get(name, self.scenario.robot(self.robot).base), top, centre,
             (spec.goal[0], spec.goal[1], rest), square, name,
         )
 
@@ -231,11 +237,32 @@ class GraspScorer:
             self.reach.place_obstacles({n: (o.position, o.orientation) for n, o in world.objects.items()
                                         if n in self.scenario.objects}, carried_at_goal=True, working_on=working)
 
+    def _stand(self, name: str, world: WorldState | None) -> bool:
+        """For a mobile manipulator, put the reachability filter's arm at the object's station (``world.mobile``);
+        False when no station reaches the object and its goal. A fixed arm stands where it is mounted."""
+        if self.stations is None:
+            return True
+        pose = world.objects.get(name) if world is not None else None
+        spec = self.scenario.objects[name]
+        xy = (pose.position[0], pose.position[1]) if pose is not None else spec.start
+        st = self.stations.find(world, xy, spec.goal)
+        self.standing[name] = None if st is None else round(st.u, 2)
+        if st is None:
+            return False
+        if self.reach is not None:
+            self.reach.move_base(*self.stations.arm_base(st.u))
+        self.base_of[name] = self.stations.base_triple(st.u)
+        return True
+
     def _still(self, name: str, now: Surroundings | None, world: WorldState | None) -> ObjectGrasp | None:
         """The kept result of ``name`` if nothing it depends on changed since it was scored (``Rescoring``); its
-        kept grasp re-checked against the planner if the layout of obstacles changed (far from its arm's way)."""
+        kept grasp re-checked against the planner if the layout of obstacles changed (far from its arm's way).
+        A mobile manipulator's also needs the same station as it was scored from."""
         kept = self.kept.get(name)
         if now is None or kept is None or self.rescoring.due(name, now) is not None:
+            return None
+        if self.stations is not None and (not self._stand(name, world)
+                                          or self.standing.get(name) != self.stood.get(name)):
             return None
         if self.reach is not None and self.layouts.get(name) != self.reach.layout and kept.score > 0:
             rechecked = self._kept_result(kept, name, world)
@@ -282,6 +309,11 @@ class GraspScorer:
         if not within_payload(self.scenario.objects[name].mass, self.payload_kg):
             self._note(name, "payload")
             return ObjectGrasp(object=name, score=0.0, liftable=False)
+        stands = self._stand(name, world)
+        self.stood[name] = self.standing.get(name)
+        if not stands:
+            self._note(name, "no station")
+            return ObjectGrasp(object=name, score=0.0)
         seen = len(crop.points) if crop is not None else 0
         centre = crop.to_world(crop.centre[None])[0] if crop is not None else None
         self.own.pop(name, None)
@@ -538,11 +570,12 @@ async def run(
         module = GraspModule(shell.bus, GraspScorer(scenario, robot, Reachability(ik, robot), seed=seed), worker,
                              head, shell.recording)
         module.connect()
+        if not blind:  # announced once it takes frames: a frame sent to a module still loading would be lost
+            shell.bus.declare_alive(shell.name)
         log.info("grasp module for %s up (%s gripper)", robot, scenario.robot(robot).gripper.orientation)
         return await _serving(module)
 
-    return await Shell(bus_config, team, f"grasp-{robot}", alive=not blind, watch_world=True,
-                       recording=recording).run(start)
+    return await Shell(bus_config, team, f"grasp-{robot}", watch_world=True, recording=recording).run(start)
 
 
 async def _serving(module: GraspModule) -> int:

@@ -15,8 +15,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from bus.vocabulary import Decision
 
 # The arm models a teammate may be (``world.arms`` reads each from its robot description).
-ArmModelName = Literal["panda", "iiwa", "xarm6"]
+ArmModelName = Literal["panda", "iiwa", "xarm6", "husky-panda"]
 ARM_MODELS: tuple[str, ...] = get_args(ArmModelName)
+MOBILE_MODELS: tuple[str, ...] = ("husky-panda",)  # the models that drive (``world.mobile``)
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]

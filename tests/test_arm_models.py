@@ -61,7 +61,7 @@ def _pad_gap(model_name: str, opening: float) -> float:
 
 
 def test_every_model_the_schema_allows_has_a_table() -> None:
-    assert set(MODELS) == set(ARM_MODELS) == {"panda", "iiwa", "xarm6"}
+    assert set(MODELS) == set(ARM_MODELS) == {"panda", "iiwa", "xarm6", "husky-panda"}
 
 
 def test_an_unknown_model_is_a_one_line_error_naming_the_field() -> None:

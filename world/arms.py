@@ -18,7 +18,7 @@ import functools
 import math
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +26,7 @@ import pybullet as p
 import pybullet_data
 from numpy.typing import NDArray
 
-from scenarios.schema import ARM_MODELS, ArmModelName
+from scenarios.schema import ARM_MODELS, MOBILE_MODELS, ArmModelName
 from world.geometry import matrix_to_quat
 
 Vec3 = tuple[float, float, float]
@@ -61,6 +61,18 @@ class ModelTable:
     passive_force: float = 20.0
     grip_force: float | None = None
     pad_inset: float = 0.015
+    fitted_hand: bool = False
+    mobile: MobileTable | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class MobileTable:
+    """A mobile base an arm rides on: its description, top speed (m/s, the maker's) and where on it the arm's
+    column stands (forward, left of its centre, m)."""
+
+    description: str
+    speed: float
+    mount: tuple[float, float] = (0.0, 0.0)
 
 
 MODELS: dict[str, ModelTable] = {
@@ -71,7 +83,7 @@ MODELS: dict[str, ModelTable] = {
         drive=(("panda_finger_joint1", 1.0), ("panda_finger_joint2", 1.0)), open=0.04, closed=0.0,
         home=(0.0, -0.5, 0.0, -2.2, 0.0, 1.75, 0.785), wrist_link="panda_link7", payload_kg=3.0,
         seeds=((0.0, 0.2, 0.0, -1.6, 0.0, 1.8, 0.785), (0.0, 0.6, 0.0, -1.2, 0.0, 1.9, 0.785),
-               (0.0, -0.2, 0.0, -2.6, 0.0, 2.6, 0.785)),
+               (0.0, -0.2, 0.0, -2.6, 0.0, 2.6, 0.785)), fitted_hand=True,
     ),
     # KUKA LBR iiwa 7 R800 with pybullet's two-finger gripper: payload 7 kg; the SDF's 10 rad/s for every joint is
     # a placeholder, KUKA's datasheet gives 98, 98, 100, 130, 140, 180, 180 deg/s. The fingers turn opposite ways
@@ -96,7 +108,12 @@ MODELS: dict[str, ModelTable] = {
         seeds=((0.0, 0.0, -0.9, 0.0, 0.9, 0.0), (0.0, -0.9, -0.3, 0.0, 1.2, 0.0)),
     ),
 }
+# The panda on a column on a Clearpath Husky (top speed 1.0 m/s, Clearpath's datasheet), its base at table height,
+# the column 0.2 m off the middle towards the table side, inside the top plate.
+MODELS["husky-panda"] = replace(
+    MODELS["panda"], mobile=MobileTable(description="husky/husky.urdf", speed=1.0, mount=(0.0, 0.2)))
 assert set(MODELS) == set(ARM_MODELS), "every model the schema allows has a table"
+assert {n for n, t in MODELS.items() if t.mobile} == set(MOBILE_MODELS), "the schema knows which models drive"
 
 
 @dataclass(frozen=True, slots=True)

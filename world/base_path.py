@@ -95,10 +95,26 @@ class Ring:
         raise AssertionError("unreachable")
 
     def project(self, x: float, y: float, samples: int = 720) -> float:
-        """The arc length of the ring's point nearest (x, y)."""
+        """The arc length of the ring's point nearest (x, y): the nearest of ``samples``, then refined by golden
+        section between its neighbours (to well under a millimetre)."""
         us = np.linspace(0.0, self.length, samples, endpoint=False)
         pts = np.array([self.at(float(u))[:2] for u in us])
-        return float(us[int(np.argmin(np.hypot(pts[:, 0] - x, pts[:, 1] - y)))])
+        step = self.length / samples
+        lo = float(us[int(np.argmin(np.hypot(pts[:, 0] - x, pts[:, 1] - y)))]) - step
+        hi = lo + 2.0 * step
+
+        def far(u: float) -> float:
+            px, py, _ = self.at(u)
+            return math.hypot(px - x, py - y)
+
+        g = (math.sqrt(5.0) - 1.0) / 2.0
+        for _ in range(40):
+            a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+            if far(a) < far(b):
+                hi = b
+            else:
+                lo = a
+        return ((lo + hi) / 2.0) % self.length
 
 
 def ring_for(table: Rect, footprint: Footprint) -> Ring:

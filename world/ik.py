@@ -21,7 +21,7 @@ from bus.messages import Pose
 from scenarios.goals import lifted, rest_height
 from scenarios.schema import Scenario
 from world.arms import ArmModel, arm_model, load
-from world.scene import TABLE_URDF, TABLE_URDF_TOP, Scene, collision_shape, offset_frame, robot_base
+from world.scene import TABLE_URDF, TABLE_URDF_TOP, Scene, collision_shape, offset_frame, start_base
 
 POS_TOL = 0.001
 ORN_TOL = 0.02
@@ -98,7 +98,7 @@ class IKSolver:
         if isinstance(source, Scene):
             bases: dict[str, Base] = {n: (r.base_position, r.base_orientation) for n, r in source.robots.items()}
         else:
-            bases = {t.name: robot_base(t, self.table_top) for t in scenario.teammates}
+            bases = {t.name: start_base(scenario, t, self.table_top) for t in scenario.teammates}
         if robots is not None:
             bases = {n: bases[n] for n in robots}
         self.bases = bases
@@ -154,6 +154,13 @@ class IKSolver:
             p.disconnect(self.client)
         except p.error:
             pass
+
+    def move_base(self, robot: str, position: Sequence[float], orientation: Sequence[float]) -> None:
+        """Put ``robot``'s arm base elsewhere (a mobile manipulator's, where its base has driven or will)."""
+        pos = (float(position[0]), float(position[1]), float(position[2]))
+        orn = (float(orientation[0]), float(orientation[1]), float(orientation[2]), float(orientation[3]))
+        p.resetBasePositionAndOrientation(self.bodies[robot], pos, orn, physicsClientId=self.client)
+        self.bases[robot] = (pos, orn)
 
     def seeds(self, robot: str) -> tuple[tuple[float, ...], ...]:
         """IK seeds for ``robot``'s model, its home first."""

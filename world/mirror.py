@@ -26,6 +26,7 @@ from scenarios.schema import CameraSpec, DepthNoiseSpec, Scenario
 from world.arms import MODELS
 from world.camera import render_head_camera
 from world.hand import add_hand
+from world.mobile import place
 from world.scene import Scene, build_scene
 
 # Motion (m, or rad for joints and turns) below which a part of the scene counts as still: physics at rest jitters
@@ -101,7 +102,12 @@ class SceneMirror:
                 p.resetBasePositionAndOrientation(body, pose.position, pose.orientation, physicsClientId=cid)
         for name, effector in state.effectors.items():
             robot = self.scene.robots.get(name)
-            if robot is None or not effector.joints:
+            if robot is None:
+                continue
+            if robot.mobile is not None and effector.base is not None:
+                x, y, _ = effector.base.position
+                place(self.scene, robot, robot.mobile, robot.mobile.ring.project(x, y))
+            if not effector.joints:
                 continue
             for j, q in zip((*robot.arm_joints, *robot.finger_joints), effector.joints, strict=False):
                 p.resetJointState(robot.body, j, q, physicsClientId=cid)
@@ -132,7 +138,8 @@ def _parts(state: WorldState) -> Iterator[tuple[str, np.ndarray]]:
     for name, pose in state.objects.items():
         yield f"o:{name}", np.array([*pose.position, *pose.orientation])
     for name, effector in state.effectors.items():
-        yield f"a:{name}", np.array([*effector.pose.position, *effector.pose.orientation, *effector.joints])
+        base = [] if effector.base is None else [*effector.base.position, *effector.base.orientation]
+        yield f"a:{name}", np.array([*effector.pose.position, *effector.pose.orientation, *effector.joints, *base])
     for name, pose in state.hands.items():
         yield f"h:{name}", np.array([*pose.position, *pose.orientation])
 

@@ -257,9 +257,29 @@ class ArmMotion(Arm):
             return MotionResult("placed", detail + " at the goal, fingers open, back home", self.steps, pose(pos, orn))
         return MotionResult("stopped", detail + ", fingers open, back home", self.steps, pose(pos, orn))
 
+    def _drive(self) -> Generator[None, None, str | None]:
+        """A mobile manipulator drives to the station reaching the object and its goal (the arm at home); why
+        not, if no station does."""
+        from world.mobile import driving, plan_drive
+
+        obj = self._object_pose()[0]
+        path = plan_drive(self.scene, self.robot, obj[:2].tolist(), self.goal)
+        if path is None:
+            return f"no station around the table from which the arm reaches {self.obj_name} and its goal"
+        for _ in driving(self.scene, self.robot, path):
+            self.steps += 1
+            yield
+        self.ik.move_base(self.name, self.robot.base_position, self.robot.base_orientation)
+        return None
+
     def _run(self) -> Generator[None, None, MotionResult]:
         self.set_out = True
         opening = self.robot.opening
+        if self.robot.mobile is not None:
+            why = yield from self._drive()
+            if why is not None:
+                return self._result("refused", why)
+            self.q = self._joints()
         obj_pos0, obj_orn0 = self._object_pose()
         self.ik.place_obstacles({n: p.getBasePositionAndOrientation(b, physicsClientId=self.cid)
                                  for n, b in self.scene.objects.items()})

@@ -8,12 +8,16 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import pybullet as p
 import pybullet_data
 
 from scenarios.schema import ObjectSpec, Scenario, TeammateSpec
-from world.arms import ArmModel, arm_model, load
+from world.arms import MODELS, ArmModel, arm_model, load
+
+if TYPE_CHECKING:
+    from world.mobile import MobileBase
 from world.geometry import Quat, Vec3, half_height, yaw_quaternion
 
 TIMESTEP = 1.0 / 240.0
@@ -48,6 +52,7 @@ class Robot:
     base_orientation: tuple[float, float, float, float]
     model: ArmModel
     opening: float
+    mobile: MobileBase | None = None  # a mobile manipulator's base (``world.mobile``); None for a fixed arm
 
     @property
     def arm_joints(self) -> tuple[int, ...]:
@@ -122,6 +127,16 @@ def robot_base(spec: TeammateSpec, table_top: float) -> tuple[Vec3, Quat]:
     """Where a teammate's arm is mounted: its base frame at table height, yawed by ``base[2]`` degrees."""
     x, y, yaw = spec.base
     return (x, y, table_top), yaw_quaternion(yaw)
+
+
+def start_base(scenario: Scenario, spec: TeammateSpec, table_top: float) -> tuple[Vec3, Quat]:
+    """Where a teammate's arm base stands at the start: ``robot_base`` for a fixed arm, on its base's column
+    where the scenario's ``base`` projects onto the ring for a mobile manipulator."""
+    if MODELS[spec.model].mobile is None:
+        return robot_base(spec, table_top)
+    from world.mobile import start_arm_base
+
+    return start_arm_base(scenario, spec, table_top)
 
 
 def collision_shape(client: int, spec: ObjectSpec) -> int:
@@ -230,8 +245,12 @@ def build_scene(scenario: Scenario, client: int, settle_steps: int = 60,
             name=team.name, body=body, spec=team, base_position=pos, base_orientation=orn, model=model,
             opening=min(model.max_opening, team.gripper.max_opening),
         )
-        reset_arm(client, robot)
         scene.robots[team.name] = robot
+        if model.table.mobile is not None:
+            from world.mobile import add_base  # the base needs the scene built so far
+
+            robot.mobile = add_base(scene, robot)
+        reset_arm(client, robot)
 
     for _ in range(settle_steps):
         p.stepSimulation(physicsClientId=client)

@@ -316,8 +316,12 @@ class WorldServer:
             r = self.scene.robots[name]
             joints = [s[0] for s in p.getJointStates(r.body, [*r.arm_joints, *r.finger_joints],
                                                       physicsClientId=self.scene.client)]
+            base = None
+            if r.mobile is not None:
+                at = p.getBasePositionAndOrientation(r.mobile.chassis, physicsClientId=self.scene.client)
+                base = Pose(position=at[0], orientation=at[1])
             effectors[name] = EffectorState(pose=Pose(position=pos, orientation=orn), busy=job is not None,
-                                            working_on=working_on, joints=joints)
+                                            working_on=working_on, joints=joints, base=base)
         self.seq += 1
         return WorldState(
             seq=self.seq, sim_time=self.sim_time, objects=objects, effectors=effectors, hands=self.hands.poses(),
