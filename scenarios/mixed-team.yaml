@@ -22,7 +22,7 @@ teammates:
   - {name: franka,   model: panda,       base: [-0.35, -0.62,  90.0], gripper: {orientation: top-down, max_opening: 0.080}}
   - {name: kuka,     model: iiwa,        base: [ 0.35, -0.62,  90.0], gripper: {orientation: top-down, max_opening: 0.100}}
   - {name: ufactory, model: xarm6,       base: [-0.35,  0.55, -90.0], gripper: {orientation: top-down, max_opening: 0.085}}
-  - {name: husky,    model: husky-panda, base: [ 1.20,  0.00,   0.0], gripper: {orientation: top-down, max_opening: 0.080}}
+  - {name: husky,    model: husky-panda, base: [ 1.10, -0.80,   0.0], gripper: {orientation: top-down, max_opening: 0.080}}
 metric:
   w_distance: 1.0
   w_grasp: 0.02

@@ -143,6 +143,7 @@ class ArmMotion(Arm):
         self.weld: int | None = None
         self.stopping = False
         self.picked_at: Pose | None = None
+        self.driven = 0.0  # m a mobile base drove to its station for this pick-and-place
 
     def _object_pose(self) -> tuple[np.ndarray, Q]:
         pos, orn = p.getBasePositionAndOrientation(self.obj, physicsClientId=self.cid)
@@ -199,6 +200,8 @@ class ArmMotion(Arm):
 
     def _result(self, outcome: Outcome, detail: str) -> MotionResult:
         pos, orn = self._object_pose()
+        if self.driven > 0:
+            detail = f"drove {self.driven:.2f} m; {detail}"
         return MotionResult(outcome, detail, self.steps, pose(pos, orn))
 
     def run(self, via_home: bool = False) -> Generator[None, None, MotionResult]:
@@ -269,6 +272,7 @@ class ArmMotion(Arm):
         for _ in driving(self.scene, self.robot, path):
             self.steps += 1
             yield
+        self.driven = abs(path[-1] - path[0])
         self.ik.move_base(self.name, self.robot.base_position, self.robot.base_orientation)
         return None
 
