@@ -480,6 +480,12 @@ def compare(
         raise typer.Exit(130) from None
     typer.echo(text)
     typer.echo(f"timelines: {out_dir / 'compare.png'}")
+    from grasping.survey import Survey, format_scores
+
+    with Survey(sc, seed=seed) as survey:  # who could take each object, and why the others could not
+        able = format_scores(sc, survey.scores())
+    (out_dir / "abilities.txt").write_text(able + "\n", encoding="utf-8")
+    typer.echo(f"\nwho can take each object where it starts (hrteam scores; {out_dir / 'abilities.txt'}):\n{able}")
     raise typer.Exit(0 if summaries["distance-and-grasp"]["success"] else 1)
 
 

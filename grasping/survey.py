@@ -178,7 +178,7 @@ def _cell(score: float) -> str:
 
 def _robot_label(scenario: Scenario, robot: str) -> str:
     t = scenario.robot(robot)
-    return f"{robot} ({t.gripper.orientation}, base at {t.base[0]:+.2f}, {t.base[1]:+.2f})"
+    return f"{robot} ({t.model}, {t.gripper.orientation}, base at {t.base[0]:+.2f}, {t.base[1]:+.2f})"
 
 
 def format_scores(scenario: Scenario, scores: dict[str, dict[str, Verdict]]) -> str:
