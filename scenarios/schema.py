@@ -7,12 +7,23 @@ A scenario is the one input every process of a team reads; ``load_scenario`` tur
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal, get_args
+from typing import Annotated, Any, Literal, get_args
 
+import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from bus.vocabulary import Decision
+from world.meshes import MeshError, MeshGeometry, measure
+from world.meshes import resolve as resolve_mesh
 
 # The arm models a teammate may be (``world.arms`` reads each from its robot description).
 ArmModelName = Literal["panda", "iiwa", "xarm6"]
@@ -70,15 +81,46 @@ class TaskNode(Strict):
 
 
 class ObjectSpec(Strict):
-    """A rigid object on the table: primitive shape, bounding extents in metres, mass, start and goal."""
+    """A rigid object on the table: a primitive shape of the given bounding extents, or a mesh (``mesh``: a URDF or
+    OBJ file, at ``scale``, turned by ``mesh_rpy`` so that its up is the object's; its ``size`` measured from the
+    collision mesh, ``world.meshes``); mass, start and goal. ``symmetric``: the object looks the same turned half a
+    turn about its vertical axis, so a single view may be completed by that turn (``grasping.candidates``); true of
+    the primitives, and of a mesh only where the scenario says so."""
 
-    shape: Literal["box", "cylinder", "sphere"]
+    shape: Literal["box", "cylinder", "sphere", "mesh"]
+    mesh: str | None = Field(default=None, description="a URDF or OBJ file, beside the scenario or in pybullet_data")
+    scale: Positive = 1.0
+    mesh_rpy: Vec3 = Field(default=(0.0, 0.0, 0.0), description="roll, pitch, yaw (degrees) of the mesh file")
     size: Vec3 = Field(description="bounding extents x, y, z in metres (diameter for round shapes)")
+    symmetric: bool = True
     mass: Positive
     start: Vec2 = Field(description="x, y of the object's centre on the table, world frame")
     start_yaw: Finite = 0.0
     goal: Vec2
     color: tuple[Finite, Finite, Finite, Finite] = (0.7, 0.7, 0.7, 1.0)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _measured(cls, data: Any, info: ValidationInfo) -> Any:
+        """A mesh's size and symmetry default: measured from its file, and not symmetric unless said."""
+        if not isinstance(data, dict) or data.get("shape") != "mesh":
+            return data
+        name = data.get("mesh")
+        if not isinstance(name, str) or not name:
+            raise _FieldProblem("mesh", "a mesh object needs mesh: a URDF or OBJ file")
+        data = {"symmetric": False, **data}
+        try:
+            path = resolve_mesh(name, _root(info))
+            data["mesh"] = str(path)
+            if "size" not in data:
+                data["size"] = _mesh_geometry(path, data.get("scale", 1.0), data.get("mesh_rpy")).extents
+        except MeshError as exc:
+            raise _FieldProblem("mesh", str(exc)) from None
+        except OSError as exc:
+            raise _FieldProblem("mesh", f"{name!r}: {exc.strerror or exc}") from None
+        except (TypeError, ValueError, ArithmeticError):
+            pass  # a malformed scale or mesh_rpy, which their own fields report
+        return data
 
     @field_validator("size")
     @classmethod
@@ -94,7 +136,46 @@ class ObjectSpec(Strict):
             raise ValueError("a cylinder's x and y extents (its diameter) must be equal")
         if self.shape == "sphere" and not (abs(sx - sy) < 1e-9 and abs(sx - sz) < 1e-9):
             raise ValueError("a sphere's three extents must be equal")
+        if self.shape != "mesh":
+            if self.mesh is not None or self.scale != 1.0 or self.mesh_rpy != (0.0, 0.0, 0.0):
+                raise _FieldProblem("mesh", f"a {self.shape} takes no mesh, scale or mesh_rpy; only shape: mesh does")
+            return self
+        measured = self.geometry.extents if self.geometry is not None else self.size
+        if max(abs(a - b) for a, b in zip(self.size, measured, strict=True)) > SIZE_TOLERANCE:
+            raise _FieldProblem("size", f"{list(self.size)} is not the mesh's measured extents "
+                                f"{[round(e, 4) for e in measured]}; leave size out for a mesh")
         return self
+
+    @property
+    def geometry(self) -> MeshGeometry | None:
+        """The mesh's measured geometry (read once per process), None for a primitive."""
+        if self.mesh is None:
+            return None
+        return measure(Path(self.mesh), self.scale, self.mesh_rpy)
+
+    @property
+    def vertices(self) -> np.ndarray | None:
+        """A mesh's collision vertices in its body frame (what ``world.geometry.width_along`` spans)."""
+        geometry = self.geometry
+        return geometry.collision.vertices if geometry is not None else None
+
+
+# A mesh object's size given in the file may differ this much (m) from the extents measured from its mesh.
+SIZE_TOLERANCE = 0.002
+
+
+def _root(info: ValidationInfo) -> Path | None:
+    """The folder of the scenario file being validated (what a mesh's relative path is relative to)."""
+    context = info.context if isinstance(info.context, dict) else {}
+    root = context.get("root")
+    return Path(root) if root is not None else None
+
+
+def _mesh_geometry(path: Path, scale: Any, rpy: Any) -> MeshGeometry:
+    turn = (0.0, 0.0, 0.0) if rpy is None else tuple(float(v) for v in rpy)
+    if len(turn) != 3 or isinstance(scale, bool):
+        raise TypeError("mesh_rpy is three angles")
+    return measure(path, float(scale), (turn[0], turn[1], turn[2]))
 
 
 class GripperSpec(Strict):
@@ -328,17 +409,19 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
-def parse_scenario(data: object, file: str = "<scenario>") -> Scenario:
-    """Validate already-parsed data as a scenario, raising ``ScenarioError`` on the first problem."""
+def parse_scenario(data: object, file: str = "<scenario>", root: Path | None = None) -> Scenario:
+    """Validate already-parsed data as a scenario, raising ``ScenarioError`` on the first problem; a mesh file's
+    relative path is looked for in ``root`` (the scenario file's folder) before pybullet_data."""
     if not isinstance(data, dict):
         raise ScenarioError(file, "", "the file must hold a mapping at the top level")
     try:
-        return Scenario.model_validate(data)
+        return Scenario.model_validate(data, context={"root": root})
     except ValidationError as exc:
         err = exc.errors()[0]
         ctx_err = (err.get("ctx") or {}).get("error")
         if isinstance(ctx_err, _FieldProblem):
-            raise ScenarioError(file, ctx_err.path, _one_line(ctx_err.problem)) from None
+            where = ".".join(part for part in (_loc(err["loc"]), ctx_err.path) if part)
+            raise ScenarioError(file, _one_line(where), _one_line(ctx_err.problem)) from None
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "literal_error" and err["loc"] and err["loc"][-1] == "type":
             msg = f"unknown node type {err.get('input')!r}; expected one of THEN, AND, OR, PLACE"
@@ -365,7 +448,7 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(str(p), "", "invalid YAML: nested too deeply") from None
     except ValueError as exc:  # a value YAML recognises but Python cannot build: a 5000-digit integer, 2001-13-01
         raise ScenarioError(str(p), "", _one_line(f"invalid YAML: {exc}")) from None
-    return parse_scenario(data, str(p))
+    return parse_scenario(data, str(p), p.parent)
 
 
 SHIPPED = Path(__file__).resolve().parent

@@ -49,14 +49,18 @@ Array = NDArray[np.float64]
 
 
 class Solid(Protocol):
-    """What the extent rules read of an object (``scenarios.schema.ObjectSpec`` fits): its primitive shape and
-    bounding extents x, y, z in metres (the diameter for round shapes)."""
+    """What the extent rules read of an object (``scenarios.schema.ObjectSpec`` fits): its shape, bounding extents
+    x, y, z in metres (the diameter for round shapes) about its body frame, and a mesh's vertices in that frame
+    (None for a primitive)."""
 
     @property
     def shape(self) -> str: ...
 
     @property
     def size(self) -> tuple[float, float, float]: ...
+
+    @property
+    def vertices(self) -> NDArray[np.float64] | None: ...
 
 
 # quaternions and rotation matrices ---------------------------------------------------------------------------
@@ -175,7 +179,8 @@ def from_frame(points: ArrayLike, position: ArrayLike, orientation: ArrayLike) -
 
 # the objects' extents ------------------------------------------------------------------------------------------
 def half_height(solid: Solid) -> float:
-    """How far an object's centre stands above what it rests on (a sphere's diameter is its ``size[0]``)."""
+    """How far an object's centre stands above what it rests on (a sphere's diameter is its ``size[0]``; a mesh's
+    centre is its bounding box's, ``world.meshes``)."""
     return (solid.size[0] if solid.shape == "sphere" else solid.size[2]) / 2
 
 
@@ -187,6 +192,10 @@ def width_along(solid: Solid, orientation: ArrayLike, axis: ArrayLike) -> float:
         return float(solid.size[0])
     r = quat_to_matrix(orientation)
     local = r.T @ a
+    vertices = solid.vertices
+    if vertices is not None:
+        along = vertices @ local
+        return float(along.max() - along.min())
     sx, sy, sz = solid.size
     if solid.shape == "box":
         return float(abs(local[0]) * sx + abs(local[1]) * sy + abs(local[2]) * sz)
