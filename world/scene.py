@@ -125,8 +125,16 @@ def robot_base(spec: TeammateSpec, table_top: float) -> tuple[Vec3, Quat]:
 
 
 def collision_shape(client: int, spec: ObjectSpec) -> int:
-    """The object's collision shape (box, cylinder or sphere of its size) in ``client``."""
+    """The object's collision shape (box, cylinder or sphere of its size, or its mesh's: one convex hull per part of
+    the file, as pybullet loads a VHACD decomposition) in ``client``."""
     sx, sy, sz = spec.size
+    geometry = spec.geometry
+    if geometry is not None:
+        mesh = geometry.collision
+        return p.createCollisionShape(
+            p.GEOM_MESH, fileName=str(mesh.path), meshScale=list(mesh.scale), collisionFramePosition=mesh.position,
+            collisionFrameOrientation=mesh.orientation, physicsClientId=client,
+        )
     if spec.shape == "box":
         return p.createCollisionShape(p.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2], physicsClientId=client)
     if spec.shape == "cylinder":
@@ -137,7 +145,13 @@ def collision_shape(client: int, spec: ObjectSpec) -> int:
 def _object_shape(client: int, spec: ObjectSpec) -> tuple[int, int]:
     sx, sy, sz = spec.size
     color = list(spec.color)
-    if spec.shape == "box":
+    geometry = spec.geometry
+    if geometry is not None:
+        mesh = geometry.visual
+        vis = p.createVisualShape(p.GEOM_MESH, fileName=str(mesh.path), meshScale=list(mesh.scale),
+                                  visualFramePosition=mesh.position, visualFrameOrientation=mesh.orientation,
+                                  rgbaColor=color, physicsClientId=client)
+    elif spec.shape == "box":
         vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2], rgbaColor=color,
                                   physicsClientId=client)
     elif spec.shape == "cylinder":

@@ -52,9 +52,14 @@ def rgba8(color: tuple[float, ...]) -> tuple[int, int, int, int]:
 
 
 def object_shape(rr: Any, spec: ObjectSpec) -> Any:
-    """The rerun archetype of an object's shape, centred on its body frame as pybullet's is."""
+    """The rerun archetype of an object's shape, centred on its body frame as pybullet's is: a mesh object as its
+    visual mesh (``world.meshes``: the triangles, sent once in the static scene)."""
     sx, sy, sz = spec.size
     color = [rgba8(spec.color)]
+    geometry = spec.geometry
+    if geometry is not None:
+        vertices, triangles = geometry.visual.triangles()
+        return rr.Mesh3D(vertex_positions=vertices, triangle_indices=triangles, albedo_factor=color[0])
     if spec.shape == "box":
         return rr.Boxes3D(half_sizes=[[sx / 2, sy / 2, sz / 2]], colors=color, fill_mode="solid")
     if spec.shape == "cylinder":
