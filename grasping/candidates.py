@@ -310,17 +310,29 @@ def generate_candidates(
     num_samples: int = 80,
     num_approaches: int = 8,
     up: np.ndarray = UP,
+    sight_line: np.ndarray | None = None,
 ) -> GraspCandidates:
     """Sample hands on ``cloud`` and keep those that fit: non-empty closing region, chord within the opening,
-    no finger or palm collision with the object or ``obstacles`` (Mx3), nothing below ``table_z``."""
+    no finger or palm collision with the object or ``obstacles`` (Mx3), nothing below ``table_z``.
+
+    ``sight_line`` (the camera's direction to the object, for a cloud of one view that is not completed): each
+    sample also closes across it, along its normal with the sight line's part removed. The seen surface faces the
+    camera, so its normals close along the sight line, where the far jaw's contact is hidden; across it both
+    contacts lie on the outline the camera saw."""
     n = len(cloud)
     if n < hand.min_pad_points:
         return GraspCandidates.empty({"too few points": n})
     pick = rng.choice(n, size=min(num_samples, n), replace=False)
-    frames = grasp_frames(cloud.normals[pick], num_approaches, up)
+    closing, at = cloud.normals[pick], cloud.points[pick]
+    if sight_line is not None:
+        line = np.asarray(sight_line, dtype=float) / np.linalg.norm(sight_line)
+        across = closing - (closing @ line)[:, None] * line
+        wide = np.linalg.norm(across, axis=1) > 0.2
+        closing, at = np.concatenate([closing, across[wide]]), np.concatenate([at, at[wide]])
+    frames = grasp_frames(closing, num_approaches, up)
     s, a = frames.shape[:2]
     rotations = frames.reshape(s * a, 3, 3)
-    origins = np.repeat(cloud.points[pick], a, axis=0)
+    origins = np.repeat(at, a, axis=0)
 
     if table_z is not None:
         origins = origins + lifted(origins, rotations, hand, table_z, up)[:, None] * rotations[:, :, 0]

@@ -6,10 +6,11 @@ nothing has moved since its last frame, nor while nothing a score depends on has
 from the world state): its scores are then republished for the newer time, which is what the world paces simulated
 time by (``world.pacing``). With ``camera="bus"`` it takes frames from ``keys.camera``
 instead (a real camera; frames that arrive while one is being scored are dropped, the newest kept).
-For each frame it builds the cloud, detects and crops every object (``perception``), completes each single-view crop by
-symmetry, scores it with ``grasping.score`` (this robot's gripper and IK reachability) and publishes
-``GraspScores`` on ``keys.grasp_scores(robot)``; objects not seen, or held up in the air by an arm according
-to the world state, score 0 with no grasp. Scoring runs in a worker thread so the bus stays responsive. With the
+For each frame it builds the cloud, detects and crops every object (``perception``), completes each single-view crop of
+a symmetric object by a half turn (any other is scored on what the camera saw, ``grasping.sight``), scores it with
+``grasping.score`` (this robot's gripper and IK reachability) and publishes ``GraspScores`` on
+``keys.grasp_scores(robot)``; objects not seen, or held up in the air by an arm according to the world state, score
+0 with no grasp. Scoring runs in a worker thread so the bus stays responsive. With the
 run's recording on, each frame and scoring pass also go into it (``grasping.grasp_log``), logged in the worker
 once the pass's scores are handed back for publishing.
 """
@@ -39,13 +40,14 @@ from grasping.hands import hand_for
 from grasping.nominal import box_orientation
 from grasping.rescoring import Reach, Rescoring, Surroundings
 from grasping.score import GraspResult, ScoringParams, score_object
+from grasping.sight import View, pixel_pitch
 from perception.cloud import SensorNoise, depth_to_points
 from perception.crops import Crop, ObjectCrops
 from perception.detect import detect_objects, visible_pixels
 from scenarios.goals import at_goal, lifted, rest_height
 from scenarios.schema import CameraSpec, Scenario
 from world.arms import arm_model
-from world.geometry import quat_to_matrix
+from world.geometry import quat_to_matrix, transform
 from world.ik import IKSolver
 from world.mirror import STILL, SceneMirror, depth_noise, view_change
 from world.pacing import max_frame_period
@@ -276,9 +278,20 @@ class GraspScorer:
         detections = detect_objects(points, index, frame.seg, h.labels)
         return self.crops.update(points, index, frame.seg, detections, h.base.position, h.base.orientation)
 
+    def _cloud(self, name: str, crop: Crop, camera: CameraHeader | None) -> tuple[np.ndarray, View | None]:
+        """What an object is scored on: a symmetric object's crop completed by a half turn (``complete``), any other
+        object's crop as seen, with the camera's view of it (its hidden side unknown: ``grasping.sight``)."""
+        if self.scenario.objects[name].symmetric:
+            return (complete_by_half_turn(crop.points) if self.complete else crop.points), None
+        if camera is None:
+            return crop.points, None
+        at = transform(np.asarray(camera.camera.position, dtype=float)[None], crop.base_from_world)[0]
+        return crop.points, View.of(crop.points, at, pixel_pitch(camera.proj_matrix, camera.height))
+
     def _score_one(self, name: str, crop: Crop | None, held: bool, world: WorldState | None,
-                   base: Pose) -> ObjectGrasp:
-        """Today's full scoring of one object from its crop (or 0, or the better view's grasp)."""
+                   base: Pose, camera: CameraHeader | None = None) -> ObjectGrasp:
+        """Today's full scoring of one object from its crop (or 0, or the better view's grasp); ``camera``: the
+        frame's header, whose camera an object that is not symmetric is judged from."""
         if not within_payload(self.scenario.objects[name].mass, self.payload_kg):
             self._note(name, "payload")
             return ObjectGrasp(object=name, score=0.0, liftable=False)
@@ -291,10 +304,10 @@ class GraspScorer:
         if crop is None or centre is None or seen < MIN_CROP_POINTS or held:
             self._note(name, "held" if held else "unseen", None if held else crop)
             return ObjectGrasp(object=name, score=0.0)
-        cloud = complete_by_half_turn(crop.points) if self.complete else crop.points
+        cloud, view = self._cloud(name, crop, camera)
         result = score_object(
             cloud, crop.obstacles, table_height(crop), self.gripper, self._delivery(name, centre, world),
-            self.rng, base=base, params=self.params, keep=self.keep, hand=self.hand,
+            self.rng, base=base, params=self.params, keep=self.keep, hand=self.hand, view=view,
         )
         self._note(name, "scored", crop, result)
         latest = result.message(name, (float(centre[0]), float(centre[1]), float(centre[2])))
@@ -334,7 +347,7 @@ class GraspScorer:
         due = [n for n in names if n not in objects]
         crops = self._crops(frame) if any(n not in held for n in due) else {}
         for name in due:
-            objects[name] = self._score_one(name, crops.get(name), name in held, world, h.base)
+            objects[name] = self._score_one(name, crops.get(name), name in held, world, h.base, h)
             seen = now.get(name)
             if seen is not None:
                 self.rescoring.scored(name, seen, self.own.get(name, objects[name].score))

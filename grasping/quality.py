@@ -16,6 +16,9 @@ For a hand pose h, the pads' closing region holds the object's chord; its two ex
     grasp_score = 100 * mean of q over the nominal pose and four poses offset by +-``OFFSET`` along x and z,
 
 so a grasp that only works when executed exactly scores lower than one that tolerates small position errors.
+Given the camera's ``View`` of an object scored on what it saw (one not completed by symmetry), the score is
+also scaled by the share of the jaws' sweeps the camera saw free (``grasping.sight.pad_certainty``): a contact
+behind the seen surface is unknown, not good.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from grasping.candidates import GraspCandidates, HandModel, SurfaceCloud, blocks, local_axes, segment_starts
+from grasping.sight import View, pad_certainty
 
 FRICTION_CONE_DEG = 25.0
 OFFSET = 0.005
@@ -34,13 +38,15 @@ MAX_CELLS = (3, 4)
 
 @dataclass
 class GraspQuality:
-    """Per-candidate score (0-100) and its terms at the nominal pose: antipodality, enclosure, robustness."""
+    """Per-candidate score (0-100) and its terms at the nominal pose: antipodality, enclosure, robustness, and how
+    much of the jaws' sweeps the camera saw (1 where the cloud is taken as the whole object)."""
 
     scores: np.ndarray
     antipodal: np.ndarray
     enclosure: np.ndarray
     robustness: np.ndarray
     contact_axes: np.ndarray
+    certainty: np.ndarray
 
 
 
@@ -180,12 +186,14 @@ def grasp_quality(
     hand: HandModel,
     offset: float = OFFSET,
     cone_deg: float = FRICTION_CONE_DEG,
+    view: View | None = None,
 ) -> GraspQuality:
-    """Score every candidate 0-100 (see the module docstring for the formula)."""
+    """Score every candidate 0-100 (see the module docstring for the formula); with the camera's ``view`` of the
+    object (in the cloud's frame), scaled by how much of the jaws' sweeps it saw."""
     k = len(candidates)
     if k == 0 or len(cloud) == 0:
         z = np.zeros(k)
-        return GraspQuality(z, z.copy(), z.copy(), z.copy(), np.zeros((k, 3)))
+        return GraspQuality(z, z.copy(), z.copy(), z.copy(), np.zeros((k, 3)), z.copy())
     rot = candidates.rotations
     band = PadBand.of_hands(cloud.points, candidates.centres, rot, hand, offset)
     qs = []
@@ -197,12 +205,24 @@ def grasp_quality(
             a0, e0, axes = a, e, ax
         qs.append(a * e)
     q = np.stack(qs)
-    scores = 100.0 * q.mean(axis=0)
+    certainty = np.ones(k) if view is None else _certainty(band, candidates, hand, view)
+    scores = 100.0 * q.mean(axis=0) * certainty
     nominal = q[0]
     robustness = np.where(nominal > 0, q[1:].mean(axis=0) / np.maximum(nominal, 1e-12), 0.0)
     return GraspQuality(
         scores=np.clip(scores, 0.0, 100.0), antipodal=a0, enclosure=e0, robustness=robustness, contact_axes=axes,
+        certainty=certainty,
     )
+
+
+def _certainty(band: PadBand, candidates: GraspCandidates, hand: HandModel, view: View) -> np.ndarray:
+    """``pad_certainty`` of each hand at its nominal pose, its contacts the outermost points on its pads."""
+    lo, hi = hand.pad_window
+    on_pad = np.flatnonzero((np.abs(band.x) <= hand.finger_width / 2.0) & (band.z >= lo) & (band.z <= hi))
+    kk, y = band.k[on_pad], band.y[on_pad]
+    contact_a = _group_extreme(y, kk, band.count, -np.inf, high=True)
+    contact_b = _group_extreme(y, kk, band.count, np.inf, high=False)
+    return pad_certainty(view, candidates.centres, candidates.rotations, contact_a, contact_b, hand)
 
 
 def best_grasp(scores: np.ndarray) -> int | None:

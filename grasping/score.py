@@ -18,6 +18,7 @@ from grasping.candidates import HandModel, centre_on_chord, generate_candidates,
 from grasping.filters import ArmReach, orientation_ok
 from grasping.hands import hand_for
 from grasping.quality import grasp_quality
+from grasping.sight import View
 from scenarios.schema import GripperSpec
 from world.geometry import frame_quat, quat_to_matrix
 
@@ -185,13 +186,16 @@ def score_object(
     params: ScoringParams = ScoringParams(),
     keep: int = 0,
     hand: HandModel | None = None,
+    view: View | None = None,
 ) -> GraspResult:
     """Score one object crop (Nx3, in the frame whose world pose is ``base``; world if None) for a gripper.
 
     ``obstacle_points`` are other bodies' points and ``table_z`` the table height, both in the crop's frame.
     Without ``reach`` the reachability filter passes everything (pure geometry and orientation). ``keep``: how
     many of the best candidates the result keeps (``GraspResult.top``; none by default). ``hand``: the
-    gripper's hand model (``grasping.hands.hand_for``; the panda's by default).
+    gripper's hand model (``grasping.hands.hand_for``; the panda's by default). ``view``: the camera's view of the
+    object, in the crop's frame, for an object scored on what it saw (``grasping.sight``); None where the crop is
+    taken as the whole object (completed by symmetry, or sampled all round).
     """
     t0 = time.perf_counter()
     rb, tb = _frame(base)
@@ -200,11 +204,12 @@ def score_object(
     cloud = surface_cloud(np.asarray(crop_points, dtype=float).reshape(-1, 3), params.max_points)
     t1 = time.perf_counter()
     obstacles = None if obstacle_points is None else np.asarray(obstacle_points, dtype=float).reshape(-1, 3)
+    sight_line = None if view is None else cloud.centroid - view.camera
     cands = generate_candidates(
-        cloud, hand, rng, obstacles, table_z, params.samples_for(len(cloud)), params.num_approaches, up,
+        cloud, hand, rng, obstacles, table_z, params.samples_for(len(cloud)), params.num_approaches, up, sight_line,
     )
     t2 = time.perf_counter()
-    quality = grasp_quality(cands, cloud, hand)
+    quality = grasp_quality(cands, cloud, hand, view=view)
     t3 = time.perf_counter()
     timings = {"normals": (t1 - t0) * 1e3, "candidates": (t2 - t1) * 1e3, "quality": (t3 - t2) * 1e3}
 
