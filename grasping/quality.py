@@ -17,8 +17,9 @@ For a hand pose h, the pads' closing region holds the object's chord; its two ex
 
 so a grasp that only works when executed exactly scores lower than one that tolerates small position errors.
 Given the camera's ``View`` of an object scored on what it saw (one not completed by symmetry), the score is
-also scaled by the share of the jaws' sweeps the camera saw free (``grasping.sight.pad_certainty``): a contact
-behind the seen surface is unknown, not good.
+also scaled by how much of the jaws' sweeps the camera saw free (``grasping.sight.pad_certainty``): a contact
+behind the seen surface is unknown, not good, and an unknown sweep is worth ``UNKNOWN_WORTH`` of a seen one (not
+nothing: a hidden side is as likely clear as not, and zero made every grasp of a mesh seen from one side worthless).
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ FRICTION_CONE_DEG = 25.0
 OFFSET = 0.005
 MAX_CELLS = (3, 4)
 
+
+UNKNOWN_WORTH = 0.5  # of a seen-free jaw sweep, what an unseen one counts for
 
 @dataclass
 class GraspQuality:
@@ -205,7 +208,8 @@ def grasp_quality(
             a0, e0, axes = a, e, ax
         qs.append(a * e)
     q = np.stack(qs)
-    certainty = np.ones(k) if view is None else _certainty(band, candidates, hand, view)
+    certainty = np.ones(k) if view is None else (
+        UNKNOWN_WORTH + (1.0 - UNKNOWN_WORTH) * _certainty(band, candidates, hand, view))
     scores = 100.0 * q.mean(axis=0) * certainty
     nominal = q[0]
     robustness = np.where(nominal > 0, q[1:].mean(axis=0) / np.maximum(nominal, 1e-12), 0.0)

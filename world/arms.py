@@ -326,8 +326,7 @@ def _measure(cid: int, name: str, table: ModelTable) -> ArmModel:
     ls = p.getLinkState(body, frame_link, computeForwardKinematics=True, physicsClientId=cid)
     inv_pos, inv_orn = p.invertTransform(ls[4], ls[5])
     offset_pos, offset_orn = p.multiplyTransforms(inv_pos, inv_orn, world_frame[0], world_frame[1])
-    shoulder, wrist_back, wrist_reach = _reach(cid, body, arm, lower, upper, link, table, frame_link,
-                                               (offset_pos, offset_orn))
+    shoulder, wrist_back, wrist_reach = _reach(cid, body, arm, link, table, frame_link, (offset_pos, offset_orn))
     pose_arm(table.open)
     hand = _hand_geometry(cid, body, table, link, pads, hand_link, world_frame, float(openings[-1]))
     return ArmModel(
@@ -344,38 +343,77 @@ def _measure(cid: int, name: str, table: ModelTable) -> ArmModel:
     )
 
 
-# Random configurations over which the wrist's farthest reach from the shoulder is measured, and the slack added.
-_REACH_SAMPLES = 2000
-_REACH_SLACK = 0.01
+_REACH_SLACK = 0.005  # m added to the chain's sum of link offsets
+_REACH_SAMPLES = 300  # random configurations the search for the wrist's farthest reach starts from
+_REACH_CLIMB = 60  # hill-climbing steps from each of the best three
+_REACH_MARGIN = 0.01  # m added to the farthest the search finds
 
 
-def _reach(cid: int, body: int, arm: tuple[int, ...], lower: NDArray[np.float64], upper: NDArray[np.float64],
-           link: dict[str, int], table: ModelTable, frame_link: int, offset: tuple[Sequence[float], Sequence[float]]
-           ) -> tuple[Vec3, float, float]:
+def _reach(cid: int, body: int, arm: tuple[int, ...], link: dict[str, int], table: ModelTable, frame_link: int,
+           offset: tuple[Sequence[float], Sequence[float]]) -> tuple[Vec3, float, float]:
     """The shoulder (the second arm joint's origin, base frame, base at the origin), how far behind the grasp
-    frame along its approach the wrist link's origin lies, and the farthest that point gets from the shoulder over
-    random joint configurations: a grasp whose wrist point is farther is out of reach, no IK asked."""
-    rng = np.random.default_rng(0)
+    frame along its approach the wrist link's origin lies, and the farthest that wrist point can get from the
+    shoulder: the chain's link offsets from the shoulder to the wrist added up (each link's origin is a fixed
+    distance from its parent's, so no configuration gets farther), a grasp whose wrist point is farther is out of
+    reach, no IK asked."""
     shoulder_link = arm[1]
     wrist_link = link[table.wrist_link] if table.wrist_link else frame_link
+    for j, v in zip(arm, table.home, strict=True):
+        p.resetJointState(body, j, float(v), physicsClientId=cid)
 
-    def frames(q: Sequence[float]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    def origin(k: int) -> NDArray[np.float64]:
+        return np.asarray(p.getLinkState(body, k, computeForwardKinematics=True, physicsClientId=cid)[4])
+
+    f = p.getLinkState(body, frame_link, computeForwardKinematics=True, physicsClientId=cid)
+    g_pos, g_orn = p.multiplyTransforms(f[4], f[5], *offset) if not table.grasp_link else (f[4], f[5])
+    g, z = np.asarray(g_pos), np.asarray(p.getMatrixFromQuaternion(g_orn)).reshape(3, 3)[:, 2]
+    w = origin(wrist_link)
+    wrist_back = float(np.dot(g - w, z))
+    farthest = float(np.linalg.norm(g - wrist_back * z - w))  # the wrist point from the wrist link's origin
+    at = wrist_link
+    while at != shoulder_link:
+        parent = p.getJointInfo(body, at, physicsClientId=cid)[16]
+        if parent < 0:
+            raise ValueError(f"{table.description}: the wrist link does not hang from the shoulder")
+        farthest += float(np.linalg.norm(origin(at) - origin(parent)))
+        at = parent
+    sh = origin(shoulder_link)
+    return (float(sh[0]), float(sh[1]), float(sh[2])), wrist_back, min(
+        farthest + _REACH_SLACK, _searched_reach(cid, body, arm, table, frame_link, offset, wrist_back, sh))
+
+
+def _searched_reach(cid: int, body: int, arm: tuple[int, ...], table: ModelTable, frame_link: int,
+                    offset: tuple[Sequence[float], Sequence[float]], wrist_back: float, shoulder: NDArray[np.float64]
+                    ) -> float:
+    """The wrist point's farthest from the shoulder found by search (random configurations, then hill climbing
+    from the best), plus a margin: tighter than the chain's sum where elbow offsets keep the links from lining up
+    (the panda's, by 8 cm), so fewer grasps need IK to be found out of reach."""
+    rng = np.random.default_rng(0)
+    lo = np.array([max(p.getJointInfo(body, j, physicsClientId=cid)[8], -math.pi) for j in arm])
+    hi = np.array([min(p.getJointInfo(body, j, physicsClientId=cid)[9], math.pi) for j in arm])
+    hi = np.where(hi > lo, hi, lo + 2 * math.pi)  # continuous joints (lower > upper in pybullet)
+
+    def far(q: NDArray[np.float64]) -> float:
         for j, v in zip(arm, q, strict=True):
             p.resetJointState(body, j, float(v), physicsClientId=cid)
         f = p.getLinkState(body, frame_link, computeForwardKinematics=True, physicsClientId=cid)
         g_pos, g_orn = p.multiplyTransforms(f[4], f[5], *offset) if not table.grasp_link else (f[4], f[5])
-        w = p.getLinkState(body, wrist_link, computeForwardKinematics=True, physicsClientId=cid)[4]
-        return np.asarray(g_pos), np.asarray(p.getMatrixFromQuaternion(g_orn)).reshape(3, 3), np.asarray(w)
+        z = np.asarray(p.getMatrixFromQuaternion(g_orn)).reshape(3, 3)[:, 2]
+        return float(np.linalg.norm(np.asarray(g_pos) - wrist_back * z - shoulder))
 
-    g, rot, w = frames(table.home)
-    wrist_back = float(np.dot(g - w, rot[:, 2]))
-    sh = np.asarray(p.getLinkState(body, shoulder_link, computeForwardKinematics=True, physicsClientId=cid)[4])
-    finite_lo, finite_hi = np.maximum(lower, -math.pi), np.minimum(upper, math.pi)
-    farthest = 0.0
-    for _ in range(_REACH_SAMPLES):
-        g, rot, _ = frames(rng.uniform(finite_lo, finite_hi).tolist())
-        farthest = max(farthest, float(np.linalg.norm(g - wrist_back * rot[:, 2] - sh)))
-    return (float(sh[0]), float(sh[1]), float(sh[2])), wrist_back, farthest + _REACH_SLACK
+    samples = [rng.uniform(lo, hi) for _ in range(_REACH_SAMPLES)]
+    best = sorted(samples, key=far, reverse=True)[:3]
+    found = 0.0
+    for q in best:
+        here, step = far(q), 0.3
+        for _ in range(_REACH_CLIMB):
+            trial = np.clip(q + rng.normal(0.0, step, len(q)), lo, hi)
+            if (there := far(trial)) > here:
+                q, here = trial, there
+            else:
+                step = max(step * 0.93, 0.01)
+        found = max(found, here)
+    return found + _REACH_MARGIN
 
 
 Gap = Callable[[], tuple[float, NDArray[np.float64], NDArray[np.float64]]]
