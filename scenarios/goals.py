@@ -33,7 +33,7 @@ def lifted(scenario: Scenario, obj: str, z: float) -> bool:
 
 
 def upright(scenario: Scenario, obj: str, orientation: ArrayLike) -> bool:
-    return scenario.objects[obj].shape == "sphere" or tilt_deg(orientation) <= TILT_LIMIT_DEG
+    return scenario.objects[obj].rolls or tilt_deg(orientation) <= TILT_LIMIT_DEG
 
 
 def goal_miss(scenario: Scenario, obj: str, position: ArrayLike) -> float:

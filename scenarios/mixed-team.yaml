@@ -4,25 +4,24 @@
 name: mixed-team
 description: >
   Four different robots clear a table: tea (the cup first, then the can and the jar in any order), a piece of
-  fruit (the apple or the orange), the kettlebell, the teapot, the sandwich, the burger, and three meshes: a mug
+  fruit (the apple or the orange), the kettlebell, the teapot, the sandwich and three meshes: a mug
   (scored on what the cameras see: it is not half-turn symmetric), a football and a die.
 world:
   table_top: 0.625
   goal_tolerance: 0.05
 objects:
-  cup:        {shape: cylinder, size: [0.060, 0.060, 0.090], mass: 0.20, start: [-0.40, -0.25], goal: [-0.20, -0.30], color: [0.9, 0.9, 0.95, 1]}
-  can:        {shape: cylinder, size: [0.055, 0.055, 0.080], mass: 0.15, start: [ 0.12, -0.28], goal: [ 0.10, -0.06], color: [0.95, 0.95, 0.8, 1]}
-  jar:        {shape: cylinder, size: [0.060, 0.060, 0.100], mass: 0.25, start: [-0.30,  0.22], goal: [-0.12,  0.30], color: [0.55, 0.3, 0.2, 1]}
-  kettlebell: {shape: box,      size: [0.070, 0.070, 0.080], mass: 6.0,  start: [ 0.45, -0.18], goal: [ 0.30, -0.05], color: [0.2, 0.2, 0.2, 1]}
-  apple:      {shape: sphere,   size: [0.070, 0.070, 0.070], mass: 0.15, start: [ 0.60,  0.10], goal: [ 0.45,  0.32], color: [0.8, 0.1, 0.1, 1]}
-  orange:     {shape: sphere,   size: [0.075, 0.075, 0.075], mass: 0.18, start: [ 0.55, -0.30], goal: [ 0.62, -0.05], color: [1.0, 0.55, 0.0, 1]}
-  teapot:     {shape: cylinder, size: [0.060, 0.060, 0.130], mass: 0.35, start: [ 0.35,  0.25], goal: [ 0.58,  0.22], color: [0.55, 0.3, 0.2, 1]}
-  sandwich:   {shape: box,      size: [0.100, 0.075, 0.040], mass: 0.15, start: [-0.05, -0.10], goal: [-0.25, -0.08], color: [0.95, 0.85, 0.6, 1]}
-  burger:     {shape: cylinder, size: [0.060, 0.060, 0.045], mass: 0.12, start: [-0.10,  0.12], goal: [-0.35,  0.05], color: [0.6, 0.4, 0.15, 1]}
+  cup:        {shape: cylinder, size: [0.060, 0.060, 0.090], mass: 0.20, start: [-0.55, -0.30], goal: [-0.60, -0.05], color: [0.9, 0.9, 0.95, 1]}
+  can:        {shape: cylinder, size: [0.055, 0.055, 0.080], mass: 0.15, start: [ 0.00, -0.17], goal: [ 0.04,  0.00], color: [0.95, 0.95, 0.8, 1]}
+  jar:        {shape: cylinder, size: [0.060, 0.060, 0.100], mass: 0.25, start: [-0.55,  0.30], goal: [-0.55,  0.08], color: [0.55, 0.3, 0.2, 1]}
+  kettlebell: {shape: box,      size: [0.070, 0.070, 0.080], mass: 6.0,  start: [ 0.45, -0.10], goal: [ 0.45,  0.10], color: [0.2, 0.2, 0.2, 1]}
+  apple:      {shape: sphere,   size: [0.070, 0.070, 0.070], mass: 0.15, start: [ 0.62,  0.35], goal: [ 0.64,  0.15], color: [0.8, 0.1, 0.1, 1]}
+  orange:     {shape: sphere,   size: [0.075, 0.075, 0.075], mass: 0.18, start: [ 0.65, -0.30], goal: [ 0.65, -0.08], color: [1.0, 0.55, 0.0, 1]}
+  teapot:     {shape: cylinder, size: [0.060, 0.060, 0.130], mass: 0.35, start: [ 0.30,  0.32], goal: [ 0.46,  0.32], color: [0.55, 0.3, 0.2, 1]}
+  sandwich:   {shape: box,      size: [0.100, 0.075, 0.040], mass: 0.15, start: [-0.15, -0.30], goal: [-0.15, -0.05], color: [0.95, 0.85, 0.6, 1]}
   # meshes from the installed pybullet_data (zlib licence, bullet3), used in place: the project ships none
-  mug:        {shape: mesh, mesh: objects/mug.urdf, scale: 0.7, mass: 0.20, start: [-0.50, -0.08], goal: [-0.58, -0.28], color: [0.9, 0.3, 0.3, 1]}
-  ball:       {shape: mesh, mesh: soccerball.obj, scale: 0.065, symmetric: true, mass: 0.10, start: [-0.52, 0.12], goal: [-0.60, 0.30], color: [0.95, 0.95, 0.95, 1]}
-  die:        {shape: mesh, mesh: cube.obj, scale: 0.05, symmetric: true, mass: 0.05, start: [ 0.00, -0.36], goal: [ 0.02, -0.22], color: [0.3, 0.5, 0.9, 1]}
+  mug:        {shape: mesh, mesh: objects/mug.urdf, scale: 0.7, mass: 0.20, start: [-0.35, -0.30], goal: [-0.35, -0.05], color: [0.9, 0.3, 0.3, 1]}
+  ball:       {shape: mesh, mesh: soccerball.obj, scale: 0.065, symmetric: true, round: true, mass: 0.10, start: [-0.35,  0.30], goal: [-0.35,  0.10], color: [0.95, 0.95, 0.95, 1]}
+  die:        {shape: mesh, mesh: cube.obj, scale: 0.05, symmetric: true, mass: 0.05, start: [ 0.25, -0.10], goal: [ 0.25,  0.10], color: [0.3, 0.5, 0.9, 1]}
 teammates:
   - {name: franka,   model: panda,       base: [-0.35, -0.62,  90.0], gripper: {orientation: top-down, max_opening: 0.080}}
   - {name: kuka,     model: iiwa,        base: [ 0.35, -0.62,  90.0], gripper: {orientation: top-down, max_opening: 0.100}}
@@ -53,7 +52,6 @@ task:
     - {type: PLACE, object: kettlebell}
     - {type: PLACE, object: teapot}
     - {type: PLACE, object: sandwich}
-    - {type: PLACE, object: burger}
     - type: AND
       name: toys
       children:

@@ -86,7 +86,13 @@ class ObjectSpec(Strict):
     OBJ file, at ``scale``, turned by ``mesh_rpy`` so that its up is the object's; its ``size`` measured from the
     collision mesh, ``world.meshes``); mass, start and goal. ``symmetric``: the object looks the same turned half a
     turn about its vertical axis, so a single view may be completed by that turn (``grasping.candidates``); true of
-    the primitives, and of a mesh only where the scenario says so."""
+    the primitives, and of a mesh only where the scenario says so. ``round``: a mesh that is upright any way up
+    (a ball), as a sphere is: it rolls to a stop like one and is never tipped over."""
+
+    @property
+    def rolls(self) -> bool:
+        """Round: a sphere, or a mesh the scenario calls round."""
+        return self.shape == "sphere" or self.round
 
     shape: Literal["box", "cylinder", "sphere", "mesh"]
     mesh: str | None = Field(default=None, description="a URDF or OBJ file, beside the scenario or in pybullet_data")
@@ -94,6 +100,7 @@ class ObjectSpec(Strict):
     mesh_rpy: Vec3 = Field(default=(0.0, 0.0, 0.0), description="roll, pitch, yaw (degrees) of the mesh file")
     size: Vec3 = Field(description="bounding extents x, y, z in metres (diameter for round shapes)")
     symmetric: bool = True
+    round: bool = Field(default=False, description="any way up is upright (a ball): it may roll, never tip")
     mass: Positive
     start: Vec2 = Field(description="x, y of the object's centre on the table, world frame")
     start_yaw: Finite = 0.0
@@ -140,6 +147,8 @@ class ObjectSpec(Strict):
         if self.shape != "mesh":
             if self.mesh is not None or self.scale != 1.0 or self.mesh_rpy != (0.0, 0.0, 0.0):
                 raise _FieldProblem("mesh", f"a {self.shape} takes no mesh, scale or mesh_rpy; only shape: mesh does")
+            if self.round:
+                raise _FieldProblem("round", f"a {self.shape} is not round; only a mesh is said to be (a sphere is)")
             return self
         measured = self.geometry.extents if self.geometry is not None else self.size
         if max(abs(a - b) for a, b in zip(self.size, measured, strict=True)) > SIZE_TOLERANCE:

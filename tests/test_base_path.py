@@ -10,6 +10,7 @@ import pytest
 
 from world.base_path import (
     CLEARANCE,
+    REACH_COST,
     Disc,
     Footprint,
     Rect,
@@ -98,7 +99,7 @@ def test_a_blocked_way_round_is_driven_the_other_way_and_both_blocked_is_none() 
     assert drive(ring, start, end, HUSKY, [blocker, Disc(x2, y2, 0.15)]) is None
 
 
-def test_a_station_reaches_object_and_goal_and_is_the_nearest_such() -> None:
+def test_a_station_reaches_object_and_goal_and_costs_least() -> None:
     ring = ring_for(TABLE, HUSKY)
     mount, reach = (0.0, 0.0), 0.7
     obj, goal = (0.55, 0.3), (0.6, -0.1)
@@ -108,10 +109,17 @@ def test_a_station_reaches_object_and_goal_and_is_the_nearest_such() -> None:
     ax, ay = arm_at(ring, st.u, mount)
     assert math.hypot(obj[0] - ax, obj[1] - ay) <= reach and math.hypot(goal[0] - ax, goal[1] - ay) <= reach
     assert st.reach == pytest.approx(math.hypot(obj[0] - ax, obj[1] - ay))
-    nearer = [u for u in np.linspace(0, ring.length, 400)
-              if min((u - now) % ring.length, (now - u) % ring.length) < st.travel - 0.05]
-    for u in nearer:  # every station nearer along the ring misses the object or the goal
-        bx, by = arm_at(ring, float(u), mount)
-        misses = max(math.hypot(obj[0] - bx, obj[1] - by), math.hypot(goal[0] - bx, goal[1] - by))
-        assert misses > reach - 0.02
+
+    def cost(u: float) -> float | None:
+        bx, by = arm_at(ring, u, mount)
+        farther = max(math.hypot(obj[0] - bx, obj[1] - by), math.hypot(goal[0] - bx, goal[1] - by))
+        if farther > reach:
+            return None
+        return min((u - now) % ring.length, (now - u) % ring.length) + REACH_COST * farther
+
+    chosen = cost(st.u)
+    assert chosen is not None
+    for u in np.linspace(0, ring.length, 400):  # no station reaching both costs noticeably less
+        other = cost(float(u))
+        assert other is None or other > chosen - 0.05
     assert station(ring, HUSKY, mount, reach, (0.0, 0.0), goal, now, []) is None  # the table's middle: out of reach

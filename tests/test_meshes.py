@@ -17,8 +17,8 @@ from grasping.candidates import HandModel
 from grasping.module import Frame, GraspScorer
 from grasping.nominal import nominal_grasp
 from grasping.sight import View, pad_certainty
-from scenarios.goals import REST_Z_TOL, at_goal, rest_height, tilt_deg
-from scenarios.schema import Scenario, ScenarioError, load_scenario
+from scenarios.goals import REST_Z_TOL, at_goal, rest_height, tilt_deg, upright
+from scenarios.schema import Scenario, ScenarioError, load_scenario, parse_scenario
 from tests.rrd import entity_rows
 from world.camera import render_head_camera
 from world.geometry import width_along
@@ -194,6 +194,8 @@ MUG = {"shape": "mesh", "mesh": "objects/mug.urdf", "mass": 0.2, "start": [0.0, 
     ({"size": [0.08, 0.12, 0.05]}, "objects.mug.size", "is not the mesh's measured extents"),
     ({"shape": "box", "size": [0.05, 0.05, 0.05]}, "objects.mug.mesh", "a box takes no mesh, scale or mesh_rpy"),
     ({"scale": -1}, "objects.mug.scale", "greater than 0"),
+    ({"shape": "box", "mesh": None, "size": [0.05, 0.05, 0.05], "round": True}, "objects.mug.round",
+     "a box is not round"),
 ])
 def test_a_bad_mesh_object_is_one_line_naming_file_field_and_problem(
     tmp_path: Path, change: dict, field: str, problem: str,
@@ -215,3 +217,14 @@ def test_a_mesh_beside_the_scenario_is_found_and_measured(tmp_path: Path) -> Non
     assert Path(str(spec.mesh)) == (tmp_path / "cube.obj").resolve()
     given = load_scenario(_write(tmp_path, {**MUG, "mesh": "cube.obj", "scale": 0.05, "size": [0.051, 0.05, 0.05]}))
     assert given.objects["mug"].size == (0.051, 0.05, 0.05)
+
+
+@pytest.mark.timeout(30)
+def test_a_round_mesh_is_upright_any_way_up_and_no_other_is() -> None:
+    data = SCENARIO.model_dump()
+    data["objects"]["ball"] = {**MUG, "mesh": "soccerball.obj", "scale": 0.06, "symmetric": True, "round": True}
+    data["objects"]["mug"].pop("size")
+    sc = parse_scenario(data, "round.yaml")
+    on_its_side = (0.7071, 0.0, 0.0, 0.7071)
+    assert sc.objects["ball"].rolls and upright(sc, "ball", on_its_side)
+    assert not sc.objects["mug"].rolls and not upright(sc, "mug", on_its_side)

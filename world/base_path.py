@@ -21,7 +21,9 @@ from numpy.typing import NDArray
 
 CLEARANCE = 0.05  # m kept between the base's footprint and the table or another base
 PATH_STEP = 0.02  # m between the poses a path is checked (and driven) at
-REACH_SHARE = 0.85  # of the arm's wrist reach, the horizontal distance a station may leave to an object or goal
+REACH_SHARE = 0.75  # of the arm's wrist reach, the horizontal distance a station may leave to an object or goal:
+# an arm at full stretch sags off its planned approach (a panda 0.69 m out pushed a teapot with a finger)
+REACH_COST = 2.0  # m of driving a station's nearer reach (per m) is worth
 
 Pose2 = tuple[float, float, float]  # x, y, heading (rad)
 
@@ -205,23 +207,27 @@ def arm_at(ring: Ring, u: float, mount: tuple[float, float]) -> tuple[float, flo
 
 def station(ring: Ring, footprint: Footprint, mount: tuple[float, float], reach: float, obj: Sequence[float],
             goal: Sequence[float], now: float, others: Sequence[Disc], samples: int = 240) -> Station | None:
-    """The station from which the arm (horizontal reach ``reach``) reaches both ``obj`` and ``goal`` (x, y) that
-    the base at ``now`` drives to the shortest way, clear of ``others``; None if there is none."""
+    """The station from which the arm (horizontal reach ``reach``) reaches both ``obj`` and ``goal`` (x, y), clear
+    of ``others`` and driven to from ``now``, that costs least: the drive plus ``REACH_COST`` times the farther of
+    the two reaches (an arm at the edge of its reach grasps less surely, so a little more driving buys a nearer
+    stand); None if there is none."""
     best: Station | None = None
+    best_cost = math.inf
     for u in np.linspace(0.0, ring.length, samples, endpoint=False):
         ax, ay = arm_at(ring, float(u), mount)
         to_obj = math.hypot(obj[0] - ax, obj[1] - ay)
-        if to_obj > reach or math.hypot(goal[0] - ax, goal[1] - ay) > reach:
+        farther = max(to_obj, math.hypot(goal[0] - ax, goal[1] - ay))
+        if farther > reach:
             continue
         if not clear(ring.at(float(u)), footprint, ring.table, others):
             continue
         forward = (float(u) - now) % ring.length
-        if best is not None and min(forward, ring.length - forward) >= best.travel:
-            continue  # even the shorter way round is no nearer than the best so far
+        if min(forward, ring.length - forward) + REACH_COST * farther >= best_cost:
+            continue  # even the shorter way round costs more than the best so far
         path = drive(ring, now, float(u), footprint, others)
         if path is None:
             continue
         travel = abs(path[-1] - path[0])
-        if best is None or travel < best.travel:
-            best = Station(float(u), travel, to_obj)
+        if travel + REACH_COST * farther < best_cost:
+            best, best_cost = Station(float(u), travel, to_obj), travel + REACH_COST * farther
     return best

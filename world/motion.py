@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike
 from bus.messages import Pose
 from bus.vocabulary import Outcome
 from scenarios.goals import at_goal, upright
-from world.geometry import closing_axis, half_height, tilt_deg, width_along
+from world.geometry import closing_axis, half_height, quat_to_matrix, tilt_deg, width_along
 from world.ik import IKSolver
 from world.plan import MotionAbort, Site, offset, plan_pick_place, plan_place, pose
 from world.scene import ARM_GAIN, TIMESTEP, Robot, Scene, hold_fingers, wake
@@ -173,6 +173,30 @@ class ArmMotion(Arm):
             p.removeConstraint(self.weld, physicsClientId=self.cid)
             self.weld = None
 
+    def _chord(self, grasp: Pose, closing: np.ndarray) -> float | None:
+        """How wide the object is where the jaws close on it: rays along the closing axis from just inside each
+        open jaw onto the object, over the pads' face; the widest chord (None if no ray pair meets it: an object
+        wider than the jaws, whose rays start inside it). A mesh's full extent along the axis would count a mug's
+        handle beside the grasp."""
+        g = quat_to_matrix(grasp.orientation)
+        hand = self.robot.model.hand
+        centre, reach = np.asarray(grasp.position, dtype=float), self.robot.opening / 2.0 - 0.001
+        starts, ends = [], []
+        for dx in (-0.5, 0.0, 0.5):
+            for dz in (-0.5, 0.0, 0.5):
+                at = centre + g[:, 0] * dx * hand.finger_width + g[:, 2] * dz * hand.pad_depth
+                for side in (1.0, -1.0):
+                    starts.append((at + side * reach * closing).tolist())
+                    ends.append(at.tolist())
+        hits = p.rayTestBatch(starts, ends, physicsClientId=self.cid)
+        widest = None
+        for k in range(0, len(hits), 2):
+            a, b = hits[k], hits[k + 1]
+            if a[0] == self.obj and b[0] == self.obj:
+                chord = float(np.linalg.norm(np.asarray(a[3]) - np.asarray(b[3])))
+                widest = chord if widest is None else max(widest, chord)
+        return widest
+
     def _rest_z(self) -> float:
         return self.scene.table_top + half_height(self.spec)
 
@@ -200,7 +224,7 @@ class ArmMotion(Arm):
 
     def _result(self, outcome: Outcome, detail: str) -> MotionResult:
         pos, orn = self._object_pose()
-        if self.driven > 0:
+        if self.driven >= 0.005:
             detail = f"drove {self.driven:.2f} m; {detail}"
         return MotionResult(outcome, detail, self.steps, pose(pos, orn))
 
@@ -294,7 +318,8 @@ class ArmMotion(Arm):
             return self._result("refused", str(exc))
         grasp, down, approach, q_hover = g.grasp, g.down, g.approach, g.q_hover
         closing = closing_axis(grasp.orientation)
-        width = width_along(self.spec, obj_orn0, closing)
+        width = (self._chord(grasp, closing) if self.spec.shape == "mesh" else None) or width_along(
+            self.spec, obj_orn0, closing)
         too_wide = width > opening - 0.002
 
         self._fingers(self.robot.opening)

@@ -206,12 +206,14 @@ def reset_arm(client: int, robot: Robot, joints: tuple[float, ...] | None = None
 
 
 def hold_fingers(client: int, robot: Robot, opening: float) -> None:
-    """Drive the gripper's joints towards jaws ``opening`` m apart, each at its description's force."""
+    """Drive the gripper's joints towards jaws ``opening`` m apart, each at its description's force and no faster
+    than its description's speed (unbounded, the xArm's linkage slammed shut and knocked a jar over)."""
     model = robot.model
-    p.setJointMotorControlArray(
-        robot.body, list(robot.finger_joints), p.POSITION_CONTROL, targetPositions=model.gripper_targets(opening),
-        forces=list(model.gripper_force), physicsClientId=client,
-    )
+    for joint, target, force, speed in zip(robot.finger_joints, model.gripper_targets(opening), model.gripper_force,
+                                           model.gripper_speed, strict=True):
+        limit = {"maxVelocity": speed} if speed > 0 else {}
+        p.setJointMotorControl2(robot.body, joint, p.POSITION_CONTROL, targetPosition=target, force=force,
+                                physicsClientId=client, **limit)
 
 
 def build_scene(scenario: Scenario, client: int, settle_steps: int = 60,
@@ -244,7 +246,7 @@ def build_scene(scenario: Scenario, client: int, settle_steps: int = 60,
             basePosition=(x, y, table_top + half_height(spec) + 0.001), baseOrientation=yaw_quaternion(spec.start_yaw),
             physicsClientId=client,
         )
-        friction = ROUND_FRICTION if spec.shape == "sphere" else OBJECT_FRICTION
+        friction = ROUND_FRICTION if spec.rolls else OBJECT_FRICTION
         p.changeDynamics(body, -1, **friction, activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING,
                          sleepThreshold=SLEEP_THRESHOLD, physicsClientId=client)
         scene.objects[name] = body
