@@ -6,8 +6,9 @@ head-camera frame rendered and scored by that robot's grasp module pipeline (``G
 included), then the published grasp executed in the physics (``ArmMotion``) from the arm's home pose. Prints
 success rates by verdict and robot, and the scoring time median; asserts nothing.
 
-    .venv/bin/python bench/bench_execution.py [TRIALS] [--scenario S]   (default 50 per robot and object kind,
-        multi-robot-1's two pandas; bench/scenarios/arm-models.yaml has one arm of each model)
+    .venv/bin/python bench/bench_execution.py [TRIALS] [--scenario S] [--objects a,b]   (default 50 per robot and
+        object, multi-robot-1's two pandas; bench/scenarios/arm-models.yaml has one arm of each model, and
+        tests/scenarios/mesh-objects.yaml the mug, the duck and a random mesh: --objects mug,duck,blob)
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from world.ik import IKSolver  # noqa: E402
 from world.motion import ArmMotion, run_to_end  # noqa: E402
 from world.scene import build_scene, reset_arm, restore  # noqa: E402
 
-OBJECTS = ("cup", "teapot", "burger", "sandwich", "apple")  # every scenario this runs on has them
+OBJECTS = ("cup", "teapot", "burger", "sandwich", "apple")  # the default: multi-robot-1's and arm-models' objects
 X, Y = (-0.40, 0.40), (-0.25, 0.25)
 
 
@@ -56,7 +57,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("trials", type=int, nargs="?", default=50)
     ap.add_argument("--scenario", default="multi-robot-1")
+    ap.add_argument("--objects", default=",".join(OBJECTS), help="comma-separated objects of the scenario to try")
     args = ap.parse_args()
+    objects = tuple(args.objects.split(","))
     trials = args.trials
     scenario = load_scenario(resolve(args.scenario))
     client = p.connect(p.DIRECT)
@@ -70,7 +73,7 @@ def main() -> None:
         t.name: GraspScorer(scenario, t.name, Reachability(module_ik, t.name), seed=1) for t in scenario.teammates
     }
     t_start = time.perf_counter()
-    for obj in OBJECTS:
+    for obj in objects:
         spec = scenario.objects[obj]
         half = half_height(spec)
         for trial in range(trials):
@@ -112,7 +115,7 @@ def main() -> None:
     world_ik.close()
     module_ik.close()
     p.disconnect(client)
-    print(f"execution vs filtered score: {trials} random poses x {len(OBJECTS)} objects ({', '.join(OBJECTS)}) "
+    print(f"execution vs filtered score: {trials} random poses x {len(objects)} objects ({', '.join(objects)}) "
           f"per robot, {scenario.name} goals, {time.perf_counter() - t_start:.0f} s")
     for (robot, verdict), c in sorted(outcomes.items()):
         n = sum(c.values())

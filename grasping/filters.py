@@ -30,6 +30,7 @@ PLAN_CACHE = 4096
 PLAN_KEY_M = 0.01
 PLAN_KEY_ROT = 0.05
 REFUSALS_KEPT = 256
+STANDS_KEPT = 16  # arm bases (a mobile manipulator's stations) whose planner answers are kept
 # m: the put-down the filter plans must also be reached with the object held this much higher and lower
 # (``plan_pick_place``'s margin), so that the arm, planning the same grasp where the object has settled since,
 # does not refuse it.
@@ -92,6 +93,7 @@ class Reachability:
         self.refusals: dict[tuple, list[tuple[np.ndarray, np.ndarray, tuple]]] = {}  # Delivery.refused, per situation
         self.unplannable: dict[tuple, tuple] = {}  # Delivery's refused grasps -> where the objects in the way stood
         self.layout: tuple[int, ...] = ()  # where the objects stood when last placed as obstacles (to PLAN_KEY_M)
+        self._stands: dict[tuple, tuple[dict, dict, dict]] = {}  # other arm bases -> their kept answers
         self.placed: dict[str, np.ndarray] = {}  # the same, per object (m)
         base_pos, base_orn = ik.bases[robot]
         model = ik.models[robot]
@@ -103,14 +105,17 @@ class Reachability:
         """Judge from another arm base (a mobile manipulator's station): the answers kept from the last one go."""
         pos = tuple(float(v) for v in position)
         orn = tuple(float(v) for v in orientation)
-        if (pos, orn) == self.ik.bases[self.robot]:
+        here = self.ik.bases[self.robot]
+        if (pos, orn) == here:
             return
+        # each stand keeps its own answers: a mobile base judging several objects stands at several stations
+        self._stands[here] = (self.plans, self.refusals, self.unplannable)
+        if len(self._stands) > STANDS_KEPT:
+            self._stands.pop(next(iter(self._stands)))
+        self.plans, self.refusals, self.unplannable = self._stands.pop((pos, orn), ({}, {}, {}))
         self.ik.move_base(self.robot, pos, orn)
         model = self.ik.models[self.robot]
         self.shoulder = np.asarray(pos, dtype=float) + quat_to_matrix(orn) @ np.asarray(model.shoulder)
-        self.plans.clear()
-        self.refusals.clear()
-        self.unplannable.clear()
 
     def place_obstacles(
         self, poses: Mapping[str, tuple[Sequence[float], Sequence[float]]], carried_at_goal: bool = False,
