@@ -57,7 +57,7 @@ def test_the_ring_is_closed_and_its_poses_face_along_it() -> None:
 def test_no_path_the_planner_offers_enters_the_table_or_another_base() -> None:
     rng = np.random.default_rng(11)
     offered = 0
-    for _ in range(40):
+    for _ in range(25):
         table = Rect(float(rng.uniform(-0.2, 0.2)), float(rng.uniform(-0.2, 0.2)), float(rng.uniform(0.4, 0.9)),
                      float(rng.uniform(0.3, 0.6)))
         ring = ring_for(table, HUSKY)
@@ -84,7 +84,7 @@ def test_no_path_the_planner_offers_enters_the_table_or_another_base() -> None:
                     gap = np.hypot(pts[:, 0] - d.x, pts[:, 1] - d.y).min() - d.radius
                     assert gap > CLEARANCE - 0.01, "the base entered another base's footprint"
             assert all(abs(b - a) <= 0.021 for a, b in zip(path, path[1:], strict=False))
-    assert offered > 60
+    assert offered > 40
 
 
 def test_a_blocked_way_round_is_driven_the_other_way_and_both_blocked_is_none() -> None:

@@ -151,7 +151,6 @@ class ArmModel:
     gripper_multipliers: tuple[float, ...]
     gripper_held: tuple[float | None, ...]
     gripper_force: tuple[float, ...]
-    gripper_speed: tuple[float, ...]  # each gripper joint's speed limit from the description (0: none given)
     pad_links: tuple[int, int]
     finger_links: tuple[tuple[int, ...], tuple[int, ...]]
     hand_link: int
@@ -334,7 +333,6 @@ def _measure(cid: int, name: str, table: ModelTable) -> ArmModel:
         name=name, table=table, arm_joints=arm, lower=lower, upper=upper, max_force=force, max_speed=speed,
         gripper_joints=tuple(g[0] for g in gripper), gripper_multipliers=tuple(g[1] for g in gripper),
         gripper_held=tuple(g[2] for g in gripper),
-        gripper_speed=tuple(float(info[g[0]][11]) for g in gripper),
         gripper_force=tuple((table.grip_force or float(info[g[0]][10])) if g[2] is None
                             else float(info[g[0]][10]) or table.passive_force for g in gripper),
         pad_links=pads, finger_links=(finger(pads[0]), finger(pads[1])), hand_link=hand_link, frame_link=frame_link,
