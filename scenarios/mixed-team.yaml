@@ -4,7 +4,7 @@
 name: mixed-team
 description: >
   Four different robots clear a table: tea (the cup first, then the can and the jar in any order), a piece of
-  fruit (the apple or the orange), the kettlebell, the teapot, the sandwich and three meshes: a mug
+  fruit (the apple or the orange), the kettlebell, the teapot and three meshes: a mug
   (scored on what the cameras see: it is not half-turn symmetric), a football and a die.
 world:
   table_top: 0.625
@@ -17,7 +17,6 @@ objects:
   apple:      {shape: sphere,   size: [0.070, 0.070, 0.070], mass: 0.15, start: [ 0.62,  0.35], goal: [ 0.64,  0.15], color: [0.8, 0.1, 0.1, 1]}
   orange:     {shape: sphere,   size: [0.075, 0.075, 0.075], mass: 0.18, start: [ 0.65, -0.30], goal: [ 0.65, -0.08], color: [1.0, 0.55, 0.0, 1]}
   teapot:     {shape: cylinder, size: [0.060, 0.060, 0.130], mass: 0.35, start: [ 0.30,  0.32], goal: [ 0.46,  0.32], color: [0.55, 0.3, 0.2, 1]}
-  sandwich:   {shape: box,      size: [0.100, 0.075, 0.040], mass: 0.15, start: [-0.15, -0.30], goal: [-0.15, -0.05], color: [0.95, 0.85, 0.6, 1]}
   # meshes from the installed pybullet_data (zlib licence, bullet3), used in place: the project ships none
   mug:        {shape: mesh, mesh: objects/mug.urdf, scale: 0.7, mass: 0.20, start: [-0.35, -0.30], goal: [-0.35, -0.05], color: [0.9, 0.3, 0.3, 1]}
   ball:       {shape: mesh, mesh: soccerball.obj, scale: 0.065, symmetric: true, round: true, mass: 0.10, start: [-0.35,  0.30], goal: [-0.35,  0.10], color: [0.95, 0.95, 0.95, 1]}
@@ -51,7 +50,6 @@ task:
         - {type: PLACE, object: orange}
     - {type: PLACE, object: kettlebell}
     - {type: PLACE, object: teapot}
-    - {type: PLACE, object: sandwich}
     - type: AND
       name: toys
       children:

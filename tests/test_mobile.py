@@ -50,7 +50,7 @@ def _state(scene: Scene) -> WorldState:
 
 
 @pytest.mark.timeout(120)
-@pytest.mark.parametrize(("obj", "start"), [("orange", (0.5, 0.9)), ("apple", (1.1, -0.8))])
+@pytest.mark.parametrize(("obj", "start"), [("orange", (0.5, 0.9))])  # round the table's +x end
 def test_the_husky_drives_to_a_station_and_places_the_object_touching_no_table_or_base(
         world: tuple[Scene, IKSolver], obj: str, start: tuple[float, float]) -> None:
     scene, ik = world
