@@ -241,17 +241,33 @@ def _link_box(client: int, body: int, link: int) -> NDArray[np.float64]:
     return np.array([lo, hi], dtype=float)
 
 
-def _own_box(client: int, body: int, link: int) -> NDArray[np.float64]:
-    """A link's bounds in its own frame (a round wrist turned about the approach axis is not widened by the turn);
-    leaves the body's base where it was."""
+def _boxes_in(client: int, body: int, links: Sequence[int], frame: tuple[Sequence[float], Sequence[float]]
+              ) -> list[NDArray[np.float64]]:
+    """The links' axis-aligned bounds in ``frame`` (a world pose): the body's base moved for a moment so that
+    ``frame`` is the world's, then put back."""
     base = p.getBasePositionAndOrientation(body, physicsClientId=client)
-    ls = p.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=client)
-    inv_pos, inv_orn = p.invertTransform(ls[4], ls[5])
+    inv_pos, inv_orn = p.invertTransform(frame[0], frame[1])
     moved = p.multiplyTransforms(inv_pos, inv_orn, base[0], base[1])
     p.resetBasePositionAndOrientation(body, moved[0], moved[1], physicsClientId=client)
-    box = _link_box(client, body, link)
+    boxes = [_link_box(client, body, link) for link in links]
     p.resetBasePositionAndOrientation(body, base[0], base[1], physicsClientId=client)
-    return box
+    return boxes
+
+
+def _own_box(client: int, body: int, link: int) -> NDArray[np.float64]:
+    """A link's bounds in its own frame (a round wrist turned about the approach axis is not widened by the turn)."""
+    ls = p.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=client)
+    return _boxes_in(client, body, [link], (ls[4], ls[5]))[0]
+
+
+def through_offset(table: ModelTable, offset: tuple[Sequence[float], Sequence[float]], position: Sequence[float],
+                   orientation: Sequence[float]) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The grasp frame given its frame link's pose: the link itself where the description has a grasp target,
+    else the link's pose carried through ``offset``."""
+    if table.grasp_link:
+        return tuple(position), tuple(orientation)
+    pos, orn = p.multiplyTransforms(position, orientation, offset[0], offset[1])
+    return tuple(pos), tuple(orn)
 
 
 @functools.cache
@@ -365,7 +381,7 @@ def _reach(cid: int, body: int, arm: tuple[int, ...], link: dict[str, int], tabl
         return np.asarray(p.getLinkState(body, k, computeForwardKinematics=True, physicsClientId=cid)[4])
 
     f = p.getLinkState(body, frame_link, computeForwardKinematics=True, physicsClientId=cid)
-    g_pos, g_orn = p.multiplyTransforms(f[4], f[5], *offset) if not table.grasp_link else (f[4], f[5])
+    g_pos, g_orn = through_offset(table, offset, f[4], f[5])
     g, z = np.asarray(g_pos), np.asarray(p.getMatrixFromQuaternion(g_orn)).reshape(3, 3)[:, 2]
     w = origin(wrist_link)
     wrist_back = float(np.dot(g - w, z))
@@ -397,7 +413,7 @@ def _searched_reach(cid: int, body: int, arm: tuple[int, ...], table: ModelTable
         for j, v in zip(arm, q, strict=True):
             p.resetJointState(body, j, float(v), physicsClientId=cid)
         f = p.getLinkState(body, frame_link, computeForwardKinematics=True, physicsClientId=cid)
-        g_pos, g_orn = p.multiplyTransforms(f[4], f[5], *offset) if not table.grasp_link else (f[4], f[5])
+        g_pos, g_orn = through_offset(table, offset, f[4], f[5])
         z = np.asarray(p.getMatrixFromQuaternion(g_orn)).reshape(3, 3)[:, 2]
         return float(np.linalg.norm(np.asarray(g_pos) - wrist_back * z - shoulder))
 
@@ -439,12 +455,7 @@ def _grasp_frame(cid: int, body: int, table: ModelTable, link: dict[str, int], h
     y /= np.linalg.norm(y)
     x = np.cross(y, z)
     # the pads in the palm's frame (base moved so that it is the world's): where they end along z, their middle
-    base = p.getBasePositionAndOrientation(body, physicsClientId=cid)
-    inv_pos, inv_orn = p.invertTransform(hand[4], hand[5])
-    moved = p.multiplyTransforms(inv_pos, inv_orn, base[0], base[1])
-    p.resetBasePositionAndOrientation(body, moved[0], moved[1], physicsClientId=cid)
-    boxes = [_link_box(cid, body, link[name]) for name in table.pads]
-    p.resetBasePositionAndOrientation(body, base[0], base[1], physicsClientId=cid)
+    boxes = _boxes_in(cid, body, [link[name] for name in table.pads], (hand[4], hand[5]))
     local_z = axes.T @ z
     ends = max(float(np.max(box @ local_z)) for box in boxes)  # rows lo, hi: the end is a corner along +-axis k
     middle = np.mean([box.mean(axis=0) for box in boxes], axis=0)
@@ -456,14 +467,9 @@ def _grasp_frame(cid: int, body: int, table: ModelTable, link: dict[str, int], h
 
 def _hand_geometry(cid: int, body: int, table: ModelTable, link: dict[str, int], pads: tuple[int, int],
                    hand_link: int, frame: tuple[Vec3, Quat], opening: float) -> HandGeometry:
-    """Boxes of the pads, palm and wrist in the grasp frame: the base moved so that the grasp frame is the world's,
-    then each link's axis-aligned bounds (conservative for a link turned within the frame)."""
-    base = p.getBasePositionAndOrientation(body, physicsClientId=cid)
-    inv_pos, inv_orn = p.invertTransform(frame[0], frame[1])
-    new_base = p.multiplyTransforms(inv_pos, inv_orn, base[0], base[1])
-    p.resetBasePositionAndOrientation(body, new_base[0], new_base[1], physicsClientId=cid)
-    left, right = (_link_box(cid, body, pad) for pad in pads)
-    palm = _link_box(cid, body, hand_link)
+    """Boxes of the pads, palm and wrist in the grasp frame, each link's axis-aligned bounds there (conservative for
+    a link turned within the frame); the wrist's in its own frame."""
+    left, right, palm = _boxes_in(cid, body, [pads[0], pads[1], hand_link], frame)
     wrist = _own_box(cid, body, link[table.wrist_link]) if table.wrist_link else palm
     pad_ext = np.maximum(left[1] - left[0], right[1] - right[0])
     fingertip = float(max(left[1][2], right[1][2]))

@@ -69,6 +69,28 @@ def _turn(aim: Sequence[float], now: Sequence[float]) -> Q:
     return (-x, -y, -z, -w) if w < 0 else (x, y, z, w)
 
 
+_DAMPING_6 = DLS_DAMPING**2 * np.eye(6)
+
+
+@dataclass(frozen=True)
+class _Chain:
+    """What ``IKSolver.solve`` needs of a model on every call, worked out once: the arm joints, their columns in
+    pybullet's Jacobian, every movable joint's rest position, and the inverse of the grasp frame's offset."""
+
+    arm: list[int]
+    columns: list[int]
+    dofs: tuple[float, ...]
+    zeros: list[float]
+    inverse_offset: tuple[Sequence[float], Sequence[float]] | None
+
+    @staticmethod
+    def of(model: ArmModel) -> _Chain:
+        dofs = model.dof_positions(model.home, model.max_opening)
+        inverse = None if model.table.grasp_link else p.invertTransform(*model.frame_offset)
+        return _Chain(list(model.arm_joints), [model.movable.index(j) for j in model.arm_joints], tuple(dofs),
+                      [0.0] * len(dofs), inverse)
+
+
 @dataclass(frozen=True)
 class Contact:
     """What an arm configuration would hit: the table (wherever the objects stand), or the object ``name``."""
@@ -105,6 +127,7 @@ class IKSolver:
         models = {t.name: t.model for t in scenario.teammates}
         self.models: dict[str, ArmModel] = {n: arm_model(models[n]) for n in bases}
         self.bodies: dict[str, int] = {n: load(self.client, models[n], pos, orn) for n, (pos, orn) in bases.items()}
+        self._chains = {name: _Chain.of(model) for name, model in self.models.items()}
         for name, body in self.bodies.items():
             model = self.models[name]
             for j, q in zip(model.gripper_joints, model.gripper_targets(model.max_opening), strict=True):
@@ -196,17 +219,16 @@ class IKSolver:
         cid = self.client
         target_pos = np.asarray(pos, dtype=float).reshape(3).tolist()
         target_orn = np.asarray(orn, dtype=float).reshape(4).tolist()
-        if not model.table.grasp_link:  # the frame link's pose that puts the grasp frame at the target
-            inv_pos, inv_orn = p.invertTransform(*model.frame_offset)
-            target_pos, target_orn = (list(v) for v in p.multiplyTransforms(target_pos, target_orn, inv_pos, inv_orn))
+        chain = self._chains[robot]
+        if chain.inverse_offset is not None:  # the frame link's pose that puts the grasp frame at the target
+            target_pos, target_orn = (list(v) for v in p.multiplyTransforms(target_pos, target_orn,
+                                                                            *chain.inverse_offset))
         tx, ty, tz = target_pos
         aim = tuple(target_orn)
-        lower, upper, arm, link = model.lower, model.upper, list(model.arm_joints), model.frame_link
+        lower, upper, arm, link = model.lower, model.upper, chain.arm, model.frame_link
         n = len(arm)
-        dofs = model.dof_positions(model.home, model.max_opening)
-        columns = [model.movable.index(j) for j in arm]
-        zeros = [0.0] * len(dofs)
-        damping = DLS_DAMPING**2 * np.eye(6)
+        dofs, columns, zeros = list(chain.dofs), chain.columns, chain.zeros
+        damping = _DAMPING_6
         half_tol = math.cos(orn_tol / 2.0)
         base = np.asarray(p.getMatrixFromQuaternion(self.bases[robot][1])).reshape(3, 3)
         to_world = np.zeros((6, 6))

@@ -19,7 +19,7 @@ import pybullet_data
 
 from bus.messages import WorldState
 from scenarios.schema import Scenario, TeammateSpec, WorldSpec
-from world.arms import MODELS, arm_model
+from world.arms import MODELS, ArmModel, arm_model
 from world.base_path import REACH_SHARE, Disc, Footprint, Rect, Ring, Station, arm_at, drive, ring_for, station
 from world.geometry import yaw_quaternion
 from world.scene import TIMESTEP, Robot, Scene
@@ -165,23 +165,29 @@ def others(scene: Scene, robot: str) -> list[Disc]:
             continue
         if r.mobile is not None:
             x, y, _ = r.mobile.ring.at(r.mobile.u)
-            fp = r.mobile.geometry.footprint
-            out.append(Disc(x, y, math.hypot(fp.half_length, fp.half_width)))
+            out.append(base_disc(x, y, r.mobile.geometry.footprint))
         else:
-            out.append(Disc(r.base_position[0], r.base_position[1], FIXED_BASE_RADIUS))
+            out.append(base_disc(r.base_position[0], r.base_position[1], None))
     return out
 
 
-def reach_of(robot: Robot) -> float:
+def reach_of(model: ArmModel) -> float:
     """The horizontal distance the arm leaves a station to an object or goal (``base_path.REACH_SHARE``)."""
-    return REACH_SHARE * robot.model.wrist_reach
+    return REACH_SHARE * model.wrist_reach
+
+
+def base_disc(x: float, y: float, footprint: Footprint | None) -> Disc:
+    """A base as another base keeps clear of it: a mobile one's footprint by its half diagonal, a fixed arm's
+    base as ``FIXED_BASE_RADIUS``."""
+    radius = FIXED_BASE_RADIUS if footprint is None else math.hypot(footprint.half_length, footprint.half_width)
+    return Disc(x, y, radius)
 
 
 def plan_drive(scene: Scene, robot: Robot, obj: Sequence[float], goal: Sequence[float]) -> list[float] | None:
     """Arc lengths from where the base is to the station that reaches ``obj`` and ``goal``; None if none does."""
     base = robot.mobile
     assert base is not None
-    stop = station(base.ring, base.geometry.footprint, base.mount, reach_of(robot), obj, goal, base.u,
+    stop = station(base.ring, base.geometry.footprint, base.mount, reach_of(robot.model), obj, goal, base.u,
                    others(scene, robot.name))
     if stop is None:
         return None
@@ -211,16 +217,15 @@ class Stations:
         self.spec = scenario.robot(robot)
         self.table_top = scenario.world.table_top
         self.ring, self.geometry, self.mount = ring_of(scenario, self.spec)
-        self.reach = REACH_SHARE * arm_model(self.spec.model).wrist_reach
+        self.reach = reach_of(arm_model(self.spec.model))
         self.start = self.ring.project(self.spec.base[0], self.spec.base[1])
-        self.fixed = [Disc(t.base[0], t.base[1], FIXED_BASE_RADIUS) for t in scenario.teammates
+        self.fixed = [base_disc(t.base[0], t.base[1], None) for t in scenario.teammates
                       if t.name != robot and MODELS[t.model].mobile is None]
-        self.moving: dict[str, float] = {}  # other mobile teammates -> their footprint's half diagonal
+        self.moving: dict[str, Footprint] = {}  # other mobile teammates -> their footprints
         for t in scenario.teammates:
             mobile = MODELS[t.model].mobile
             if t.name != robot and mobile is not None:
-                fp = base_geometry(mobile.description).footprint
-                self.moving[t.name] = math.hypot(fp.half_length, fp.half_width)
+                self.moving[t.name] = base_geometry(mobile.description).footprint
         self.kept: dict[tuple[object, ...], Station | None] = {}
 
     def now(self, world: WorldState | None) -> float:
@@ -233,10 +238,10 @@ class Stations:
     def others(self, world: WorldState | None) -> list[Disc]:
         """Every other base in ``world``: fixed arms where the scenario mounts them, mobile ones where they stand."""
         out = list(self.fixed)
-        for name, radius in self.moving.items():
+        for name, footprint in self.moving.items():
             effector = world.effectors.get(name) if world is not None else None
             if effector is not None and effector.base is not None:
-                out.append(Disc(effector.base.position[0], effector.base.position[1], radius))
+                out.append(base_disc(effector.base.position[0], effector.base.position[1], footprint))
         return out
 
     def find(self, world: WorldState | None, obj: Sequence[float], goal: Sequence[float]) -> Station | None:

@@ -14,7 +14,7 @@ import pybullet as p
 import pybullet_data
 
 from scenarios.schema import ObjectSpec, Scenario, TeammateSpec
-from world.arms import MODELS, ArmModel, arm_model, load
+from world.arms import MODELS, ArmModel, arm_model, load, through_offset
 
 if TYPE_CHECKING:
     from world.mobile import MobileBase
@@ -83,11 +83,8 @@ class Robot:
 
 def offset_frame(model: ArmModel, position: Sequence[float], orientation: Sequence[float]
                  ) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """The grasp frame of ``model`` given its frame link's pose (the link itself where the model has no offset)."""
-    if model.table.grasp_link:
-        return tuple(position), tuple(orientation)
-    pos, orn = p.multiplyTransforms(position, orientation, *model.frame_offset)
-    return tuple(pos), tuple(orn)
+    """The grasp frame of ``model`` given its frame link's pose (``world.arms.through_offset``)."""
+    return through_offset(model.table, model.frame_offset, position, orientation)
 
 
 @dataclass
