@@ -1,5 +1,6 @@
-"""A world server in this process, on a bus that is never opened: tests drive its handlers and its step loop
-directly and read what it publishes by replacing ``server.bus.put``."""
+"""A world in this process: a built scene with its planner (``built_scene``), or a world server on a bus that is
+never opened (``served_world``), whose handlers and step loop tests drive directly, reading what it publishes by
+replacing ``server.bus.put``."""
 
 from __future__ import annotations
 
@@ -12,8 +13,21 @@ from bus.config import BusConfig
 from bus.session import Bus
 from scenarios.schema import Scenario
 from world.ik import IKSolver
-from world.scene import build_scene
+from world.scene import Scene, build_scene
 from world.server import WorldServer
+
+
+@contextmanager
+def built_scene(scenario: Scenario) -> Iterator[tuple[Scene, IKSolver]]:
+    """The scenario's scene in a private DIRECT client and an IK solver on it; both closed afterwards."""
+    client = p.connect(p.DIRECT)
+    scene = build_scene(scenario, client)
+    ik = IKSolver(scene)
+    try:
+        yield scene, ik
+    finally:
+        ik.close()
+        p.disconnect(client)
 
 
 @contextmanager

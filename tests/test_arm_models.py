@@ -23,11 +23,12 @@ from grasping.module import GraspScorer
 from grasping.nominal import nominal_grasp
 from grasping.survey import Verdict
 from scenarios.schema import ARM_MODELS, GripperSpec, Scenario, ScenarioError, load_scenario, parse_scenario
+from tests.in_process import built_scene
 from world.arms import MODELS, arm_model, load
 from world.geometry import quat_to_matrix
 from world.ik import IKSolver, orn_error
 from world.motion import ArmMotion, MotionResult, run_to_end
-from world.scene import Scene, build_scene
+from world.scene import Scene
 
 SCENARIO: Scenario = load_scenario(Path(__file__).parent / "scenarios" / "arm-models.yaml")
 # robot of each model in SCENARIO and the cylinder in front of it
@@ -148,14 +149,8 @@ def test_ik_reaches_poses_the_arm_can_take_and_the_reach_bound_keeps_them(ik: IK
 
 @pytest.fixture
 def scene() -> Iterator[tuple[Scene, IKSolver]]:
-    client = p.connect(p.DIRECT)
-    built = build_scene(SCENARIO, client)
-    solver = IKSolver(built)
-    try:
-        yield built, solver
-    finally:
-        solver.close()
-        p.disconnect(client)
+    with built_scene(SCENARIO) as built:
+        yield built
 
 
 @pytest.mark.timeout(120)

@@ -14,10 +14,11 @@ import pytest
 from bus.messages import EffectorState, Pose, WorldState
 from grasping.nominal import nominal_grasp
 from scenarios.schema import Scenario, load_scenario, resolve
+from tests.in_process import built_scene
 from world.ik import IKSolver
 from world.mobile import Stations, place, plan_drive
 from world.motion import ArmMotion, MotionResult, run_to_end
-from world.scene import Scene, build_scene
+from world.scene import Scene
 
 SCENARIO: Scenario = load_scenario(resolve("mixed-team"))
 ROBOT = "husky"
@@ -25,14 +26,8 @@ ROBOT = "husky"
 
 @pytest.fixture
 def world() -> Iterator[tuple[Scene, IKSolver]]:
-    client = p.connect(p.DIRECT)
-    scene = build_scene(SCENARIO, client)
-    ik = IKSolver(scene)
-    try:
-        yield scene, ik
-    finally:
-        ik.close()
-        p.disconnect(client)
+    with built_scene(SCENARIO) as built:
+        yield built
 
 
 def _state(scene: Scene) -> WorldState:

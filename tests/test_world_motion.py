@@ -12,8 +12,9 @@ from bus.messages import Pose
 from grasping.nominal import nominal_grasp
 from scenarios.goals import at_goal, tilt_deg
 from scenarios.schema import Scenario, load_scenario, resolve
+from tests.in_process import built_scene
 from world.motion import ArmMotion, IKSolver, MotionResult, pick_and_place, run_to_end
-from world.scene import Scene, build_scene, restore
+from world.scene import Scene, restore
 
 SCENARIO: Scenario = load_scenario(resolve("multi-robot-1"))
 ALL = list(SCENARIO.objects)
@@ -23,14 +24,8 @@ PR2_TOO_WIDE = ["sandwich", "orange"]
 
 @pytest.fixture
 def world() -> Iterator[tuple[Scene, IKSolver]]:
-    client = p.connect(p.DIRECT)
-    scene = build_scene(SCENARIO, client)
-    ik = IKSolver(scene)
-    try:
-        yield scene, ik
-    finally:
-        ik.close()
-        p.disconnect(client)
+    with built_scene(SCENARIO) as built:
+        yield built
 
 
 def _motion(scene: Scene, ik: IKSolver, robot: str, obj: str) -> Generator[None, None, MotionResult]:
