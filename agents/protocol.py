@@ -8,7 +8,9 @@ Rules (what ``PeerNode`` does with each input):
   ``CLOCK_HORIZON``; its clock is observed before it is handled, and its sender counts as *heard*. Anything
   else is dropped and changes nothing.
 * Claim ``(node, clock)`` from A: answered by ``ClaimBook.answer`` against my tree (the answer is cached per
-  claim, so a resent or duplicated claim gets the same one), as a ``ClaimReply`` to A.
+  claim, so a resent or duplicated claim gets the same one), as a ``ClaimReply`` to A. A claim I grant is A's
+  announced intention: I defer ``node`` for ``intent_cycles`` update cycles (``TaskTree.defer``), since a claim
+  of mine on it would be stamped later and most likely lose, and choose among the rest.
 * ClaimReply to me: a denial remembers whom the claim was lost to (for the event's detail); the reply goes to
   ``ClaimBook.on_reply``, which ignores stale, duplicate and unknown replies. A reply to a claim not yet
   resent is a round-trip sample (``RoundTrip``, Karn's rule: a resent claim's replies are ambiguous).
@@ -25,21 +27,26 @@ Rules (what ``PeerNode`` does with each input):
   ``rng``, so a loaded team backs off instead of multiplying its load. Settled once not pending: won and still
   eligible in my tree, the node is marked working by me before the claim is closed; otherwise it counts as
   lost, its activation is lowered for ``lower_cycles`` update cycles and it is deactivated, so the update loop
-  picks another, after ``hold_off`` (a seeded random share of the round trip, for the adapter to wait, so
-  teammates that lost together do not all choose again at once).
+  picks another, after ``hold_off`` (a seeded random share of the round trip, doubled for each claim lost in a
+  row, for the adapter to wait, so teammates that lost together do not all choose again at once).
 * Finishing: done for the whole team, or given back (working cleared, activation lowered); either way my status
   tells the team.
-* Every change of a behavior's state in my tree (``emit_changes``) goes out as a ``NodeEvent`` (to the recorder)
-  and, for the team, as a status delta; a full status goes out when the adapter's heartbeat says so.
+* Every change of a behavior's state in my tree (``emit_changes``) goes out as a ``NodeEvent`` (to the recorder).
+  A status delta goes to the team when a change is news only I can tell (I started or stopped working on a
+  behavior, or finished it, or a teammate came alive) and carries every change since the last one; what I
+  merely learned from others (their work and what they finished) waits for the full status of the adapter's
+  heartbeat, so one teammate's news is not echoed by every other (n^2 messages per change in a team of n).
 
 Safety: two teammates never both work on conflicting behaviors while both are alive, by the claim rule whose
 argument is in ``agents.claims``. It needs of this module exactly what it does: every received claim's clock
 observed before the answer (``_known`` then ``observe``), an answer computed by ``ClaimBook.answer`` and never
 changed, a claim's node marked working before its claim is closed (``settle_claim``), and every teammate that
 may hold my grant asked (``claim_peers``). A claim completed because a teammate left is started only if my tree
-still has the behavior eligible (the same check as any win). The resend period and the random hold-off change
-only *when* I claim and resend, never an answer, a stamp or an outcome, so the argument does not depend on them
-(the property tests drive them over the lossy network).
+still has the behavior eligible (the same check as any win). The resend period, the random hold-off, deferring
+a behavior a peer claimed and which status deltas go out change only *when* and *what* I claim and resend, never
+an answer, a stamp or an outcome (an answer reads only my own tree and open claims, whatever my statuses said),
+so the argument does not depend on them (the property tests drive them over the lossy network, with
+and without deferring).
 
 Releases: the answer to a claim depends only on the answerer's own tree and open claims, never on the claims
 it has seen from others, and a lost claim leaves nothing behind at its peers (a grant holds nothing; the later
@@ -66,6 +73,8 @@ log = logging.getLogger("hrteam.peer")
 # No honest teammate's clock gets anywhere near this (it ticks once per message); a message past it is forged, and
 # observing it would leave this teammate too little room to stamp its own messages within MAX_CLOCK.
 CLOCK_HORIZON = MAX_CLOCK // 2
+# After k claims lost in a row the hold-off spans 2**(k-1) round trips, at most 2**HOLD_OFF_DOUBLINGS.
+HOLD_OFF_DOUBLINGS = 3
 
 # What a PeerNode asks to send; the adapter maps each to its key: a Claim to this teammate's claim key, a
 # ClaimReply to the claimant's reply key (``to``), a PeerStatus to its status key, a NodeEvent to its event key.
@@ -150,15 +159,19 @@ class PeerNode:
         resend_floor: float = 0.2,
         resend_ceiling: float = 2.0,
         rng: random.Random | None = None,
+        intent_cycles: int | None = None,
     ) -> None:
         """``resend_floor``/``resend_ceiling``: the resend period's bounds (s of the adapter's clock); ``rng``: the
-        randomness of the resend jitter and the backoff after a loss (None: ``random.Random(me)``, seeded)."""
+        randomness of the resend jitter and the backoff after a loss (None: ``random.Random(me)``, seeded);
+        ``intent_cycles``: how long a peer's claim that I granted defers its behavior here (None: half of
+        ``lower_cycles``; 0: not at all)."""
         self.me = me
         self.people = people
         self.people_alive: set[str] = set()
         self.tree = tree
         self.teammates = teammates - {me}
         self.lower_cycles = lower_cycles
+        self.intent_cycles = max(1, lower_cycles // 2) if intent_cycles is None else intent_cycles
         self.round_trip = RoundTrip(resend_floor, resend_ceiling)
         self.rng = rng if rng is not None else random.Random(me)
         self.clock = LamportClock()
@@ -171,6 +184,8 @@ class PeerNode:
         self._outbox: list[Outbound] = []
         self._reported: dict[str, str] = {}
         self._changed: set[str] = set()
+        self._news = False  # a change in _changed that only this teammate can tell (see emit_changes)
+        self._losses_in_a_row = 0
         self._last_status: dict[str, int] = {}
         self._lost_to: dict[str, tuple[str, str]] = {}  # node: (the denier, its reason)
         self._sent: dict[str, _Sent] = {}
@@ -200,6 +215,7 @@ class PeerNode:
         if alive:
             self.alive.add(agent)
             self._changed.update(self.tree.behaviors)
+            self._news = True
             return True
         self.alive.discard(agent)
         self.heard.discard(agent)
@@ -241,6 +257,8 @@ class PeerNode:
             working_on=lambda n: self.tree.behaviors[n].working_by == self.me,
             conflicts=self.tree.conflicting,
         )
+        if granted and self.intent_cycles > 0:
+            self.tree.defer(msg.node, self.intent_cycles)
         self._outbox.append(ClaimReply(
             agent=self.me,
             to=msg.agent,
@@ -277,13 +295,17 @@ class PeerNode:
 
     # ------------------------------------------------------------------ outbound
     def emit_changes(self, at: Moment, detail: dict[str, str] | None = None) -> None:
-        """A NodeEvent for every behavior whose state in this tree changed since last told, then a status delta."""
+        """A NodeEvent for every behavior whose state in this tree changed since last told, then a status delta of
+        the changes so far if any is this teammate's news (see the module's rules)."""
         for name, b in self.tree.behaviors.items():
             state = self.tree.state_of(name, self.me)
             if self._reported.get(name) == state:
                 continue
+            previous = self._reported.get(name)
             self._reported[name] = state
             self._changed.add(name)
+            if "working" in (state, previous) or (state == "done" and b.done_by == self.me):
+                self._news = True
             self._outbox.append(NodeEvent(
                 agent=self.me,
                 node=name,
@@ -293,13 +315,17 @@ class PeerNode:
                 by=b.done_by if state == "done" else None,
                 detail=(detail or {}).get(name, ""),
             ))
-        if self._changed:
+        if self._changed and self._news:
             reports = [self._report(n) for n in sorted(self._changed)]
             self._changed.clear()
+            self._news = False
             self._status(reports, full=False)
 
     def full_status(self) -> None:
-        """Every behavior's state in one status (the heartbeat, and the last word on leaving)."""
+        """Every behavior's state in one status (the heartbeat, and the last word on leaving); it covers every
+        change not yet sent."""
+        self._changed.clear()
+        self._news = False
         self._status([self._report(n) for n in self.tree.behaviors], full=True)
 
     def _report(self, name: str) -> NodeReport:
@@ -342,10 +368,14 @@ class PeerNode:
 
     def hold_off(self) -> float:
         """How long (s of the adapter's clock) to wait after a lost claim before choosing again: a seeded random
-        share of the measured round trip, so teammates that lost together do not all choose again at once, and
-        each sees the claims of those that went before it."""
+        share of the measured round trip, doubled for each claim lost in a row (up to ``HOLD_OFF_DOUBLINGS``
+        times, never beyond the resend ceiling), so teammates that lost together do not all choose again at once,
+        and each sees the claims and statuses of those that went before it."""
         srtt = self.round_trip.srtt
-        return self.rng.uniform(0.0, srtt) if srtt is not None else 0.0
+        if srtt is None or self._losses_in_a_row == 0:
+            return 0.0
+        span = srtt * 2 ** min(HOLD_OFF_DOUBLINGS, self._losses_in_a_row - 1)
+        return self.rng.uniform(0.0, min(self.round_trip.ceiling, span))
 
     def resend_after(self, node: str) -> float:
         """How long (s of the adapter's clock) to wait for answers before resending my claim on ``node``: the
@@ -364,6 +394,7 @@ class PeerNode:
             self.claims.close_claim(node)
             self._sent.pop(node, None)
             self._lost_to.pop(node, None)
+            self._losses_in_a_row = 0
             self.settled = "claim won"
             self.emit_changes(at, {node: self.settled})
             return True
@@ -372,6 +403,7 @@ class PeerNode:
         self.claims.close_claim(node)
         self._sent.pop(node, None)
         self.claims_lost += 1
+        self._losses_in_a_row += 1
         self.tree.lower_activation(node, self.lower_cycles)
         self.tree.behaviors[node].active = False
         by = f"{lost_to[0]} ({lost_to[1]})" if lost_to is not None else "a peer"

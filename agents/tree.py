@@ -487,6 +487,12 @@ class TaskTree:
         self._next_expiry = min(self._lowered.values())
         self._dirty = True
 
+    def defer(self, name: str, cycles: int) -> None:
+        """Lower ``name`` for the next ``cycles`` update cycles unless it is already lowered for longer (a peer's
+        claim on it makes it unlikely to be won here; a longer lowering, such as giving up, stands)."""
+        if self.nodes[name]._lowered_until < self._cycle + cycles:
+            self.lower_activation(name, cycles)
+
     def lowered(self) -> dict[str, int]:
         """Lowered nodes and how many more update cycles each stays suppressed."""
         self._refresh()

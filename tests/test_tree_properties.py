@@ -27,9 +27,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from agents.claims import Answer, ClaimBook, LamportClock, Stamp
-from agents.protocol import Inbound, Moment, Outbound, PeerNode, RoundTrip
+from agents.protocol import HOLD_OFF_DOUBLINGS, Inbound, Moment, Outbound, PeerNode, RoundTrip
 from agents.tree import AndNode, BehaviorNode, GoalNode, OrNode, TaskTree, ThenNode, TreeNode, place
-from bus.messages import ClaimReply, NodeEvent, PeerStatus
+from bus.messages import Claim, ClaimReply, NodeEvent, PeerStatus
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -361,12 +361,14 @@ class Teammate:
     FULL_STATUS = 15
 
     def __init__(self, name: str, shape: Shape, team: list[str], potentials: dict[str, float], rules: Rules,
-                 rng: random.Random, net: Network, work: list[Work], max_work: int, fail: float) -> None:
+                 rng: random.Random, net: Network, work: list[Work], max_work: int, fail: float,
+                 intents: bool = True) -> None:
         self.name = name
         self.tree = build(shape)
         self.peer = breaking(PeerNode(
             name, self.tree, set(team), lower_cycles=rng.randint(1, 8),
             resend_floor=self.RESEND, resend_ceiling=self.RESEND_CEILING, rng=random.Random(rng.random()),
+            intent_cycles=rng.choice((0, rng.randint(1, 8))) if intents else 0,
         ), rules)
         for mate in team:
             self.peer.on_alive(mate, True)
@@ -440,7 +442,9 @@ class Outcome:
 
 
 def simulate(shape: Shape, n: int, seed: int, net: Net, *, rules: Rules = Rules(), max_work: int = 8,
-             fail: float = 0.1, crash: bool = False, max_ticks: int = 6000) -> Outcome:
+             fail: float = 0.1, crash: bool = False, max_ticks: int = 6000, intents: bool = True) -> Outcome:
+    """``intents``: teammates defer behaviors they granted claims on (some for a random number of cycles, some not
+    at all); False turns that off, leaving more races for a broken rule to lose."""
     rng = random.Random(seed)
     names = [f"r{i}" for i in range(n)]
     probe = build(shape)
@@ -449,7 +453,7 @@ def simulate(shape: Shape, n: int, seed: int, net: Net, *, rules: Rules = Rules(
     work: list[Work] = []
     team = {
         name: Teammate(name, shape, names, {b: rng.uniform(0.1, 10.0) for b in probe.behaviors}, rules, rng, network,
-                       work, max_work, fail)
+                       work, max_work, fail, intents)
         for name in names
     }
     crash_at = rng.randint(1, 8 * len(probe.behaviors) + 10) if crasher else -1
@@ -518,15 +522,16 @@ def test_broken_rules_are_caught(rules: Rules) -> None:
     caught = 0
     for seed in range(60):
         net = Net(max_delay=1 + seed % 5, loss=0.1 * (seed % 3), duplicate=0.2)
-        result = simulate(CONTESTED, 2 + seed % 4, seed, net, rules=rules, max_work=10)
+        result = simulate(CONTESTED, 2 + seed % 4, seed, net, rules=rules, max_work=10, intents=False)
         caught += bool(result.violations)
     assert caught > 0, f"the simulation found nothing wrong with {rules}"
 
 
-def test_real_rule_on_the_contested_tree() -> None:
+@pytest.mark.parametrize("intents", [True, False], ids=["intents", "no-intents"])
+def test_real_rule_on_the_contested_tree(intents: bool) -> None:
     for seed in range(60):
         net = Net(max_delay=1 + seed % 5, loss=0.1 * (seed % 3), duplicate=0.2)
-        result = simulate(CONTESTED, 2 + seed % 4, seed, net, max_work=10)
+        result = simulate(CONTESTED, 2 + seed % 4, seed, net, max_work=10, intents=intents)
         assert result.violations == [], (seed, result.violations[:5])
 
 
@@ -557,8 +562,21 @@ def test_resend_follows_the_round_trip_and_backs_off() -> None:
         "PLACE-x"].clock, granted=True, reason="free"), 200.5)
     assert peer.round_trip.srtt == 0.5
     assert 1.5 <= peer.round_trip.timeout() <= 1.5 + 1e-9
-    holds = [peer.hold_off() for _ in range(50)]
-    assert all(0.0 <= h <= 0.5 for h in holds) and len(set(holds)) > 1, "a random share of the round trip"
+    assert peer.hold_off() == 0.0, "no claim lost yet"
+    spans = []
+    for lost in range(1, 6):
+        peer.open_claim("PLACE-y", Moment(300.0, 0.0))
+        stamp = peer.claims.open_claims()["PLACE-y"]
+        peer.receive(ClaimReply(agent="r1", to="r0", node="PLACE-y", clock=20 + lost, claim_clock=stamp.clock,
+                                granted=False, reason="working"), 300.1)
+        assert not peer.settle_claim("PLACE-y", Moment(300.1, 0.0))
+        holds = [peer.hold_off() for _ in range(200)]
+        assert len(set(holds)) > 1, "a random share of the round trip"
+        spans.append(max(holds))
+    assert all(0.0 < m <= 0.5 * 2 ** min(k, HOLD_OFF_DOUBLINGS) for k, m in enumerate(spans))
+    assert spans[0] <= 0.5 < spans[1] <= 1.0 < spans[2], "doubled for each claim lost in a row"
+    assert spans[-1] <= peer.round_trip.ceiling
+    assert peer.settle_claim("PLACE-x", Moment(301.0, 0.0)) and peer.hold_off() == 0.0, "a win starts the count again"
     for _ in range(5):
         peer.round_trip.sample(10.0)
     assert peer.round_trip.timeout() == 2.0
@@ -567,3 +585,47 @@ def test_resend_follows_the_round_trip_and_backs_off() -> None:
 def test_no_hold_off_before_a_round_trip_is_measured() -> None:
     peer, _ = _pair()
     assert peer.hold_off() == 0.0
+
+
+# ---------------------------------------------------------------------- what goes to the team
+def _statuses(peer: PeerNode) -> list[PeerStatus]:
+    return [m for m in peer.take_outbound() if isinstance(m, PeerStatus)]
+
+
+def test_a_status_delta_carries_news_not_echoes() -> None:
+    peer, tree = _pair()
+    at = Moment(1.0, 0.0)
+    peer.emit_changes(at)
+    assert len(_statuses(peer)) == 1, "a teammate came alive: the whole tree goes out"
+    peer.receive(PeerStatus(agent="r1", clock=3, full=False, nodes=[], done_by={"PLACE-a": "r1"}))
+    peer.emit_changes(at)
+    out = peer.take_outbound()
+    assert [m.node for m in out if isinstance(m, NodeEvent)] == ["PLACE-a"], "the recorder hears what I learned"
+    assert not [m for m in out if isinstance(m, PeerStatus)], "r1's news is not echoed back to the team"
+    tree.set_working("PLACE-x", "r0")
+    peer.emit_changes(at)
+    (delta,) = _statuses(peer)
+    assert {r.node for r in delta.nodes} == {"PLACE-a", "PLACE-x"}, "my news, with what waited for it"
+    tree.clear_working("PLACE-x", "r0")
+    peer.emit_changes(at)
+    assert len(_statuses(peer)) == 1, "stopping work is news too"
+    peer.full_status()
+    peer.take_outbound()
+    tree.set_done("PLACE-x", "r0")
+    peer.emit_changes(at)
+    assert len(_statuses(peer)) == 1, "so is finishing"
+
+
+def test_a_granted_claim_defers_its_behavior_here() -> None:
+    peer, tree = _pair()
+    potentials = {"PLACE-a": 1.0, "PLACE-x": 5.0, "PLACE-y": 2.0}
+    peer.intent_cycles = 3
+    assert tree.update(potentials) == "PLACE-x"
+    peer.receive(Claim(agent="r1", node="PLACE-x", clock=1))
+    (reply,) = [m for m in peer.take_outbound() if isinstance(m, ClaimReply)]
+    assert reply.granted
+    choices = [tree.update(potentials) for _ in range(4)]
+    assert "PLACE-x" not in choices[:3] and choices[3] == "PLACE-x", "deferred for intent_cycles, then back"
+    tree.lower_activation("PLACE-y", 50)
+    peer.receive(Claim(agent="r1", node="PLACE-y", clock=9))
+    assert tree.lowered()["PLACE-y"] > 40, "a longer lowering stands"
