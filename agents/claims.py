@@ -46,10 +46,12 @@ works on or has done a conflicting behavior), so some teammate advances; losers 
 What the argument does not depend on: *when* a teammate sends, resends or claims again. ``agents.protocol``
 uses that freedom against claim storms (the resend period follows the measured round trip, doubles on each
 resend of one claim and is jittered; a teammate that lost a claim waits a seeded random share of the round
-trip, doubled for each loss in a row, before choosing again; a teammate that granted a claim defers that
-behavior for a few cycles, choosing another rather than a claim it would most likely lose); none of it touches
-an answer, a stamp or an outcome, and a resend is the same claim (same stamp, cached answers), so every case
-above holds unchanged.
+trip, doubled for each loss in a row, before choosing again; a teammate that granted a claim holds that
+behavior out of its choice until the claim is resolved, choosing another rather than a claim it would most
+likely lose); none of it touches
+an answer, a stamp or an outcome, and a resend is the same claim (same stamp, cached answers), asked only of
+the peers whose answers are missing (the others have answered that very stamp already), so every case above
+holds unchanged.
 """
 
 from __future__ import annotations

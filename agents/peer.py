@@ -133,7 +133,7 @@ class PeerProtocol:
 
     async def _status_heartbeat(self) -> None:
         while True:
-            await asyncio.sleep(self.timing.full_status)
+            await asyncio.sleep(self.core.full_status_period(self.timing.full_status))
             self.core.full_status()
             self._flush()
 

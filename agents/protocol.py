@@ -8,9 +8,13 @@ Rules (what ``PeerNode`` does with each input):
   ``CLOCK_HORIZON``; its clock is observed before it is handled, and its sender counts as *heard*. Anything
   else is dropped and changes nothing.
 * Claim ``(node, clock)`` from A: answered by ``ClaimBook.answer`` against my tree (the answer is cached per
-  claim, so a resent or duplicated claim gets the same one), as a ``ClaimReply`` to A. A claim I grant is A's
-  announced intention: I defer ``node`` for ``intent_cycles`` update cycles (``TaskTree.defer``), since a claim
-  of mine on it would be stamped later and most likely lose, and choose among the rest.
+  claim, so a resent or duplicated claim gets the same one), as a ``ClaimReply`` to A. A resend names the peers
+  whose answers A still misses (``ask``); the others, whose answers A has, let it pass. A claim I grant is A's
+  announced intention: I hold ``node`` out of my choice (``TaskTree.hold``), since a claim of mine on it would
+  be stamped later and most likely lose, and choose among the rest, until A's claim is resolved as far as I
+  can tell: a status from A, newer than the claim, reports ``node`` as anything but active (A works on it, has
+  done it, or lost it), A claims again, or A leaves. (Even a lost claim's behavior is then almost always taken:
+  among concurrent claims on one behavior the earliest is denied only for real progress.)
 * ClaimReply to me: a denial remembers whom the claim was lost to (for the event's detail); the reply goes to
   ``ClaimBook.on_reply``, which ignores stale, duplicate and unknown replies. A reply to a claim not yet
   resent is a round-trip sample (``RoundTrip``, Karn's rule: a resent claim's replies are ambiguous).
@@ -35,18 +39,19 @@ Rules (what ``PeerNode`` does with each input):
   A status delta goes to the team when a change is news only I can tell (I started or stopped working on a
   behavior, or finished it, or a teammate came alive) and carries every change since the last one; what I
   merely learned from others (their work and what they finished) waits for the full status of the adapter's
-  heartbeat, so one teammate's news is not echoed by every other (n^2 messages per change in a team of n).
+  heartbeat, so one teammate's news is not echoed by every other (n^2 messages per change in a team of n). The
+  heartbeat's period (``full_status_period``) grows with the team beyond ``HEARTBEAT_TEAM``, for the same reason.
 
 Safety: two teammates never both work on conflicting behaviors while both are alive, by the claim rule whose
 argument is in ``agents.claims``. It needs of this module exactly what it does: every received claim's clock
 observed before the answer (``_known`` then ``observe``), an answer computed by ``ClaimBook.answer`` and never
 changed, a claim's node marked working before its claim is closed (``settle_claim``), and every teammate that
 may hold my grant asked (``claim_peers``). A claim completed because a teammate left is started only if my tree
-still has the behavior eligible (the same check as any win). The resend period, the random hold-off, deferring
+still has the behavior eligible (the same check as any win). The resend period, the random hold-off, holding
 a behavior a peer claimed and which status deltas go out change only *when* and *what* I claim and resend, never
 an answer, a stamp or an outcome (an answer reads only my own tree and open claims, whatever my statuses said),
 so the argument does not depend on them (the property tests drive them over the lossy network, with
-and without deferring).
+and without holding).
 
 Releases: the answer to a claim depends only on the answerer's own tree and open claims, never on the claims
 it has seen from others, and a lost claim leaves nothing behind at its peers (a grant holds nothing; the later
@@ -73,6 +78,8 @@ log = logging.getLogger("hrteam.peer")
 # No honest teammate's clock gets anywhere near this (it ticks once per message); a message past it is forged, and
 # observing it would leave this teammate too little room to stamp its own messages within MAX_CLOCK.
 CLOCK_HORIZON = MAX_CLOCK // 2
+# Teammates up to which the full-status heartbeat keeps its base period (beyond, it grows with the team).
+HEARTBEAT_TEAM = 8
 # After k claims lost in a row the hold-off spans 2**(k-1) round trips, at most 2**HOLD_OFF_DOUBLINGS.
 HOLD_OFF_DOUBLINGS = 3
 
@@ -159,19 +166,19 @@ class PeerNode:
         resend_floor: float = 0.2,
         resend_ceiling: float = 2.0,
         rng: random.Random | None = None,
-        intent_cycles: int | None = None,
+        intents: bool = True,
     ) -> None:
         """``resend_floor``/``resend_ceiling``: the resend period's bounds (s of the adapter's clock); ``rng``: the
         randomness of the resend jitter and the backoff after a loss (None: ``random.Random(me)``, seeded);
-        ``intent_cycles``: how long a peer's claim that I granted defers its behavior here (None: half of
-        ``lower_cycles``; 0: not at all)."""
+        ``intents``: hold a behavior out of my choice while a peer's claim on it that I granted is unresolved."""
         self.me = me
         self.people = people
         self.people_alive: set[str] = set()
         self.tree = tree
         self.teammates = teammates - {me}
         self.lower_cycles = lower_cycles
-        self.intent_cycles = max(1, lower_cycles // 2) if intent_cycles is None else intent_cycles
+        self.intents = intents
+        self._intents: dict[str, tuple[str, int]] = {}  # peer: (node, clock) of its claim I granted, unresolved
         self.round_trip = RoundTrip(resend_floor, resend_ceiling)
         self.rng = rng if rng is not None else random.Random(me)
         self.clock = LamportClock()
@@ -219,6 +226,7 @@ class PeerNode:
             return True
         self.alive.discard(agent)
         self.heard.discard(agent)
+        self._intend(agent, None)
         self.claims.peer_left(agent)
         self._last_status.pop(agent, None)
         for name, b in self.tree.behaviors.items():
@@ -247,7 +255,7 @@ class PeerNode:
         return known
 
     def on_claim(self, msg: Claim) -> bool:
-        if not self._known(msg.agent, msg.node, msg.clock):
+        if not self._known(msg.agent, msg.node, msg.clock) or (msg.ask and self.me not in msg.ask):
             return False
         self.clock.observe(msg.clock)
         granted, reason = self.claims.answer(
@@ -257,8 +265,8 @@ class PeerNode:
             working_on=lambda n: self.tree.behaviors[n].working_by == self.me,
             conflicts=self.tree.conflicting,
         )
-        if granted and self.intent_cycles > 0:
-            self.tree.defer(msg.node, self.intent_cycles)
+        if granted and self.intents:
+            self._intend(msg.agent, msg.node, msg.clock)
         self._outbox.append(ClaimReply(
             agent=self.me,
             to=msg.agent,
@@ -291,7 +299,22 @@ class PeerNode:
         self._last_status[peer] = msg.clock
         self.clock.observe(msg.clock)
         apply_status(self.tree, msg)
+        intent = self._intents.get(peer)
+        if intent is not None and msg.clock > intent[1]:
+            for r in msg.nodes:
+                if r.node == intent[0] and r.state != "active":
+                    self._intend(peer, None)
         return True
+
+    def _intend(self, peer: str, node: str | None, clock: int = 0) -> None:
+        """``peer``'s unresolved claim is now on ``node`` (None: it has none): hold what it claims, release what
+        no peer claims any more."""
+        old = self._intents.pop(peer, None)
+        if node is not None:
+            self._intents[peer] = (node, clock)
+            self.tree.hold(node)
+        if old is not None and old[0] != node and all(n != old[0] for n, _ in self._intents.values()):
+            self.tree.hold(old[0], False)
 
     # ------------------------------------------------------------------ outbound
     def emit_changes(self, at: Moment, detail: dict[str, str] | None = None) -> None:
@@ -320,6 +343,12 @@ class PeerNode:
             self._changed.clear()
             self._news = False
             self._status(reports, full=False)
+
+    def full_status_period(self, base: float) -> float:
+        """Seconds between my full statuses: ``base`` in a team of up to ``HEARTBEAT_TEAM``, longer in proportion
+        beyond, so that what every teammate receives in full statuses stays bounded as the team grows (each is
+        sent to every peer: n^2 otherwise)."""
+        return base * max(1.0, (len(self.alive) + 1) / HEARTBEAT_TEAM)
 
     def full_status(self) -> None:
         """Every behavior's state in one status (the heartbeat, and the last word on leaving); it covers every
@@ -363,7 +392,7 @@ class PeerNode:
         if sent is not None:
             sent.resent = True
             sent.period = min(self.round_trip.ceiling, 2 * sent.period)
-        self._outbox.append(Claim(agent=self.me, node=node, clock=stamp.clock))
+        self._outbox.append(Claim(agent=self.me, node=node, clock=stamp.clock, ask=sorted(self.claims.missing(node))))
         return True
 
     def hold_off(self) -> float:

@@ -113,7 +113,7 @@ class BehaviorNode(TreeNode):
     """A leaf: one physical action (place ``object``), worked on by at most one teammate at a time.
     ``working_by``/``done_by`` are read-only; change them with ``TaskTree.set_working`` and friends."""
 
-    __slots__ = ("object", "_working_by", "_done_by", "_eligible", "_index")
+    __slots__ = ("object", "_working_by", "_done_by", "_eligible", "_index", "_held")
 
     def __init__(self, name: str, object: str) -> None:
         super().__init__(name)
@@ -122,6 +122,7 @@ class BehaviorNode(TreeNode):
         self._done_by: str | None = None
         self._eligible = False
         self._index = 0
+        self._held = False
 
     @property
     def working_by(self) -> str | None:
@@ -382,7 +383,7 @@ class TaskTree:
                             stack.append(c)
                 else:
                     b: BehaviorNode = n  # type: ignore[assignment]  # not is_goal: a leaf
-                    if b._working_by is None:
+                    if b._working_by is None and not b._held:
                         b._eligible = True
                         frontier.append(b)
         goals.reverse()
@@ -487,11 +488,17 @@ class TaskTree:
         self._next_expiry = min(self._lowered.values())
         self._dirty = True
 
-    def defer(self, name: str, cycles: int) -> None:
-        """Lower ``name`` for the next ``cycles`` update cycles unless it is already lowered for longer (a peer's
-        claim on it makes it unlikely to be won here; a longer lowering, such as giving up, stands)."""
-        if self.nodes[name]._lowered_until < self._cycle + cycles:
-            self.lower_activation(name, cycles)
+    def hold(self, name: str, held: bool = True) -> None:
+        """Keep behavior ``name`` out of the eligible frontier until released (``held=False``), whatever its
+        lowering: a peer's pending claim on it, which a claim of mine would most likely lose."""
+        b = self._behavior(name)
+        if b._held != held:
+            b._held = held
+            self._dirty = True
+
+    def held(self) -> list[str]:
+        """The behaviors held out of the frontier, in tree order."""
+        return [n for n, b in self.behaviors.items() if b._held]
 
     def lowered(self) -> dict[str, int]:
         """Lowered nodes and how many more update cycles each stays suppressed."""

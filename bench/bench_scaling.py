@@ -6,7 +6,8 @@ seeded random potentials, ``PeerProtocol.claim``, a fixed short sleep standing i
 ``PeerProtocol.finish``, until its tree is complete. Prints makespan against the ideal, messages published per
 decision, claims lost (and per behavior done) and CPU per teammate, and an ERROR line when any behavior was not
 done exactly once by exactly one robot; asserts nothing. ``--work 1.0 --groups 2 --groups-16 2`` is the run
-closer to a pick-and-place (1 s per behavior, 40 behaviors to do).
+closer to a pick-and-place (1 s per behavior, 40 behaviors to do). The robots run niced (``--robot-nice``): the
+router stands for the network, which in a real team does not share two cores with 32 robots.
 """
 
 from __future__ import annotations
@@ -15,7 +16,9 @@ import argparse
 import asyncio
 import dataclasses
 import json
+import logging
 import math
+import os
 import resource
 import signal
 import statistics
@@ -43,6 +46,9 @@ WORK_WALL_S = 0.02
 LINGER_WALL_S = 0.5
 TEAM_SLACK_WALL_S = 180.0  # beyond a robot's --timeout: the join wait, startup and the linger
 KINDS = ("claim", "reply", "status", "event")
+# The robots run niced so that the router, which stands for the network (in a real team it has its own machine),
+# is not starved: at 0, 33 processes on 2 cores starve it past the 2 s lease and robots are taken for gone.
+ROBOT_NICE = 10
 
 
 def make_task(groups: int, width: int) -> TaskNode:
@@ -185,7 +191,8 @@ def stop(procs: list[subprocess.Popen]) -> None:
 
 
 async def measure(
-    endpoint: str, n: int, groups: int, width: int, work: float, full_status: float, lease_ms: int = 0
+    endpoint: str, n: int, groups: int, width: int, work: float, full_status: float, lease_ms: int = 0,
+    robot_nice: int = 0, logs: Path | None = None,
 ) -> tuple[list[dict], float, float]:
     """One team of ``n`` robot processes on one task; their JSON results, the router's CPU seconds, startup wall s."""
     team = f"bscale{n}x{int(time.time() * 1000) % 10**7}"
@@ -194,12 +201,16 @@ async def measure(
     procs: list[subprocess.Popen] = []
     try:
         for i in range(n):
+            err = open(logs / f"{team}-r{i}.log", "w") if logs else None  # noqa: SIM115 - the child holds it
             procs.append(subprocess.Popen(
                 [sys.executable, __file__, "--child", "--name", f"r{i}", "--index", str(i), "--n", str(n),
                  "--team", team, "--connect", endpoint, "--groups", str(groups), "--width", str(width),
-                 "--work", str(work), "--full-status", str(full_status), "--lease-ms", str(lease_ms)],
-                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                 "--work", str(work), "--full-status", str(full_status), "--lease-ms", str(lease_ms),
+                 "--robot-nice", str(robot_nice), *(["--logs", str(logs)] if logs else [])],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, stderr=err or subprocess.DEVNULL,
             ))
+            if err is not None:
+                err.close()
         pipes = [(p.stdin, p.stdout) for p in procs]
         for p, (_, out) in zip(procs, pipes, strict=True):
             assert out is not None
@@ -268,7 +279,7 @@ async def main(a: argparse.Namespace) -> None:
             groups, width = (a.groups_16, a.width) if n >= 16 else (a.groups, a.width)
             try:
                 results, router_cpu, startup = await asyncio.wait_for(
-                    measure(endpoint, n, groups, width, a.work, a.full_status, a.lease_ms),
+                    measure(endpoint, n, groups, width, a.work, a.full_status, a.lease_ms, a.robot_nice, a.logs),
                     a.timeout + TEAM_SLACK_WALL_S)
             except (TimeoutError, RuntimeError, ValueError, IndexError) as exc:
                 print(f"ERROR ({n} robots): the team did not finish ({type(exc).__name__} {exc})", flush=True)
@@ -325,6 +336,10 @@ if __name__ == "__main__":
     ap.add_argument("--lease-ms", type=int, default=0,
                     help="the robots' Zenoh lease (default: BusConfig's); a starved process outliving it is taken "
                          "for gone, and the claim rule then trades exclusion for progress")
+    ap.add_argument("--robot-nice", type=int, default=ROBOT_NICE,
+                    help="niceness of the robot processes (default %(default)s: the router, standing for the "
+                         "network, is not starved by 32 robots on two cores; 0: share the cores alike)")
+    ap.add_argument("--logs", type=Path, help="a folder for each robot's warnings (who was taken for gone)")
     ap.add_argument("--child", action="store_true")
     ap.add_argument("--name")
     ap.add_argument("--index", type=int, default=0)
@@ -334,6 +349,9 @@ if __name__ == "__main__":
     ap.add_argument("--timeout", type=float, default=180.0)
     args = ap.parse_args()
     if args.child:
+        os.nice(args.robot_nice)
+        if args.logs:
+            logging.basicConfig(level=logging.WARNING, format="%(relativeCreated)d %(name)s %(message)s")
         asyncio.run(robot(args))
     else:
         asyncio.run(main(args))

@@ -23,6 +23,7 @@ MAX_CLOCK = 2**63 - 1
 Clock = Annotated[int, Field(ge=0, le=MAX_CLOCK)]
 Quat = tuple[Finite, Finite, Finite, Finite]
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
+MAX_TEAM = 256  # teammates a message may list
 
 
 class Message(BaseModel):
@@ -123,11 +124,13 @@ class PeerStatus(Message):
 
 
 class Claim(Message):
-    """A timestamped request to work on ``node``; peers answer each (node, clock, agent) idempotently."""
+    """A timestamped request to work on ``node``; peers answer each (node, clock, agent) idempotently. A resend
+    lists in ``ask`` the peers whose answers are still missing (empty: every peer answers)."""
 
     agent: Name
     node: Name
     clock: Clock
+    ask: Annotated[list[Name], Field(max_length=MAX_TEAM)] = Field(default_factory=list)
 
 
 class ClaimReply(Message):

@@ -29,7 +29,7 @@ from hypothesis import strategies as st
 from agents.claims import Answer, ClaimBook, LamportClock, Stamp
 from agents.protocol import HOLD_OFF_DOUBLINGS, Inbound, Moment, Outbound, PeerNode, RoundTrip
 from agents.tree import AndNode, BehaviorNode, GoalNode, OrNode, TaskTree, ThenNode, TreeNode, place
-from bus.messages import Claim, ClaimReply, NodeEvent, PeerStatus
+from bus.messages import Claim, ClaimReply, NodeEvent, NodeReport, PeerStatus
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -368,7 +368,7 @@ class Teammate:
         self.peer = breaking(PeerNode(
             name, self.tree, set(team), lower_cycles=rng.randint(1, 8),
             resend_floor=self.RESEND, resend_ceiling=self.RESEND_CEILING, rng=random.Random(rng.random()),
-            intent_cycles=rng.choice((0, rng.randint(1, 8))) if intents else 0,
+            intents=intents and rng.random() < 0.7,
         ), rules)
         for mate in team:
             self.peer.on_alive(mate, True)
@@ -443,8 +443,8 @@ class Outcome:
 
 def simulate(shape: Shape, n: int, seed: int, net: Net, *, rules: Rules = Rules(), max_work: int = 8,
              fail: float = 0.1, crash: bool = False, max_ticks: int = 6000, intents: bool = True) -> Outcome:
-    """``intents``: teammates defer behaviors they granted claims on (some for a random number of cycles, some not
-    at all); False turns that off, leaving more races for a broken rule to lose."""
+    """``intents``: most teammates hold behaviors they granted claims on out of their choice while the claim is
+    unresolved; False turns that off, leaving more races for a broken rule to lose."""
     rng = random.Random(seed)
     names = [f"r{i}" for i in range(n)]
     probe = build(shape)
@@ -616,16 +616,51 @@ def test_a_status_delta_carries_news_not_echoes() -> None:
     assert len(_statuses(peer)) == 1, "so is finishing"
 
 
-def test_a_granted_claim_defers_its_behavior_here() -> None:
+def test_a_granted_claim_holds_its_behavior_until_resolved() -> None:
     peer, tree = _pair()
     potentials = {"PLACE-a": 1.0, "PLACE-x": 5.0, "PLACE-y": 2.0}
-    peer.intent_cycles = 3
     assert tree.update(potentials) == "PLACE-x"
     peer.receive(Claim(agent="r1", node="PLACE-x", clock=1))
     (reply,) = [m for m in peer.take_outbound() if isinstance(m, ClaimReply)]
     assert reply.granted
-    choices = [tree.update(potentials) for _ in range(4)]
-    assert "PLACE-x" not in choices[:3] and choices[3] == "PLACE-x", "deferred for intent_cycles, then back"
-    tree.lower_activation("PLACE-y", 50)
+    assert [tree.update(potentials) for _ in range(30)] == ["PLACE-y"] * 30, "held while r1's claim is open"
+    active = NodeReport(node="PLACE-x", state="active")
+    peer.receive(PeerStatus(agent="r1", clock=3, full=True, nodes=[active]))
+    assert tree.update(potentials) == "PLACE-y", "r1 still claims it"
+    peer.receive(PeerStatus(agent="r1", clock=4, full=True, nodes=[NodeReport(node="PLACE-x", state="inactive")]))
+    assert tree.update(potentials) == "PLACE-x", "r1 lost it: free to choose again"
     peer.receive(Claim(agent="r1", node="PLACE-y", clock=9))
-    assert tree.lowered()["PLACE-y"] > 40, "a longer lowering stands"
+    peer.receive(Claim(agent="r1", node="PLACE-a", clock=12))
+    assert tree.held() == ["PLACE-a"], "a new claim of r1's replaces its last"
+    peer.on_alive("r1", False)
+    assert tree.held() == [], "r1 gone: nothing held for it"
+
+
+def test_a_resend_asks_only_the_peers_still_missing() -> None:
+    tree = TaskTree(AndNode("root", place("a"), OrNode("alts", place("x"), place("y"))))
+    peer = PeerNode("r0", tree, {"r0", "r1", "r2"}, rng=random.Random(0))
+    for mate in ("r1", "r2"):
+        peer.on_alive(mate, True)
+    peer.open_claim("PLACE-a", Moment(1.0, 0.0))
+    (first,) = [m for m in peer.take_outbound() if isinstance(m, Claim)]
+    assert first.ask == [], "the first send asks everyone"
+    peer.receive(ClaimReply(agent="r1", to="r0", node="PLACE-a", clock=5, claim_clock=first.clock, granted=True,
+                            reason="free"), 1.1)
+    peer.resend_claim("PLACE-a")
+    (again,) = [m for m in peer.take_outbound() if isinstance(m, Claim)]
+    assert (again.clock, again.ask) == (first.clock, ["r2"])
+    r1 = PeerNode("r1", TaskTree(AndNode("root", place("a"), OrNode("alts", place("x"), place("y")))),
+                  {"r0", "r1", "r2"})
+    assert r1.receive(first) and r1.take_outbound(), "asked: r1 answers"
+    assert not r1.receive(again) and not r1.take_outbound(), "r1's answer is in: the resend passes it by"
+
+
+def test_the_heartbeat_slows_as_the_team_grows() -> None:
+    names = {f"r{i}" for i in range(32)}
+    peer = PeerNode("r0", TaskTree(AndNode("root", place("a"))), names)
+    for mate in sorted(names - {"r0"})[:7]:
+        peer.on_alive(mate, True)
+    assert peer.full_status_period(0.5) == 0.5, "eight teammates: the base period"
+    for mate in names - {"r0"}:
+        peer.on_alive(mate, True)
+    assert peer.full_status_period(0.5) == 2.0, "32: four times as long, so each receives as many statuses"
