@@ -320,9 +320,9 @@ class PeerNode:
     def emit_changes(self, at: Moment, detail: dict[str, str] | None = None) -> None:
         """A NodeEvent for every behavior whose state in this tree changed since last told, then a status delta of
         the changes so far if any is this teammate's news (see the module's rules)."""
-        for name, b in self.tree.behaviors.items():
-            state = self.tree.state_of(name, self.me)
-            if self._reported.get(name) == state:
+        reported = self._reported
+        for name, b, state in self.tree.behavior_states(self.me):
+            if reported.get(name) == state:
                 continue
             previous = self._reported.get(name)
             self._reported[name] = state

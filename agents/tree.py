@@ -26,7 +26,7 @@ the tree once. A steady cycle only visits the eligible behaviors and the activat
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from typing import ClassVar, Protocol
 
 from bus.vocabulary import NodeState
@@ -551,6 +551,18 @@ class TaskTree:
         if node.active:
             return "active"
         return "inactive"
+
+    def behavior_states(self, me: str) -> Iterator[tuple[str, BehaviorNode, NodeState]]:
+        """Every behavior with its state as ``me`` reports it (``state_of``), in tree order: one pass for a whole
+        tree, as a teammate's every cycle asks."""
+        self._refresh()
+        for name, b in self.behaviors.items():
+            if b._done:
+                yield name, b, "done"
+            elif b._working_by == me:
+                yield name, b, "working"
+            else:
+                yield name, b, "active" if b.active else "inactive"
 
     def _behavior(self, name: str) -> BehaviorNode:
         try:

@@ -70,7 +70,7 @@ def test_short_soak_with_latency_loss_duplication_and_reordering(tmp_path: Path)
     team = "soak" + uuid.uuid4().hex[:8]
     out = tmp_path / "soak"
     r = subprocess.run(
-        [sys.executable, "-m", "cli", "soak", str(SMALL), "--runs", "2", "--speed", "10", "--seed", "5",
+        [sys.executable, "-m", "cli", "soak", str(SMALL), "--runs", "1", "--speed", "10", "--seed", "5",
          "--latency", "50", "--jitter", "20", "--loss", "0.05", "--dup", "0.01", "--reorder", "0.01",
          "--out", str(out), "--team", team, "--timeout", "120"],
         cwd=ROOT, capture_output=True, text=True, timeout=400,
@@ -78,7 +78,7 @@ def test_short_soak_with_latency_loss_duplication_and_reordering(tmp_path: Path)
     assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
     assert "violations     0" in r.stdout and "hangs/crashes  0" in r.stdout, r.stdout
     episodes = sorted(out.glob("episode-*"))
-    assert len(episodes) == 2
+    assert len(episodes) == 1  # more episodes, back to back: the report's tests above, and `hrteam soak` itself
     task = load_scenario(SMALL).task
     lost = 0
     for ep in episodes:

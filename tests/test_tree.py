@@ -404,3 +404,26 @@ def test_behavior_node_alone_is_a_tree() -> None:
     assert tree.update({"only": 1.0}) == "only"
     tree.set_done("only", "r1")
     assert tree.complete
+
+
+def test_behavior_states_agree_with_state_of_through_a_run() -> None:
+    import random
+
+    rng = random.Random(3)
+    tree = TaskTree(ThenNode("root", AndNode("g", place("a"), place("b"), OrNode("o", place("x"), place("y"))),
+                             place("z")))
+    seen: set[str] = set()
+    for _ in range(60):
+        choice = tree.update({b: rng.random() for b in tree.behaviors})
+        step = rng.random()
+        if choice is not None and step < 0.3:
+            tree.set_working(choice, rng.choice(["me", "peer"]))
+        elif step < 0.5 and (working := [n for n, b in tree.behaviors.items() if b.working_by and not b.done]):
+            n = rng.choice(working)
+            (tree.set_done if rng.random() < 0.7 else tree.clear_working)(n, tree.behaviors[n].working_by or "")
+        elif choice is not None and step < 0.6:
+            tree.lower_activation(choice, rng.randint(1, 5))
+        states = [(n, s) for n, _, s in tree.behavior_states("me")]
+        assert states == [(n, tree.state_of(n, "me")) for n in tree.behaviors]
+        seen.update(s for _, s in states)
+    assert seen == {"done", "working", "active", "inactive"}, "every state met"
