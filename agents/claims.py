@@ -48,10 +48,9 @@ uses that freedom against claim storms (the resend period follows the measured r
 resend of one claim and is jittered; a teammate that lost a claim waits a seeded random share of the round
 trip, doubled for each loss in a row, before choosing again; a teammate that granted a claim holds that
 behavior out of its choice until the claim is resolved, choosing another rather than a claim it would most
-likely lose); none of it touches
-an answer, a stamp or an outcome, and a resend is the same claim (same stamp, cached answers), asked only of
-the peers whose answers are missing (the others have answered that very stamp already), so every case above
-holds unchanged.
+likely lose); none of it touches an answer, a stamp or an outcome, and a resend is the same claim (same stamp,
+cached answers), asked only of the peers whose answers are missing (the others have answered that very stamp
+already), so every case above holds unchanged.
 """
 
 from __future__ import annotations

@@ -302,8 +302,10 @@ class PeerNode:
         intent = self._intents.get(peer)
         if intent is not None and msg.clock > intent[1]:
             for r in msg.nodes:
-                if r.node == intent[0] and r.state != "active":
-                    self._intend(peer, None)
+                if r.node == intent[0]:
+                    if r.state != "active":
+                        self._intend(peer, None)
+                    break
         return True
 
     def _intend(self, peer: str, node: str | None, clock: int = 0) -> None:
@@ -322,10 +324,10 @@ class PeerNode:
         the changes so far if any is this teammate's news (see the module's rules)."""
         reported = self._reported
         for name, b, state in self.tree.behavior_states(self.me):
-            if reported.get(name) == state:
+            previous = reported.get(name)
+            if previous == state:
                 continue
-            previous = self._reported.get(name)
-            self._reported[name] = state
+            reported[name] = state
             self._changed.add(name)
             if "working" in (state, previous) or (state == "done" and b.done_by == self.me):
                 self._news = True

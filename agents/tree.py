@@ -544,25 +544,14 @@ class TaskTree:
         ``me``), or inactive."""
         node = self.nodes[name]
         self._refresh()
-        if node._done:
-            return "done"
-        if isinstance(node, BehaviorNode) and node._working_by == me:
-            return "working"
-        if node.active:
-            return "active"
-        return "inactive"
+        return _state(node, me)
 
     def behavior_states(self, me: str) -> Iterator[tuple[str, BehaviorNode, NodeState]]:
         """Every behavior with its state as ``me`` reports it (``state_of``), in tree order: one pass for a whole
         tree, as a teammate's every cycle asks."""
         self._refresh()
         for name, b in self.behaviors.items():
-            if b._done:
-                yield name, b, "done"
-            elif b._working_by == me:
-                yield name, b, "working"
-            else:
-                yield name, b, "active" if b.active else "inactive"
+            yield name, b, _state(b, me)
 
     def _behavior(self, name: str) -> BehaviorNode:
         try:
@@ -573,6 +562,15 @@ class TaskTree:
 
     def __repr__(self) -> str:
         return f"TaskTree(root={self.root.name!r}, behaviors={len(self.behaviors)}, cycle={self._cycle})"
+
+
+def _state(node: TreeNode, me: str) -> NodeState:
+    """``node``'s state as teammate ``me`` reports it, the tree refreshed (``TaskTree.state_of``)."""
+    if node._done:
+        return "done"
+    if not node.is_goal and node._working_by == me:  # type: ignore[attr-defined]  # not is_goal: a behavior
+        return "working"
+    return "active" if node.active else "inactive"
 
 
 def _behaviors_under(node: TreeNode) -> Iterable[BehaviorNode]:
