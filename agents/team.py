@@ -415,10 +415,9 @@ class Launch:
     def close_recording(self, summary: dict) -> None:
         """The summary into the recording, then the recorder and the viewer ended."""
         if self.recording.on:
-            import rerun as rr
-
-            self.recording.log(SUMMARY, rr.TextDocument(f"```json\n{json.dumps(summary, indent=1)}\n```",
-                                                        media_type="text/markdown"), sim_s=self.sim)
+            document = f"```json\n{json.dumps(summary, indent=1)}\n```"
+            self.recording.log(SUMMARY, self.recording.archetypes.TextDocument(document, media_type="text/markdown"),
+                               sim_s=self.sim)
             self.recording.close()
         if self.opts.view and sys.stdin.isatty():
             self.say("hrteam: the run is over; the viewer stays open until Enter or Ctrl-C")

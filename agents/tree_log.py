@@ -91,8 +91,7 @@ class TreeLog:
 
     def graph(self, sim_s: float) -> None:
         """The tree graph again when any node's state or worker changed since it was last logged."""
-        import rerun as rr
-
+        ra = self.recording.archetypes
         names = list(self.tree.nodes)
         labels = tuple(f"{node_state(self.tree, n, self.me)}:{node_label(self.tree, n)}" for n in names)
         if labels == self._shown:
@@ -101,8 +100,8 @@ class TreeLog:
         self._shown = labels
         path = tree_graph(self.me)
         colours = [STATE_COLOURS[lab.split(":", 1)[0]] for lab in labels]
-        self.recording.log(path, rr.GraphNodes(
+        self.recording.log(path, ra.GraphNodes(
             names, positions=[self._pos[n] for n in names], colors=colours,
             labels=[lab.split(":", 1)[1] for lab in labels], show_labels=True), sim_s=sim_s)
         if first:
-            self.recording.log(path, rr.GraphEdges(self._edges, graph_type="directed"), static=True)
+            self.recording.log(path, ra.GraphEdges(self._edges), static=True)

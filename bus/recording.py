@@ -3,20 +3,26 @@ the run's id) by streaming to the run's recorder (``rerun --save``, started by t
 for a distributed run), on two timelines: ``sim`` (simulated seconds) and ``wall`` (the wall clock).
 
 Logging never blocks the process: rerun batches on its own threads and its gRPC sink drops, not waits, when the
-recorder is slow or gone. A process with no recorder address gets ``Recording.off()``, whose calls do nothing and
-which never imports rerun (a second of start-up and 100 MB a process). The entity paths every process uses are
-defined here, once, so the viewer's layout and the tests that read a recording back agree with the loggers.
+recorder is slow or gone. It logs through rerun's native layer (``rerun_bindings``) with the archetypes of
+``bus.archetypes``, never importing the ``rerun`` package (0.35-0.5 s of CPU a process; only the launcher's
+``blueprint`` does). A process with no recorder address gets ``Recording.off()``, whose calls do nothing and which
+imports neither. The entity paths every process uses are defined here, once, so the viewer's layout and the tests
+that read a recording back agree with the loggers.
 """
 
 from __future__ import annotations
 
+import atexit
 import logging
 import threading
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from bus.archetypes import Components
 
 log = logging.getLogger("hrteam.recording")
 
@@ -107,8 +113,14 @@ def dialog_log(person: str) -> str:
     return f"logs/people/{person}/dialog"
 
 
+# The mesh files the viewer loads (an ``Asset3D``), by the media type it is told; pybullet also reads .dae.
+MESH_MEDIA_TYPES = {".obj": "model/obj", ".stl": "model/stl", ".glb": "model/gltf-binary", ".gltf": "model/gltf+json"}
+
 EVENTS = "logs/events"
 SUMMARY = "summary"
+
+
+_SHUTDOWN_AT_EXIT: list[Any] = []  # rerun's shutdown, once registered
 
 
 class Recording:
@@ -127,40 +139,52 @@ class Recording:
         self._held_since = time.monotonic()
         if not self.on:
             return
-        import rerun as rr
+        import rerun_bindings as bindings
 
-        self.rr = rr
-        self._stream = rr.RecordingStream(APPLICATION, recording_id=run_id, send_properties=False)
-        sinks = [rr.GrpcSink(url) if url.startswith("rerun") else rr.FileSink(url) for url in dict.fromkeys(urls)]
-        self._stream.set_sinks(*sinks)
+        from bus import archetypes
+
+        self.archetypes = archetypes  # what the loggers build their entries with
+        self._bindings = bindings
+        self._stream = bindings.new_recording(application_id=APPLICATION, recording_id=run_id, make_default=False,
+                                              make_thread_default=False, send_properties=False)
+        sinks = [bindings.GrpcSink(url) if url.startswith("rerun") else bindings.FileSink(url)
+                 for url in dict.fromkeys(urls)]
+        bindings.set_sinks(sinks, recording=self._stream)
+        if not _SHUTDOWN_AT_EXIT:  # as the rerun package does: what is still queued goes out at exit
+            _SHUTDOWN_AT_EXIT.append(atexit.register(bindings.shutdown))
         log.info("recording %s into %s", run_id, ", ".join(urls))
 
     @classmethod
     def off(cls, process: str = "") -> Recording:
         return cls(None, (), process)
 
-    def log(self, path: str, *entries: Any, sim_s: float | None = None, static: bool = False) -> None:
-        """Log rerun archetypes at ``path`` at simulated time ``sim_s`` (default: the newest seen)."""
+    def log(self, path: str, *entries: Components, sim_s: float | None = None, static: bool = False) -> None:
+        """Log archetypes (``bus.archetypes``) at ``path`` at simulated time ``sim_s`` (default: the newest seen)."""
         if not self.on:
             return
+        bindings = self._bindings
+        components: Components = {}
+        for entry in entries:
+            components.update(entry)
         with self._lock:
             if sim_s is not None:
                 self.sim_s = max(self.sim_s, sim_s)
-            if not static:
-                self._stream.set_time(SIM, duration=self.sim_s if sim_s is None else sim_s)
-                self._stream.set_time(WALL, timestamp=time.time())
             try:
-                self._stream.log(path, *entries, static=static)
+                if not static:
+                    at = self.sim_s if sim_s is None else sim_s
+                    bindings.set_time_duration_nanos(SIM, round(at * 1e9), recording=self._stream)
+                    bindings.set_time_timestamp_nanos_since_epoch(WALL, time.time_ns(), recording=self._stream)
+                bindings.log_arrow_msg(path, components=components, static_=static, recording=self._stream)
             except Exception as exc:  # a bad entry must not end a teammate: it is the recording's loss only
                 log.warning("not recorded at %s: %s", path, exc)
 
     def text(self, path: str, line: str, *, level: str = "INFO", sim_s: float | None = None) -> None:
         if self.on:
-            self.log(path, self.rr.TextLog(line, level=level), sim_s=sim_s)
+            self.log(path, self.archetypes.TextLog(line, level=level), sim_s=sim_s)
 
     def scalar(self, path: str, value: float, *, sim_s: float | None = None) -> None:
         if self.on:
-            self.log(path, self.rr.Scalars(float(value)), sim_s=sim_s)
+            self.log(path, self.archetypes.Scalars(value), sim_s=sim_s)
 
     def later(self, path: str, kind: str, values: tuple[float, ...], sim_s: float) -> None:
         """Hold a ``kind`` row ("transform": x, y, z, qx, qy, qz, qw; "scalar": one value) of ``path`` at
@@ -182,25 +206,27 @@ class Recording:
         """Send every row ``later`` holds, one columnar send an entity."""
         if not self.on:
             return
-        rr = self.rr
         with self._lock:
             held, self._held, self._held_since = self._held, {}, time.monotonic()
             for path, (kind, sims, walls, rows) in held.items():
                 values = np.asarray(rows, dtype=float)
                 if kind == "transform":
-                    columns = rr.Transform3D.columns(translation=values[:, :3], quaternion=values[:, 3:])
+                    columns = self.archetypes.transform_columns(values[:, :3], values[:, 3:])
                 else:
-                    columns = rr.Scalars.columns(scalars=values[:, 0])
-                times = [rr.TimeColumn(SIM, duration=sims), rr.TimeColumn(WALL, timestamp=walls)]
+                    columns = self.archetypes.scalar_columns(values[:, 0])
                 try:
-                    self._stream.send_columns(path, indexes=times, columns=columns)
+                    times = self.archetypes.time_columns(sims, walls, SIM, WALL)
+                    self._bindings.send_arrow_chunk(path, timelines=times, components=columns, recording=self._stream)
                 except Exception as exc:  # the recording's loss only
                     log.warning("not recorded at %s: %s", path, exc)
 
     def blueprint(self, blueprint: Any) -> None:
-        """The viewer's default layout for this recording (the launcher's to send)."""
+        """The viewer's default layout for this recording (the launcher's to send: it imports the rerun package)."""
         if self.on:
-            self._stream.send_blueprint(blueprint, make_active=False, make_default=True)
+            from rerun.blueprint.api import create_in_memory_blueprint
+
+            storage = create_in_memory_blueprint(application_id=APPLICATION, blueprint=blueprint).storage
+            self._bindings.send_blueprint(storage, False, True, recording=self._stream)
 
     def close(self) -> None:
         """Hand what is queued to the recorder (waiting at most ``FLUSH_WALL_S``), then disconnect."""
@@ -209,8 +235,8 @@ class Recording:
         self.send_held()
         self.on = False
         try:
-            self._stream.flush(timeout_sec=FLUSH_WALL_S)
-            self._stream.disconnect()
+            self._bindings.flush(timeout_sec=FLUSH_WALL_S, recording=self._stream)
+            self._bindings.disconnect(recording=self._stream)
         except Exception as exc:
             log.warning("recording not flushed: %s", exc)
 

@@ -109,7 +109,7 @@ class GraspLog:
     def __init__(self, recording: Recording, robot: str, gripper: GripperSpec, hand: HandModel) -> None:
         assert recording.on, "a GraspLog is for a recording that is on"
         self.recording = recording
-        self.rr = recording.rr
+        self.ra = recording.archetypes
         self.robot = robot
         self.gripper = gripper
         self.hand = hand
@@ -125,14 +125,14 @@ class GraspLog:
         if now - self.image_wall < 1.0 / IMAGE_HZ_WALL:
             return False
         self.image_wall = now
-        rr, rec, s = self.rr, self.recording, IMAGE_STRIDE
+        ra, rec, s = self.ra, self.recording, IMAGE_STRIDE
         path = camera_image(self.robot, "segmentation")
         if not self.labelled:
             self.labelled = True
-            rec.log(path, rr.AnnotationContext([(int(b) + 1, name) for b, name in header.labels.items()]),
+            rec.log(path, ra.AnnotationContext([(int(b) + 1, name) for b, name in header.labels.items()]),
                     static=True)
-        rec.log(camera_image(self.robot, "depth"), rr.DepthImage(depth[::s, ::s], meter=1.0), sim_s=header.sim_time)
-        rec.log(path, rr.SegmentationImage((seg[::s, ::s] + 1).astype(np.uint16)), sim_s=header.sim_time)
+        rec.log(camera_image(self.robot, "depth"), ra.DepthImage(depth[::s, ::s], meter=1.0), sim_s=header.sim_time)
+        rec.log(path, ra.SegmentationImage((seg[::s, ::s] + 1).astype(np.uint16)), sim_s=header.sim_time)
         return True
 
     def series(self, scores: GraspScores) -> None:
@@ -150,31 +150,31 @@ class GraspLog:
                 self._object(name, scored, published, scores.sim_time)
 
     def _object(self, name: str, scored: Scored, published: ObjectGrasp, sim_s: float) -> None:
-        rr, rec, robot = self.rr, self.recording, self.robot
+        ra, rec, robot = self.ra, self.recording, self.robot
         crop, result = scored.crop, scored.result
         if crop is None:  # placed, held or out of view: what was drawn of it is no longer so
             for path in (crop_cloud(robot, name), grasp_candidates(robot, name), published_grasp(robot, name)):
-                rec.log(path, rr.Clear(recursive=False), sim_s=sim_s)
+                rec.log(path, ra.Clear(), sim_s=sim_s)
         else:
             step = max(1, math.ceil(len(crop.points) / CLOUD_POINTS))
-            rec.log(crop_cloud(robot, name), rr.Points3D(crop.to_world(crop.points[::step]), radii=0.002),
+            rec.log(crop_cloud(robot, name), ra.Points3D(crop.to_world(crop.points[::step]), radii=0.002),
                     sim_s=sim_s)
         top = result.top if result is not None else None
         if top is not None and len(top.scores) > 0:
             opening = np.minimum(top.widths + 2.0 * self.hand.width_margin, self.hand.max_opening)
             strips = gripper_outlines(self.hand, top.positions, top.rotations, opening)
             rec.log(grasp_candidates(robot, name),
-                    rr.LineStrips3D(strips, colors=score_colour(top.scores), radii=CANDIDATE_RADIUS), sim_s=sim_s)
+                    ra.LineStrips3D(strips, colors=score_colour(top.scores), radii=CANDIDATE_RADIUS), sim_s=sim_s)
         elif crop is not None:
-            rec.log(grasp_candidates(robot, name), rr.Clear(recursive=False), sim_s=sim_s)
+            rec.log(grasp_candidates(robot, name), ra.Clear(), sim_s=sim_s)
         grasp = published.grasp if published.score > 0 else None
         if grasp is not None:
             strips = gripper_outlines(self.hand, np.asarray([grasp.position]),  # jaws open, as the hand comes in
                                       quat_to_matrix(grasp.orientation)[None], np.array([self.hand.max_opening]))
             rec.log(published_grasp(robot, name),
-                    rr.LineStrips3D(strips, colors=PUBLISHED_COLOUR, radii=PUBLISHED_RADIUS), sim_s=sim_s)
+                    ra.LineStrips3D(strips, colors=PUBLISHED_COLOUR, radii=PUBLISHED_RADIUS), sim_s=sim_s)
         elif crop is not None:
-            rec.log(published_grasp(robot, name), rr.Clear(recursive=False), sim_s=sim_s)
+            rec.log(published_grasp(robot, name), ra.Clear(), sim_s=sim_s)
         reason = zeroed_by(scored, published, self.gripper)
         which = reason.split(":", 1)[0] if reason is not None else None
         if which is not None and which != self.zeroed.get(name):  # once per zeroing, not at every frame it lasts

@@ -155,12 +155,10 @@ def test_logging_never_waits_for_a_recorder_that_takes_nothing() -> None:
     threading.Thread(target=lambda: held.append(server.accept()[0]), daemon=True).start()
     rec = Recording("stalled", [f"rerun+http://127.0.0.1:{server.getsockname()[1]}/proxy"], "test")
     try:
-        import rerun as rr
-
         cloud = np.random.default_rng(0).random((50_000, 3), dtype=np.float32)  # 600 kB an entry
         t0 = time.monotonic()
         for i in range(100):
-            rec.log("world/cloud", rr.Points3D(cloud), sim_s=0.01 * i)
+            rec.log("world/cloud", rec.archetypes.Points3D(cloud), sim_s=0.01 * i)
         logged = time.monotonic() - t0
         t0 = time.monotonic()
         rec.close()

@@ -20,7 +20,16 @@ from typing import Any
 import numpy as np
 import pybullet as p
 
-from bus.recording import WORLD_TABLE, Recording, joint_state, world_base, world_hand, world_link, world_object
+from bus.recording import (
+    MESH_MEDIA_TYPES,
+    WORLD_TABLE,
+    Recording,
+    joint_state,
+    world_base,
+    world_hand,
+    world_link,
+    world_object,
+)
 from scenarios.schema import HAND_SIZE, ObjectSpec
 from world.hand import HAND_COLOR, HandController
 from world.scene import Robot, Scene
@@ -35,8 +44,6 @@ SAMPLE_HZ_WALL = 10.0
 # A pose that moved less than this (m, and quaternion component) since it was last logged is not logged again:
 # the viewer holds an entity's latest transform, and an object rests most of a run.
 STILL = 1e-5
-# Formats the viewer loads (``rr.Asset3D``); pybullet also reads .dae, which it does not.
-MESH_SUFFIXES = (".obj", ".stl", ".glb", ".gltf")
 # A visual mesh bigger than this is drawn with its link's collision mesh instead: the pybullet_data panda's visual
 # meshes are 9 MB an arm, sent to the recorder for every arm of every run; its collision meshes 0.45 MB.
 MESH_BYTES_MAX = 300_000
@@ -51,20 +58,21 @@ def rgba8(color: tuple[float, ...]) -> tuple[int, int, int, int]:
     return r, g, b, a
 
 
-def object_shape(rr: Any, spec: ObjectSpec) -> Any:
-    """The rerun archetype of an object's shape, centred on its body frame as pybullet's is: a mesh object as its
-    visual mesh (``world.meshes``: the triangles, sent once in the static scene)."""
+def object_shape(ra: Any, spec: ObjectSpec) -> Any:
+    """The rerun archetype (built with ``ra``, ``bus.archetypes``) of an object's shape, centred on its body frame
+    as pybullet's is: a mesh object as its visual mesh (``world.meshes``: the triangles, sent once in the static
+    scene)."""
     sx, sy, sz = spec.size
     color = [rgba8(spec.color)]
     geometry = spec.geometry
     if geometry is not None:
         vertices, triangles = geometry.visual.triangles()
-        return rr.Mesh3D(vertex_positions=vertices, triangle_indices=triangles, albedo_factor=color[0])
+        return ra.Mesh3D(vertex_positions=vertices, triangle_indices=triangles, albedo_factor=color[0])
     if spec.shape == "box":
-        return rr.Boxes3D(half_sizes=[[sx / 2, sy / 2, sz / 2]], colors=color, fill_mode="solid")
+        return ra.Boxes3D(half_sizes=[[sx / 2, sy / 2, sz / 2]], colors=color)
     if spec.shape == "cylinder":
-        return rr.Cylinders3D(lengths=[sz], radii=[sx / 2], colors=color, fill_mode="solid")
-    return rr.Ellipsoids3D(half_sizes=[[sx / 2, sy / 2, sz / 2]], colors=color, fill_mode="solid")
+        return ra.Cylinders3D(lengths=[sz], radii=[sx / 2], colors=color)
+    return ra.Ellipsoids3D(half_sizes=[[sx / 2, sy / 2, sz / 2]], colors=color)
 
 
 @dataclass
@@ -84,7 +92,7 @@ def _mesh(path: bytes | str) -> str | None:
     """``path`` if the viewer can load it and it is small enough to send, else None."""
     name = path.decode() if isinstance(path, bytes) else path
     f = Path(name)
-    if f.suffix.lower() not in MESH_SUFFIXES or not f.is_file() or f.stat().st_size > MESH_BYTES_MAX:
+    if f.suffix.lower() not in MESH_MEDIA_TYPES or not f.is_file() or f.stat().st_size > MESH_BYTES_MAX:
         return None
     return name
 
@@ -158,28 +166,28 @@ class SceneLog:
         rec = self.recording
         if not rec.on:
             return
-        rr = rec.rr
+        ra = rec.archetypes
         lo, hi = (np.array(v, float) for v in p.getAABB(self.scene.table, -1, physicsClientId=self.cid))
         for link in range(p.getNumJoints(self.scene.table, physicsClientId=self.cid)):
             a, b = p.getAABB(self.scene.table, link, physicsClientId=self.cid)
             lo, hi = np.minimum(lo, a), np.maximum(hi, b)
         hi[2] = self.scene.table_top
-        rec.log(WORLD_TABLE, rr.Boxes3D(centers=[(lo + hi) / 2], half_sizes=[(hi - lo) / 2], colors=[TABLE_COLOR],
-                                  fill_mode="solid"), static=True)
+        rec.log(WORLD_TABLE, ra.Boxes3D(centers=[(lo + hi) / 2], half_sizes=[(hi - lo) / 2], colors=[TABLE_COLOR]),
+                static=True)
         for name in self.scene.objects:
-            rec.log(world_object(name), object_shape(rr, self.scene.object_spec(name)), static=True)
+            rec.log(world_object(name), object_shape(ra, self.scene.object_spec(name)), static=True)
         for name, robot in self.scene.robots.items():
             self._robot_statics(name, robot)
         if self.hands is not None:
             half = [[s / 2 for s in HAND_SIZE]]
             for person in self.hands.hands:
-                rec.log(world_hand(person), rr.Boxes3D(half_sizes=half, colors=[rgba8(HAND_COLOR)], fill_mode="solid"),
+                rec.log(world_hand(person), ra.Boxes3D(half_sizes=half, colors=[rgba8(HAND_COLOR)]),
                         static=True)
 
     def _robot_statics(self, name: str, robot: Robot) -> None:
-        rec, rr = self.recording, self.recording.rr
-        base = rr.Transform3D(translation=robot.base_position, quaternion=robot.base_orientation)
-        rec.log(world_base(name), base, rr.Points3D([[0, 0, 0]], radii=[BASE_MARKER_RADIUS], colors=[BASE_COLOR],
+        rec, ra = self.recording, self.recording.archetypes
+        base = ra.Transform3D(translation=robot.base_position, quaternion=robot.base_orientation)
+        rec.log(world_base(name), base, ra.Points3D([[0, 0, 0]], radii=[BASE_MARKER_RADIUS], colors=[BASE_COLOR],
                                                     labels=[name]), static=True)
         base_link = world_link(name, p.getBodyInfo(robot.body, physicsClientId=self.cid)[0].decode())
         rec.log(base_link, base, static=True)  # a fixed base: its link never moves
@@ -190,11 +198,11 @@ class SceneLog:
         paths = {-1: base_link, **dict(self._links[name])}
         for link, path in paths.items():
             for i, v in enumerate(link_visuals(self.cid, robot.body, link, frames[link])):
-                at = rr.Transform3D(translation=v.position, quaternion=v.orientation, scale=v.scale)
+                at = ra.Transform3D(translation=v.position, quaternion=v.orientation, scale=v.scale)
                 if v.mesh is not None:
-                    shape = rr.Asset3D(path=v.mesh, albedo_factor=v.color)
+                    shape = ra.Asset3D(path=v.mesh, albedo_factor=v.color)
                 else:
-                    shape = rr.Boxes3D(half_sizes=[v.half_sizes], colors=[v.color], fill_mode="solid")
+                    shape = ra.Boxes3D(half_sizes=[v.half_sizes], colors=[v.color])
                 rec.log(f"{path}/visual/{i}", at, shape, static=True)
 
     def sample(self, sim_s: float) -> bool:
