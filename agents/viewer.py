@@ -17,9 +17,12 @@ import time
 import urllib.parse
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from bus.config import free_port
+
+if TYPE_CHECKING:
+    from bus.blueprint import Layout
 
 RECORDING_FILE = "recording.rrd"
 PORT_WAIT_WALL_S = 10.0  # how long a rerun process may take to listen
@@ -128,26 +131,19 @@ def start_viewer(source: Path | None = None, *, web: bool | None = None, web_por
     return RerunProcess(proc, grpc_url(port), address)
 
 
-def layout(robots: list[str], people: tuple[str, ...] = ()) -> Any:
+def layout(robots: list[str], people: tuple[str, ...] = ()) -> Layout:
     """The viewer's default layout of a run: the world in 3D beside each robot's head camera, every teammate's
     tree, the activation and grasp-score series, and the logs."""
-    import rerun.blueprint as rrb
-
+    from bus.blueprint import Container, Layout, View
     from bus.recording import EVENTS, SIM, camera_image, tree_graph
 
-    cameras = [rrb.Spatial2DView(origin=f"cameras/{r}", name=f"{r} camera",
-                                 contents=[f"+ {camera_image(r, 'segmentation')}"]) for r in robots]
-    trees = [rrb.GraphView(origin=tree_graph(r), name=f"{r}'s tree") for r in (*robots, *people)]
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(rrb.Spatial3DView(origin="world", name="world"), rrb.Horizontal(*cameras),
-                         row_shares=[3, 1]),
-            rrb.Vertical(rrb.Horizontal(*trees), rrb.TimeSeriesView(origin="activation", name="activation"),
-                         rrb.TimeSeriesView(origin="scores", name="grasp scores")),
-            rrb.Vertical(rrb.TextLogView(origin=EVENTS, name="events"),
-                         rrb.TextLogView(origin="logs", name="claims, commands, dialogs", contents=[
-                             "+ logs/**", f"- {EVENTS}"])),
-            column_shares=[3, 3, 2],
-        ),
-        rrb.TimePanel(state="expanded", timeline=SIM), collapse_panels=True,
-    )
+    cameras = tuple(View("2D", f"{r} camera", f"cameras/{r}", (f"+ {camera_image(r, 'segmentation')}",))
+                    for r in robots)
+    trees = tuple(View("Graph", f"{r}'s tree", tree_graph(r)) for r in (*robots, *people))
+    return Layout(Container("horizontal", (
+        Container("vertical", (View("3D", "world", "world"), Container("horizontal", cameras)), (3, 1)),
+        Container("vertical", (Container("horizontal", trees), View("TimeSeries", "activation", "activation"),
+                               View("TimeSeries", "grasp scores", "scores"))),
+        Container("vertical", (View("TextLog", "events", EVENTS),
+                               View("TextLog", "claims, commands, dialogs", "logs", ("+ logs/**", f"- {EVENTS}")))),
+    ), (3, 3, 2)), timeline=SIM)

@@ -4,8 +4,8 @@ for a distributed run), on two timelines: ``sim`` (simulated seconds) and ``wall
 
 Logging never blocks the process: rerun batches on its own threads and its gRPC sink drops, not waits, when the
 recorder is slow or gone. It logs through rerun's native layer (``rerun_bindings``) with the archetypes of
-``bus.archetypes``, never importing the ``rerun`` package (0.35-0.5 s of CPU a process; only the launcher's
-``blueprint`` does). A process with no recorder address gets ``Recording.off()``, whose calls do nothing and which
+``bus.archetypes`` (and the layout of ``bus.blueprint``), never importing the ``rerun`` package (0.35-0.5 s of
+CPU a process). A process with no recorder address gets ``Recording.off()``, whose calls do nothing and which
 imports neither. The entity paths every process uses are defined here, once, so the viewer's layout and the tests
 that read a recording back agree with the loggers.
 """
@@ -23,6 +23,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from bus.archetypes import Components
+    from bus.blueprint import Layout
 
 log = logging.getLogger("hrteam.recording")
 
@@ -220,13 +221,12 @@ class Recording:
                 except Exception as exc:  # the recording's loss only
                     log.warning("not recorded at %s: %s", path, exc)
 
-    def blueprint(self, blueprint: Any) -> None:
-        """The viewer's default layout for this recording (the launcher's to send: it imports the rerun package)."""
+    def blueprint(self, layout: Layout) -> None:
+        """The viewer's default layout for this recording (the launcher's to send)."""
         if self.on:
-            from rerun.blueprint.api import create_in_memory_blueprint
+            from bus.blueprint import send
 
-            storage = create_in_memory_blueprint(application_id=APPLICATION, blueprint=blueprint).storage
-            self._bindings.send_blueprint(storage, False, True, recording=self._stream)
+            send(layout, APPLICATION, self._stream)
 
     def close(self) -> None:
         """Hand what is queued to the recorder (waiting at most ``FLUSH_WALL_S``), then disconnect."""
