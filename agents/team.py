@@ -93,9 +93,15 @@ class Children:
                 child.proc.wait()
         child.log_file.close()
 
-    def stop_all(self) -> None:
+    def stop_all(self, grace: float = 5.0) -> None:
+        """SIGTERM to every child still running at once, then each waited for by its pid (killed if it outlives
+        ``grace``): each closes its bus session as it ends, and they need not take turns."""
         for child in reversed(self.items):
-            self.stop(child)
+            if child.proc.poll() is None:
+                child.proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + grace
+        for child in reversed(self.items):
+            self.stop(child, grace=max(0.0, deadline - time.monotonic()))
 
 
 @dataclass
