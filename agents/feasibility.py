@@ -1,11 +1,12 @@
 """Whether the team can still complete its task, judged from one robot's tree and what it sees: no I/O.
 
-A pending behavior cannot be done when its object fell off the table, when it lies tipped over (no gripper here
-can stand an object up; a person can), or when no person is on the team and every live robot either gave up on it
-or, with ``distance-and-grasp``, has scored it under ``min_grasp_score`` for ``ZEROED_SIM_S`` of a table at rest.
-The tree decides what that means for the task: a THEN or AND needs every unfinished child possible, an OR one
-possible alternative (only the started one, once one has started). Done behaviors count as possible, and so does
-anything but a fallen object, or one lying on its side (``LYING_DEG``), while someone works on it.
+A pending behavior cannot be done when its object fell off the table, or when no person is on the team and every
+live robot either gave up on it or, with ``distance-and-grasp``, has scored it under ``min_grasp_score`` for
+``ZEROED_SIM_S`` of a table at rest. An object tipped over is no exception: an arm that can stand it up takes it
+(``world.plan.Site.stand_up``; its grasp module scores it so), one that cannot is refused it or scores it 0, and a
+person stands it up. The tree decides what that means for the task: a THEN or AND needs every unfinished child
+possible, an OR one possible alternative (only the started one, once one has started). Done behaviors count as
+possible, and so does anything but a fallen object while someone works on it.
 """
 
 from __future__ import annotations
@@ -25,9 +26,6 @@ __all__ = ["OFF_TABLE_M", "STILL_M", "ZEROED_SIM_S", "Blocked", "Stillness", "Ta
 OFF_TABLE_M = 0.1
 # Scored under the threshold by every live robot for this long (simulated s), on a table at rest: nobody can grasp it.
 ZEROED_SIM_S = 4.0
-# A tipped object a teammate works on counts as fallen only beyond this tilt (deg): lying on its side, not leaning
-# in the fingers or against an arm that brushed it (a mug leant 31 degrees while an arm took it, and stood).
-LYING_DEG = 60.0
 # An object or effector that moved less than this (m) holds still: nothing a grasp score depends on changed.
 STILL_M = 0.005
 
@@ -108,15 +106,14 @@ def _why_not(b: BehaviorNode, scenario: Scenario, view: TableView) -> str | None
         return "fell off the table"
     if view.people or lifted(scenario, b.object, z):
         return None
-    tilt = tilt_deg(pose.orientation)
-    if not upright(scenario, b.object, pose.orientation) and (b.working_by is None or tilt > LYING_DEG):
-        return f"tipped over ({tilt:.0f} deg) and no gripper here can stand it up"
     if b.working_by is not None or not view.robots or at_goal(scenario, b.object, pose.position, pose.orientation):
         return None
     unable = [_unable(r, b, scenario, view) for r in sorted(view.robots)]
-    if all(unable):
-        return f"is beyond every live robot ({'; '.join(str(u) for u in unable)})"
-    return None
+    if not all(unable):
+        return None
+    tilt = tilt_deg(pose.orientation)
+    tipped = "" if upright(scenario, b.object, pose.orientation) else f"tipped over ({tilt:.0f} deg), "
+    return f"{tipped}is beyond every live robot ({'; '.join(str(u) for u in unable)})"
 
 
 def _unable(robot: str, b: BehaviorNode, scenario: Scenario, view: TableView) -> str | None:

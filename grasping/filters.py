@@ -200,7 +200,7 @@ class Delivery:
     def __init__(
         self, reach: Reachability, gripper: GripperSpec, base: Sequence[float], table_top: float,
         centre: ArrayLike, goal: ArrayLike, square_to: Sequence[float] | None = None,
-        name: str | None = None,
+        name: str | None = None, stand_up: np.ndarray | None = None,
     ) -> None:
         self.reach = reach
         self.name = name  # the object, which the arm may touch
@@ -210,6 +210,8 @@ class Delivery:
         self.centre = np.asarray(centre, dtype=float)
         self.goal = np.asarray(goal, dtype=float)
         self.square_to = square_to  # a box's orientation (``snap_to_gripper``)
+        # an object lying on its side: the turn that stands it up as it is carried (``world.plan.Site``)
+        self.stand_up = None if stand_up is None else tuple(map(tuple, np.asarray(stand_up, dtype=float).tolist()))
         self.checks = 0
 
     def within_reach(self, positions: np.ndarray, rotations: np.ndarray) -> np.ndarray:
@@ -219,6 +221,8 @@ class Delivery:
         millimetres by which the put-down's turn moves a hold that is not quite centred)."""
         pos = np.asarray(positions, dtype=float)
         rot = np.asarray(rotations, dtype=float)
+        if self.stand_up is not None:  # stood up at the goal, the hand may end on any side of it
+            return self.reach.within_reach(pos, rot)
         place = np.broadcast_to(self.goal, pos.shape).copy()
         place[:, 2] += pos[:, 2] - self.centre[2]
         approach = rot[:, :, 2]
@@ -271,7 +275,9 @@ class Delivery:
                                              np.asarray(rotation, dtype=float)[None])
         pos, rot = positions[0], rotations[0]
         anywhere = tuple(np.round(np.concatenate([pos, self.centre, self.goal]) / PLAN_KEY_M).astype(int).tolist()
-                         ) + tuple(np.round(rot.ravel() / PLAN_KEY_ROT).astype(int).tolist()) + (self.name,)
+                         ) + tuple(np.round(rot.ravel() / PLAN_KEY_ROT).astype(int).tolist()) + (self.name,) + (
+                             () if self.stand_up is None else tuple(
+                                 np.round(np.ravel(self.stand_up) / PLAN_KEY_ROT).astype(int).tolist()))
         blockers = self.reach.unplannable.get(anywhere)
         if blockers is not None and self.reach.still_standing(blockers):
             return None
@@ -288,7 +294,7 @@ class Delivery:
         self.reach.plans_made += 1
         grasp = pose(pos, frame_quat(rot[:, 0], rot[:, 1], rot[:, 2]))
         bx, by, bz = (float(v) for v in self.reach.ik.bases[self.reach.robot][0])
-        site = Site((bx, by, bz), (float(self.goal[0]), float(self.goal[1])), float(self.goal[2]))
+        site = Site((bx, by, bz), (float(self.goal[0]), float(self.goal[1])), float(self.goal[2]), self.stand_up)
         try:
             grasping, placing = plan_pick_place(self.reach.ik, self.reach.robot, grasp, pos - self.centre, site,
                                                 self.reach.seeds, self.name, margin=PLAN_MARGIN)

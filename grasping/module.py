@@ -44,10 +44,10 @@ from grasping.sight import View, pixel_pitch
 from perception.cloud import SensorNoise, depth_to_points
 from perception.crops import Crop, ObjectCrops
 from perception.detect import detect_objects, visible_pixels
-from scenarios.goals import at_goal, lifted, rest_height
+from scenarios.goals import at_goal, lifted, rest_height, upright
 from scenarios.schema import CameraSpec, Scenario
 from world.arms import MODELS, arm_model
-from world.geometry import quat_to_matrix, transform
+from world.geometry import quat_to_matrix, stand_up, transform
 from world.ik import IKSolver
 from world.mirror import STILL, SceneMirror, depth_noise, view_change
 from world.mobile import Stations
@@ -162,9 +162,11 @@ class GraspScorer:
         if pose is not None:
             centre = np.asarray(pose.position, dtype=float)  # as the arm will hold it: the world's pose, not the crop's
         square = box_orientation(spec, pose.orientation) if pose is not None else None
+        lying = pose is not None and not upright(self.scenario, name, pose.orientation)
         return Delivery(
             self.reach, self.gripper, self.base_of.get(name, self.scenario.robot(self.robot).base), top, centre,
             (spec.goal[0], spec.goal[1], rest), square, name,
+            stand_up(pose.orientation) if pose is not None and lying else None,
         )
 
     def _hidden(self, name: str, points: int, centre: np.ndarray | None, world: WorldState | None) -> bool:

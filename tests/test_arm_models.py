@@ -25,7 +25,7 @@ from grasping.survey import Verdict
 from scenarios.schema import ARM_MODELS, GripperSpec, Scenario, ScenarioError, load_scenario, parse_scenario
 from tests.in_process import built_scene
 from world.arms import MODELS, arm_model, load
-from world.geometry import quat_to_matrix
+from world.geometry import frame_quat, quat_to_matrix, tilt_deg
 from world.ik import IKSolver, orn_error
 from world.motion import ArmMotion, MotionResult, run_to_end
 from world.scene import Scene
@@ -209,3 +209,66 @@ def test_an_object_heavier_than_the_payload_scores_zero_for_that_arm_only() -> N
     scored._score_one("pot", None, False, None, base)
     assert (zeroed_by(scored.passed["pot"], verdicts["franka"], heavy.robot("franka").gripper) or "").startswith(
         "payload")
+
+
+def _lay_down(world: Scene, obj: str, yaw_deg: float) -> None:
+    """``obj`` lying on its side where it stands, its axis ``yaw_deg`` from the world's y axis, at rest."""
+    cid, body = world.client, world.objects[obj]
+    x, y, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)[0]
+    radius = SCENARIO.objects[obj].size[0] / 2
+    lying = p.getQuaternionFromEuler((math.pi / 2, 0.0, math.radians(yaw_deg)))
+    p.resetBasePositionAndOrientation(body, (x, y, world.table_top + radius + 0.001), lying, physicsClientId=cid)
+    for _ in range(240):
+        p.stepSimulation(physicsClientId=cid)
+
+
+def _across(world: Scene, obj: str) -> Pose:
+    """A top-down grasp across a lying cylinder's middle, the jaws closing square to its axis."""
+    pos, orn = p.getBasePositionAndOrientation(world.objects[obj], physicsClientId=world.client)
+    axis = quat_to_matrix(orn)[:, 2]
+    closing = np.cross(axis, [0.0, 0.0, 1.0])
+    closing /= np.linalg.norm(closing)
+    approach = np.array([0.0, 0.0, -1.0])
+    return Pose(position=tuple(pos), orientation=frame_quat(np.cross(closing, approach), closing, approach))
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize(("robot", "obj", "yaw"), [("franka", "tin", 0.0), ("franka", "tin", 90.0),
+                                                    ("ufactory", "jar", 0.0)])
+def test_a_cylinder_lying_on_its_side_is_stood_up_at_its_goal(
+        scene: tuple[Scene, IKSolver], robot: str, obj: str, yaw: float) -> None:
+    world, solver = scene
+    _lay_down(world, obj, yaw)
+    body = world.objects[obj]
+    assert tilt_deg(p.getBasePositionAndOrientation(body, physicsClientId=world.client)[1]) > 80
+    (result,) = run_to_end(world, [ArmMotion(world, solver, robot, obj, _across(world, obj), SCENARIO.objects[obj].goal)
+                                   .run()])
+    assert result.outcome == "placed", result.detail
+    at, orn = p.getBasePositionAndOrientation(body, physicsClientId=world.client)
+    goal = SCENARIO.objects[obj].goal
+    assert tilt_deg(orn) < 10 and math.hypot(at[0] - goal[0], at[1] - goal[1]) <= SCENARIO.world.goal_tolerance
+
+
+@pytest.mark.timeout(120)
+def test_an_arm_that_cannot_stand_it_up_is_refused_before_it_moves(scene: tuple[Scene, IKSolver]) -> None:
+    """The planner plans the turn with the rest of the pick-and-place: the iiwa reaches the lying can's grasp but
+    not the carry that stands it up, and never sets out."""
+    world, solver = scene
+    _lay_down(world, "can", 0.0)
+    (result,) = run_to_end(world, [ArmMotion(world, solver, "kuka", "can", _across(world, "can"),
+                                             SCENARIO.objects["can"].goal).run()])
+    assert result.outcome == "refused" and result.steps == 0, result.detail
+    assert tilt_deg(p.getBasePositionAndOrientation(world.objects["can"], physicsClientId=world.client)[1]) > 80
+
+
+@pytest.mark.timeout(180)
+def test_a_lying_object_scores_for_the_arms_that_can_stand_it_up_only() -> None:
+    """The grasp module's reachability filter plans the same turn the arm would: the xArm6 stands the lying jar
+    up, the iiwa cannot, and each module says so."""
+    from grasping.survey import Survey
+
+    with Survey(SCENARIO) as survey:
+        _lay_down(survey.scene, "jar", 90.0)
+        able = {robot: survey._score(robot, only=["jar"])["jar"] for robot in ("ufactory", "kuka")}
+    assert able["ufactory"].score > 0, able
+    assert able["kuka"].score == 0 and able["kuka"].why == "unreachable", able

@@ -54,11 +54,20 @@ def test_a_table_as_it_starts_is_possible() -> None:
     assert judge(tree(), SCENARIO, TableView(poses(), ROBOTS)).possible
 
 
-def test_a_tipped_object_makes_its_and_impossible_and_is_named() -> None:
-    verdict = judge(tree(), SCENARIO, TableView(poses(cup=tipped("cup")), ROBOTS))
+def test_a_tipped_object_waits_for_a_robot_that_can_stand_it_up_and_is_named_once_none_can() -> None:
+    assert judge(tree(), SCENARIO, TableView(poses(cup=tipped("cup")), ROBOTS)).possible
+    gave_up = {r: frozenset({"PLACE-cup"}) for r in ROBOTS}
+    verdict = judge(tree(), SCENARIO, TableView(poses(cup=tipped("cup")), ROBOTS, gave_up=gave_up))
     assert not verdict.possible
     assert [(b.object, b.behavior) for b in verdict.blocked] == [("cup", "PLACE-cup")]
-    assert "tipped over (90 deg)" in verdict.message() and "PLACE-cup cannot be done" in verdict.message()
+    assert "cup tipped over (90 deg), is beyond every live robot" in verdict.message()
+    assert "PLACE-cup cannot be done" in verdict.message()
+    zero = TableView(poses(GRASPING, cup=tipped("cup", GRASPING)), ROBOTS,
+                     zeroed({"pr2": ZEROED_SIM_S, "baxter": ZEROED_SIM_S}, "cup"), grasp_mode=True)
+    assert not judge(tree(), GRASPING, zero).possible, "scored 0 by every live robot: none can stand it up"
+    one = TableView(poses(GRASPING, cup=tipped("cup", GRASPING)), ROBOTS, zeroed({"pr2": ZEROED_SIM_S}, "cup"),
+                    grasp_mode=True)
+    assert judge(tree(), GRASPING, one).possible, "baxter scores it: it can stand it up"
 
 
 def test_an_object_off_the_table_is_impossible_even_with_people() -> None:
@@ -73,29 +82,19 @@ def test_a_person_can_stand_a_tipped_object_up() -> None:
 def test_a_done_behavior_is_fine_whatever_its_object_looks_like() -> None:
     t = tree()
     t.set_done("PLACE-cup", "pr2")
-    view = TableView(poses(cup=tipped("cup"), sugar=tipped("sugar"), apple=off_table("apple")), ROBOTS)
+    view = TableView(poses(cup=off_table("cup"), sugar=off_table("sugar"), apple=off_table("apple")), ROBOTS)
     assert not judge(t, SCENARIO, view).possible
     t.set_done("PLACE-sugar", "baxter")
     assert judge(t, SCENARIO, view).possible
 
 
-def test_a_robot_trying_a_tipped_object_cannot_make_it_possible() -> None:
+def test_a_robot_working_on_a_tipped_object_keeps_it_possible_but_not_a_fallen_one() -> None:
+    """It may be standing it up; the world will say how it went. Off the table, nobody reaches it."""
     t = tree()
     t.set_working("PLACE-cup", "baxter")
-    assert not judge(t, SCENARIO, TableView(poses(cup=tipped("cup")), ROBOTS)).possible
-
-
-def test_an_object_leaning_while_a_robot_takes_it_is_not_fallen() -> None:
-    """Leant 31 degrees in the fingers (or against an arm) it stands again; only lying on its side is fallen."""
-    import math
-
-    x, y = SCENARIO.objects["cup"].start
-    lean = (math.sin(math.radians(31) / 2), 0.0, 0.0, math.cos(math.radians(31) / 2))
-    leaning = ((x, y, SCENARIO.world.table_top + 0.05), lean)
-    t = tree()
-    t.set_working("PLACE-cup", "baxter")
-    assert judge(t, SCENARIO, TableView(poses(cup=leaning), ROBOTS)).possible
-    assert not judge(tree(), SCENARIO, TableView(poses(cup=leaning), ROBOTS)).possible, "left leaning, it is tipped"
+    gave_up = {"pr2": frozenset({"PLACE-cup"})}
+    assert judge(t, SCENARIO, TableView(poses(cup=tipped("cup")), ROBOTS, gave_up=gave_up)).possible
+    assert not judge(t, SCENARIO, TableView(poses(cup=off_table("cup")), ROBOTS)).possible
 
 
 def test_a_tipped_object_held_up_in_a_hand_is_not_judged() -> None:
@@ -105,15 +104,15 @@ def test_a_tipped_object_held_up_in_a_hand_is_not_judged() -> None:
 
 
 def test_an_or_needs_one_possible_alternative() -> None:
-    assert judge(tree(), SCENARIO, TableView(poses(sugar=tipped("sugar")), ROBOTS)).possible
-    verdict = judge(tree(), SCENARIO, TableView(poses(sugar=tipped("sugar"), apple=off_table("apple")), ROBOTS))
+    assert judge(tree(), SCENARIO, TableView(poses(sugar=off_table("sugar")), ROBOTS)).possible
+    verdict = judge(tree(), SCENARIO, TableView(poses(sugar=off_table("sugar"), apple=off_table("apple")), ROBOTS))
     assert not verdict.possible
     assert {b.object for b in verdict.blocked} == {"sugar", "apple"}
 
 
 def test_a_later_then_step_blocks_the_task_before_its_turn() -> None:
     """THEN needs every unfinished child possible: the OR's failure is known while the AND is still pending."""
-    verdict = judge(tree(), SCENARIO, TableView(poses(sugar=tipped("sugar"), apple=off_table("apple")), ROBOTS))
+    verdict = judge(tree(), SCENARIO, TableView(poses(sugar=off_table("sugar"), apple=off_table("apple")), ROBOTS))
     assert not verdict.possible and "cup" not in verdict.message()
 
 
@@ -123,7 +122,10 @@ def test_a_sphere_is_never_tipped() -> None:
     t = tree()
     t.set_done("PLACE-cup", "pr2")
     t.set_done("PLACE-burger", "pr2")
-    assert judge(t, SCENARIO, TableView(poses(apple=rolled, sugar=tipped("sugar")), ROBOTS)).possible
+    gave_up = {r: frozenset({"PLACE-apple"}) for r in ROBOTS}
+    view = TableView(poses(apple=rolled, sugar=off_table("sugar")), ROBOTS, gave_up=gave_up)
+    message = judge(t, SCENARIO, view).message()
+    assert "apple is beyond every live robot" in message and "tipped" not in message
 
 
 def zeroed(seconds: dict[str, float], obj: str = "burger") -> dict[str, dict[str, float]]:
@@ -220,14 +222,14 @@ def world(sim_time: float, seq: int, effectors: dict | None = None, **changed: P
 
 def test_the_robot_gives_up_once_the_verdict_has_held() -> None:
     robot = RobotTeammate(SCENARIO, "pr2", Bus(BusConfig(), "feasible"))
-    robot._on_world(world(1.0, 1, cup=tipped("cup")), "k")
+    robot._on_world(world(1.0, 1, cup=off_table("cup")), "k")
     robot.check_possible()
-    robot._on_world(world(1.0 + IMPOSSIBLE_HOLD_SIM_S / 2, 2), "k")  # it stood up again: the clock restarts
+    robot._on_world(world(1.0 + IMPOSSIBLE_HOLD_SIM_S / 2, 2), "k")  # it was put back: the clock restarts
     robot.check_possible()
-    robot._on_world(world(2.0, 3, cup=tipped("cup")), "k")
+    robot._on_world(world(2.0, 3, cup=off_table("cup")), "k")
     robot.check_possible()
-    robot._on_world(world(2.0 + IMPOSSIBLE_HOLD_SIM_S, 4, cup=tipped("cup")), "k")
-    with pytest.raises(TaskImpossible, match=r"at 3\.0 s simulated: cup tipped over"):
+    robot._on_world(world(2.0 + IMPOSSIBLE_HOLD_SIM_S, 4, cup=off_table("cup")), "k")
+    with pytest.raises(TaskImpossible, match=r"at 3\.0 s simulated: cup fell off the table"):
         robot.check_possible()
 
 

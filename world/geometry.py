@@ -118,6 +118,20 @@ def yawed(q: ArrayLike, angle: float) -> Quat:
     return frame_quat(r[:, 0], r[:, 1], r[:, 2])
 
 
+def stand_up(orientation: ArrayLike) -> Array:
+    """The smallest rotation (3x3, in the world frame) that turns a body at ``orientation`` so that its z axis
+    points up: how a hand turns an object lying on its side as it carries it; upside down, a half turn about the
+    world's x axis."""
+    z = quat_to_matrix(orientation)[:, 2]
+    axis = np.cross(z, [0.0, 0.0, 1.0])
+    s, c = float(np.linalg.norm(axis)), float(z[2])
+    if s < 1e-9:
+        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    k = axis / s
+    cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + s * cross + (1.0 - c) * (cross @ cross)  # Rodrigues, angle atan2(s, c)
+
+
 def tilt_deg(orientation: ArrayLike) -> float:
     """Angle between a body's z axis and the world's vertical, from its quaternion."""
     q = [float(c) for c in np.asarray(orientation, dtype=np.float64).reshape(4)]

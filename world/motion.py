@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike
 from bus.messages import Pose
 from bus.vocabulary import Outcome
 from scenarios.goals import at_goal, upright
-from world.geometry import closing_axis, half_height, quat_to_matrix, tilt_deg, width_along
+from world.geometry import closing_axis, half_height, quat_to_matrix, stand_up, tilt_deg, width_along
 from world.ik import IKSolver
 from world.plan import MotionAbort, Site, offset, plan_pick_place, plan_place, pose
 from world.scene import ARM_GAIN, TIMESTEP, Robot, Scene, hold_fingers, wake
@@ -38,6 +38,8 @@ PUT_BACK_MIN = 0.008
 LIFT_CHECK = 0.04
 MOVED_BEFORE_CLOSE = 0.02  # m the object may have slid, from where the grasp was planned, when the fingers close
 WELD_FORCE = 200.0
+RELEASE_STEPS = 40
+RELEASE_SLACK = 0.012  # m the jaws open beyond the object's width to let go of one they stood up
 
 Q = tuple[float, float, float, float]
 V3 = tuple[float, float, float]
@@ -144,6 +146,8 @@ class ArmMotion(Arm):
         self.stopping = False
         self.picked_at: Pose | None = None
         self.driven = 0.0  # m a mobile base drove to its station for this pick-and-place
+        self.stood_up = False  # the object lay on its side and was put down standing
+        self.release_opening = 0.0  # how far the jaws opened to let go of it, if so
 
     def _object_pose(self) -> tuple[np.ndarray, Q]:
         pos, orn = p.getBasePositionAndOrientation(self.obj, physicsClientId=self.cid)
@@ -202,14 +206,27 @@ class ArmMotion(Arm):
 
     # phases ----------------------------------------------------------------
     def _site(self) -> Site:
-        return Site(self.robot.base_position, self.goal, self._rest_z())
+        """Where the object goes; one lying on its side is stood up as it is carried."""
+        orn = self._object_pose()[1]
+        if upright(self.scene.scenario, self.obj_name, orn):
+            return Site(self.robot.base_position, self.goal, self._rest_z())
+        return Site(self.robot.base_position, self.goal, self._rest_z(), tuple(map(tuple, stand_up(orn).tolist())))
 
     def _retreat(self, home: bool = True) -> Generator[None, None, None]:
-        """Fingers open, straight up ``RETREAT``, then home, or parked there when not ``home``."""
-        self._fingers(self.robot.opening)
+        """Fingers open, straight up ``RETREAT``, then home, or parked there when not ``home``. From an object it
+        stood up, the hand first backs off along its approach: it came in sideways, low beside the object, and
+        rising there the opening jaws drag on it."""
+        self._fingers(self.release_opening if self.stood_up else self.robot.opening)
         yield from self._wait(60)
         pos, orn = self._hand_pose()
         here = pose(pos, orn)
+        if self.stood_up:
+            back = self.ik.path(self.name, here, offset(here, along=-RETREAT / 2), self._joints())
+            if back is not None:
+                yield from self._follow(back, settle=20)
+                pos, orn = self._hand_pose()
+                here = pose(pos, orn)
+            self._fingers(self.robot.opening)
         rise = self.ik.path(self.name, here, offset(here, dz=RETREAT), self._joints())
         if rise is not None:
             yield from self._follow(rise, settle=20)
@@ -311,9 +328,11 @@ class ArmMotion(Arm):
         obj_pos0, obj_orn0 = self._object_pose()
         self.ik.place_obstacles({n: p.getBasePositionAndOrientation(b, physicsClientId=self.cid)
                                  for n, b in self.scene.objects.items()})
+        site = self._site()
+        lying = site.stand_up is not None
         try:
             g, planned = plan_pick_place(self.ik, self.name, self.grasp, np.asarray(self.grasp.position) - obj_pos0,
-                                         self._site(), [self.q, *self.ik.seeds(self.name)], self.obj_name)
+                                         site, [self.q, *self.ik.seeds(self.name)], self.obj_name)
         except MotionAbort as exc:
             return self._result("refused", str(exc))
         grasp, down, approach, q_hover = g.grasp, g.down, g.approach, g.q_hover
@@ -366,6 +385,13 @@ class ArmMotion(Arm):
             return self._finish(too_wide, width, opening, "dropped")
 
         yield from self._follow(lower, steps_each=CM_STEPS + 2)
+        self.stood_up = lying
+        if lying:
+            # jaws open just clear of it before the hold lets go: squeezed sideways, a standing object pops out
+            # and tips, and opened wide some grippers' knuckles shove it (the xArm's)
+            self.release_opening = min(opening, width + RELEASE_SLACK)
+            self._fingers(self.release_opening)
+            yield from self._wait(RELEASE_STEPS)
         self._detach()
         yield from self._done()
         yield from self._wait(30)

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bus.messages import Pose
-from world.geometry import approach_axis, flipped, quat_to_matrix, yawed
+from world.geometry import approach_axis, flipped, frame_quat, quat_to_matrix, yawed
 from world.ik import Contact, IKSolver
 
 APPROACH = 0.10
@@ -25,6 +25,9 @@ SIDE_APPROACH = 0.07
 HOVER = 0.08
 CARRY_CLEARANCE = 0.17
 PLACE_GAP = 0.004
+# Turns (rad) about a stood-up object's vertical tried for its put-down, in order: stood up, the hand often comes
+# in sideways, and which side of the object an arm reaches at table height depends on where it stands.
+STAND_UP_SPINS = tuple(math.radians(a) for a in (0, 90, -90, 180, 45, -45, 135, -135))
 
 
 class MotionAbort(Exception):
@@ -43,12 +46,17 @@ def _blockers(*hits: Contact | None) -> frozenset[str]:
 
 @dataclass(frozen=True)
 class Site:
-    """What the planner needs of the world: the robot's base (x, y, z), the goal (x, y) and the height at which
-    the object's centre rests on the table."""
+    """What the planner needs of the world: the robot's base (x, y, z), the goal (x, y), the height at which
+    the object's centre rests on the table, and, for an object lying on its side, the rotation (3x3, world
+    frame, ``world.geometry.stand_up``) that stands it up: the hand turns it so as it carries it."""
 
     base: tuple[float, float, float]
     goal: tuple[float, float]
     rest_z: float
+    stand_up: tuple[tuple[float, ...], ...] | None = None
+
+    def righting(self) -> NDArray[np.float64]:
+        return np.eye(3) if self.stand_up is None else np.asarray(self.stand_up, dtype=float)
 
 
 @dataclass
@@ -66,6 +74,7 @@ class PlacePlan:
     lower: list[NDArray[np.float64]]
     # the put-down with the object held higher and lower (margin)
     spare: list[NDArray[np.float64]] = field(default_factory=list)
+    spin: float = 0.0  # ``place_poses``' turn about the object at the goal
 
 
 def checked(grasping: GraspPlan, placing: PlacePlan) -> list[NDArray[np.float64]]:
@@ -98,17 +107,22 @@ def pregrasp_distance(rotation: NDArray[np.float64]) -> float:
     return SIDE_APPROACH if sideways(rotation) else APPROACH
 
 
-def place_poses(grasp: Pose, held_offset: NDArray[np.float64], site: Site) -> tuple[Pose, Pose, Pose]:
+def place_poses(grasp: Pose, held_offset: NDArray[np.float64], site: Site, spin: float = 0.0
+                ) -> tuple[Pose, Pose, Pose]:
     """Lift (straight up from the grasp), above the goal, and the put-down: the hand turned about the base as far
-    as the object travels, so the grip relative to the robot stays as it was picked."""
+    as the object travels, so the grip relative to the robot stays as it was picked, and ``spin`` further about
+    the object's vertical. An object lying on its side is first turned by ``site.stand_up`` (``ik.path`` slerps
+    the turn over the carry)."""
     start_xy = np.asarray(grasp.position[:2]) - held_offset[:2]
     a0 = math.atan2(start_xy[1] - site.base[1], start_xy[0] - site.base[0])
     a1 = math.atan2(site.goal[1] - site.base[1], site.goal[0] - site.base[0])
-    turn = a1 - a0
+    turn = a1 - a0 + spin
+    righting = site.righting()
+    held = righting @ np.asarray(held_offset, dtype=float)
+    hand = righting @ quat_to_matrix(grasp.orientation)
     c, s = math.cos(turn), math.sin(turn)
-    turned = np.array([c * held_offset[0] - s * held_offset[1], s * held_offset[0] + c * held_offset[1],
-                       held_offset[2]])
-    orn = yawed(grasp.orientation, turn)
+    turned = np.array([c * held[0] - s * held[1], s * held[0] + c * held[1], held[2]])
+    orn = yawed(frame_quat(hand[:, 0], hand[:, 1], hand[:, 2]), turn)
     at = np.array([site.goal[0], site.goal[1], site.rest_z + PLACE_GAP]) + turned
     return offset(grasp, dz=CARRY_CLEARANCE), pose(at + np.array([0.0, 0.0, CARRY_CLEARANCE]), orn), pose(at, orn)
 
@@ -147,8 +161,23 @@ def plan_place(
     ik: IKSolver, robot: str, grasp: Pose, held_offset: NDArray[np.float64], site: Site, seed: ArrayLike,
     obj: str | None = None,
 ) -> PlacePlan:
-    """Lift, carry and put-down of ``obj`` from the grasp configuration ``seed``; raises ``MotionAbort``."""
-    lift, above, place = place_poses(grasp, held_offset, site)
+    """Lift, carry and put-down of ``obj`` from the grasp configuration ``seed``, an object lying on its side
+    stood up at the first of ``STAND_UP_SPINS`` that plans; raises ``MotionAbort`` (the first spin's reason)."""
+    first: MotionAbort | None = None
+    for spin in STAND_UP_SPINS if site.stand_up is not None else (0.0,):
+        try:
+            return _plan_place(ik, robot, grasp, held_offset, site, seed, obj, spin)
+        except MotionAbort as exc:
+            first = first or exc
+    assert first is not None
+    raise first
+
+
+def _plan_place(
+    ik: IKSolver, robot: str, grasp: Pose, held_offset: NDArray[np.float64], site: Site, seed: ArrayLike,
+    obj: str | None, spin: float,
+) -> PlacePlan:
+    lift, above, place = place_poses(grasp, held_offset, site, spin)
     up = ik.path(robot, grasp, lift, seed, spacing=0.01)
     if up is None:
         raise MotionAbort("IK unreachable: lift")
@@ -161,7 +190,7 @@ def plan_place(
     hit = ik.contact(robot, lower[-1], obj)
     if hit is not None:
         raise MotionAbort("arm would hit the table or another object at the goal", _blockers(hit))
-    return PlacePlan(up, carry, lower)
+    return PlacePlan(up, carry, lower, spin=spin)
 
 
 def _still_reached(ik: IKSolver, robot: str, target: Pose, q: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -178,7 +207,7 @@ def _room_at_goal(
 ) -> NDArray[np.float64]:
     """Check that the carry's end above the goal and the put-down are still reached, continuing the planned
     ones, with the object held as ``held_offset`` says; that put-down's configuration, else ``MotionAbort``."""
-    _, above, place = place_poses(grasp, held_offset, site)
+    _, above, place = place_poses(grasp, held_offset, site, placing.spin)
     _still_reached(ik, robot, above, placing.carry[-1])
     sol = _still_reached(ik, robot, place, placing.lower[-1])
     hit = ik.contact(robot, sol, obj)

@@ -1,5 +1,5 @@
 # A tall bottle set down on the edge of a tray topples at start and lies on its side (deterministic in pybullet):
-# no gripper here can stand it up, so the team ends within seconds (tests/test_feasibility_e2e.py).
+# an arm that can stand it up picks it lying and sets it down standing at its goal (tests/test_feasibility_e2e.py).
 name: tipped-at-start
 world:
   table_top: 0.625
