@@ -55,9 +55,6 @@ class Site:
     rest_z: float
     stand_up: tuple[tuple[float, ...], ...] | None = None
 
-    def righting(self) -> NDArray[np.float64]:
-        return np.eye(3) if self.stand_up is None else np.asarray(self.stand_up, dtype=float)
-
 
 @dataclass
 class GraspPlan:
@@ -117,12 +114,14 @@ def place_poses(grasp: Pose, held_offset: NDArray[np.float64], site: Site, spin:
     a0 = math.atan2(start_xy[1] - site.base[1], start_xy[0] - site.base[0])
     a1 = math.atan2(site.goal[1] - site.base[1], site.goal[0] - site.base[0])
     turn = a1 - a0 + spin
-    righting = site.righting()
-    held = righting @ np.asarray(held_offset, dtype=float)
-    hand = righting @ quat_to_matrix(grasp.orientation)
+    held, hand = np.asarray(held_offset, dtype=float), grasp.orientation
+    if site.stand_up is not None:
+        righting = np.asarray(site.stand_up, dtype=float)
+        turned_hand = righting @ quat_to_matrix(hand)
+        held, hand = righting @ held, frame_quat(turned_hand[:, 0], turned_hand[:, 1], turned_hand[:, 2])
     c, s = math.cos(turn), math.sin(turn)
     turned = np.array([c * held[0] - s * held[1], s * held[0] + c * held[1], held[2]])
-    orn = yawed(frame_quat(hand[:, 0], hand[:, 1], hand[:, 2]), turn)
+    orn = yawed(hand, turn)
     at = np.array([site.goal[0], site.goal[1], site.rest_z + PLACE_GAP]) + turned
     return offset(grasp, dz=CARRY_CLEARANCE), pose(at + np.array([0.0, 0.0, CARRY_CLEARANCE]), orn), pose(at, orn)
 
