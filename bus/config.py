@@ -16,6 +16,8 @@ if TYPE_CHECKING:
     from bus.security import MemberTls
 
 Mode = Literal["peer", "client", "router"]
+CONNECT_WAIT_WALL_S = 15.0  # how long a client waits for its router to listen (processes start in any order)
+CONNECT_RETRY_WALL_S = (0.1, 1.0)  # first and longest pause between a client's attempts
 
 
 @dataclass(frozen=True)
@@ -45,6 +47,12 @@ class BusConfig:
         if self.mode != "client":
             conf.insert_json5("listen/endpoints", json.dumps(listen))
         conf.insert_json5("connect/endpoints", json.dumps(connect))
+        if self.mode == "client":
+            first, longest = CONNECT_RETRY_WALL_S
+            conf.insert_json5("connect/timeout_ms", json.dumps(int(CONNECT_WAIT_WALL_S * 1000)))
+            conf.insert_json5("connect/retry", json.dumps({
+                "period_init_ms": int(first * 1000), "period_max_ms": int(longest * 1000),
+                "period_increase_factor": 2}))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast))
         conf.insert_json5("scouting/gossip/enabled", json.dumps(self.multicast))
         conf.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))

@@ -8,6 +8,7 @@ import ctypes
 import inspect
 import os
 import signal
+import sys
 from collections.abc import Awaitable, Callable
 from contextlib import AsyncExitStack
 from typing import TYPE_CHECKING, Protocol
@@ -76,6 +77,7 @@ def serve(coro_factory: Callable[[], Awaitable[int]]) -> int:
 WORLD = "world"  # the world server's liveliness name
 WORLD_GRACE_WALL_S = 5.0
 EXIT_WORLD_GONE = 4
+EXIT_NO_BUS = 5  # the session never opened: nothing answered at the endpoints given
 
 
 WORLD_POLL_WALL_S = 1.0  # how often the world's token is also looked up, in case its going away was never delivered
@@ -162,8 +164,14 @@ class Shell:
 
     async def run(self, start: Callable[[Shell], Awaitable[int]]) -> int:
         """Run the process whose logic ``start`` sets up (registering its teardowns) and returns as an awaitable."""
+        from bus.session import BusUnreachable
+
         try:
-            self.bus.open()
+            try:
+                self.bus.open()
+            except BusUnreachable as exc:  # one line, no traceback: a wrong --connect is the user's to fix
+                print(f"{self.name}: {exc}", file=sys.stderr, flush=True)
+                return EXIT_NO_BUS
             if self._alive:
                 self.bus.declare_alive(self.name)
             work = start(self)

@@ -27,6 +27,15 @@ log = logging.getLogger("hrteam.bus")
 MAX_PAYLOAD = 4 * 1024 * 1024
 
 
+class BusUnreachable(Exception):
+    """The session could not open: no router or peer answered at the endpoints within the wait."""
+
+    def __init__(self, config: BusConfig, cause: zenoh.ZError) -> None:
+        where = ", ".join(config.connect) or ", ".join(config.listen) or "a free loopback port"
+        reason = str(cause).split("!", 1)[0].split(" at /", 1)[0].strip()
+        super().__init__(f"cannot join the bus at {where} ({reason})")
+
+
 class Bus:
     """A process's bus connection: typed publish and subscribe, liveliness, always closed on exit."""
 
@@ -49,7 +58,10 @@ class Bus:
     def open(self) -> Bus:
         if self.loop is None:
             self.loop = asyncio.get_running_loop()
-        self._session = zenoh.open(self.config.to_zenoh())
+        try:
+            self._session = zenoh.open(self.config.to_zenoh())
+        except zenoh.ZError as exc:
+            raise BusUnreachable(self.config, exc) from None
         return self
 
     def close(self) -> None:
