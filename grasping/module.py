@@ -395,6 +395,9 @@ class GraspScorer:
         )
 
 
+RESEND_WAITED_WALL_S = 0.25  # how often a module resends its last scores to a world that says it waits on them
+
+
 class HeadCamera:
     """One robot's simulated head camera, rendered in its grasp module from the world's states: a frame is due
     ``period`` simulated seconds after the last (``1/hz``, at most ``world.pacing.max_frame_period``), and a due
@@ -452,6 +455,8 @@ class GraspModule:
         self.planned = 0
         self.kept = 0  # the scorer's ``skipped`` when last logged
         self.scores: GraspScores | None = None  # the last published
+        self.sent_wall = -math.inf  # wall time they were published
+        self.resent = 0  # times they went again to a world that waited on them
 
     def connect(self) -> None:
         robot = self.scorer.robot
@@ -462,8 +467,15 @@ class GraspModule:
     def on_world(self, msg: WorldState, _key: str) -> None:
         if self.world is None or msg.seq > self.world.seq or msg.sim_time < self.world.sim_time:
             self.world = msg
-            if self.camera is not None and self.camera.due(msg):
+            if self.camera is not None and (self.camera.due(msg) or self._waited_on(msg)):
                 self.pending.set()
+
+    def _waited_on(self, state: WorldState) -> bool:
+        """Whether ``state`` says the world waits on this robot's scores while this module has nothing due: its
+        last scores were lost on the way, and without them again the world would wait until it counted the module
+        as hung (``world.pacing``); asked at most every ``RESEND_WAITED_WALL_S``."""
+        return (self.scores is not None and self.scorer.robot in state.paced_by
+                and time.monotonic() - self.sent_wall >= RESEND_WAITED_WALL_S)
 
     def on_frame(self, frame: tuple[CameraHeader, np.ndarray, np.ndarray], _key: str) -> None:
         header, depth, seg = frame
@@ -527,7 +539,11 @@ class GraspModule:
                 frame, self.latest = self.latest, None
                 if frame is not None:
                     scores = await self._scored(self._score, frame, self.world)
-            elif (state := self.world) is not None and self.camera.due(state):
+            elif (state := self.world) is not None and not self.camera.due(state) and self._waited_on(state):
+                assert self.scores is not None
+                self.resent += 1
+                return self.scores, False
+            elif state is not None and self.camera.due(state):
                 if (self.camera.still(state) or not self.scorer.frame_needed(state)) and (
                         again := self._republished(state)) is not None:
                     return again, False
@@ -540,6 +556,7 @@ class GraspModule:
             scores, new = await self._next()
             self.bus.publish(self.bus.keys.grasp_scores(self.scorer.robot), scores)
             self.published += 1
+            self.sent_wall = time.monotonic()
             self.scores = scores
             if not new:
                 if self.grasp_log is not None:  # a still world's scores again: only the series, kept continuous

@@ -102,14 +102,16 @@ def test_the_pacer_holds_the_world_to_the_oldest_engaged_module() -> None:
     assert pacer.limit(0.0) is None
     pacer.scored("pr2", 5.0, wall=100.0)
     pacer.scored("baxter", 3.0, wall=100.0)
-    assert pacer.limit(101.0) == 5.0 and pacer.holding(5.0, 101.0) == ["baxter"]
+    assert pacer.limit(101.0) == 5.0 and pacer.holding(5.0, 101.0, 0.01) == ["baxter"]
+    assert pacer.holding(4.995, 101.0, 0.01) == ["baxter"], "a step short of the bound, the next step is held"
+    assert pacer.holding(4.985, 101.0, 0.01) == []
     pacer.scored("baxter", 2.0, wall=102.0)  # an older frame's scores arriving late do not set it back
     assert pacer.limit(102.0) == 5.0
     assert pacer.engaged(111.0) == {"baxter": 3.0}, "a module silent for over 10 s (hung) still holds the world"
     pacer.scored("pr2", 9.0, wall=111.5)
     assert pacer.engaged(111.8) == {"baxter": 3.0, "pr2": 9.0}
     pacer.left("baxter")
-    assert pacer.limit(111.8) == 11.0 and pacer.holding(10.0, 111.8) == []
+    assert pacer.limit(111.8) == 11.0 and pacer.holding(10.0, 111.8, 0.01) == []
     assert pacer.limit(130.0) is None
     pacer.joined("tiago", 20.0, wall=130.0)
     pacer.joined("tiago", 25.0, wall=131.0)  # already waited on: joining again changes nothing
@@ -202,3 +204,40 @@ async def test_a_grasp_module_without_a_camera_is_not_waited_for(procs: Procs) -
     finally:
         bus.close()
         os.unlink(log_path)
+
+
+@pytest.mark.timeout(120)
+async def test_a_world_waiting_on_lost_scores_gets_them_again_at_once(procs: Procs) -> None:
+    """pr2's module loses 40 % of what it publishes: each lost scores message would leave the world at the staleness
+    bound, short of the module's next frame, until the module counted as hung (``HUNG_WALL_S``); the world's states
+    say whom it waits on and the module resends, so simulated time never stands for more than a moment."""
+    endpoint, team = loopback_endpoint(), "losttest"
+    procs.python("-m", "cli", "world", str(SCENARIO_PATH), "--listen", endpoint, "--team", team, "--speed", "4",
+                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    module = procs.python("-m", "cli", "grasp", "pr2", str(SCENARIO_PATH), "--connect", endpoint, "--team", team,
+                          "--loss", "0.4", "--seed", "3", stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    bus = Bus(BusConfig(connect=(endpoint,)), team)
+    states: list[tuple[float, float, bool]] = []  # (wall, sim, the world waits on pr2)
+    scores: list[float] = []
+    try:
+        bus.open()
+        bus.subscribe(bus.keys.world_state(), WorldState,
+                      lambda m, _k: states.append((time.monotonic(), m.sim_time, "pr2" in m.paced_by)))
+        bus.subscribe(bus.keys.grasp_scores("pr2"), GraspScores, lambda m, _k: scores.append(m.sim_time))
+        deadline = time.monotonic() + 90
+        while len(scores) < 2:
+            assert module.poll() is None and time.monotonic() < deadline, "no scores from the grasp module"
+            await asyncio.sleep(0.05)
+        t0 = time.monotonic()
+        await asyncio.sleep(8.0)
+        window = [s for s in states if s[0] >= t0]
+        assert any(waited for _, _, waited in window), "the world never waited on pr2: nothing was lost"
+        stood, since = 0.0, window[0]
+        for state in window[1:]:
+            if state[1] > since[1] + 1e-9:
+                since = state
+            stood = max(stood, state[0] - since[0])
+        assert stood < 1.5, f"simulated time stood for {stood:.1f} s of wall time"
+        assert window[-1][1] - window[0][1] > 8.0 * 4 * 0.5
+    finally:
+        bus.close()

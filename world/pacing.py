@@ -5,8 +5,10 @@ state's simulated time. The world server does not step past ``SCORE_STALE_SIM_S`
 engaged module: on a machine too busy for the asked ``--speed``, simulated time slows (it never runs ahead), and
 the scores a robot decides on are at most that old, at any speed and load. A module renders again at the latest
 ``SCORE_STALE_SIM_S / 2`` after its last frame (``max_frame_period``), so the world always lets it reach its next
-frame. A module engages when it comes on the bus and disengages when it leaves it or publishes nothing for
-``HUNG_WALL_S`` of wall time (hung or stopped: the team must not stop with it).
+frame; the scores of that frame may be lost on the way, so the world's states name the modules it waits on
+(``paced_by``) and a module so named sends its last scores again. A module engages when it comes on the bus and
+disengages when it leaves it or publishes nothing for ``HUNG_WALL_S`` of wall time (hung or stopped: the team must
+not stop with it).
 
 Pure: times in, a limit out; the world server feeds it.
 """
@@ -56,6 +58,7 @@ class ScorePacer:
         engaged = self.engaged(wall)
         return min(engaged.values()) + self.stale_sim_s if engaged else None
 
-    def holding(self, sim_time: float, wall: float) -> list[str]:
-        """The robots whose modules hold the world at ``sim_time`` (their scores are as old as allowed)."""
-        return sorted(r for r, sim in self.engaged(wall).items() if sim + self.stale_sim_s <= sim_time + 1e-9)
+    def holding(self, sim_time: float, wall: float, step: float) -> list[str]:
+        """The robots whose modules hold the world at ``sim_time``: it is within one physics ``step`` of what their
+        scores allow (where the world stops, its steps counted in floating point, short of the bound or on it)."""
+        return sorted(r for r, sim in self.engaged(wall).items() if sim + self.stale_sim_s - sim_time <= step + 1e-9)

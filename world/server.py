@@ -335,7 +335,7 @@ class WorldServer:
         """``target`` held back to what the grasp modules' scores allow (``world.pacing``); says when that starts
         and stops holding the world, and for whom."""
         limit = self.pacer.limit(wall)
-        holding = self.pacer.holding(self.sim_time, wall) if limit is not None and target >= limit else []
+        holding = self.pacer.holding(self.sim_time, wall, TIMESTEP) if limit is not None and target >= limit else []
         if holding != self.held_by:
             if holding:
                 log.info("simulated time waits at %.2fs for the grasp scores of %s", self.sim_time, ", ".join(holding))
