@@ -9,6 +9,7 @@ keeps time. Robots use it; so do the protocol tests and benchmarks, without a wo
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import time
 from collections.abc import Callable
@@ -19,6 +20,8 @@ from agents.protocol import CLOCK_HORIZON, Moment, Outbound, PeerNode, apply_sta
 from agents.tree import TaskTree
 from bus.messages import Claim, ClaimReply, NodeEvent, PeerStatus
 from bus.session import Bus
+
+LEAVE_FLUSH_WALL_S = 0.1  # a leaving teammate's last words get at least this long on the wire before it closes
 
 __all__ = ["CLOCK_HORIZON", "PeerProtocol", "PeerTiming", "apply_status"]
 
@@ -123,11 +126,17 @@ class PeerProtocol:
         self._heartbeat = asyncio.create_task(self._status_heartbeat())
 
     async def leave(self, linger: float) -> None:
-        """Tell everyone the final state, give it ``linger`` seconds to arrive, stop the heartbeat."""
+        """Tell everyone the final state, give it up to ``linger`` seconds to arrive (less once every teammate
+        alive has said it knows as much), stop the heartbeat."""
         self.core.emit_changes(self._now())
         self.core.full_status()
         self._flush()
-        await asyncio.sleep(linger)
+        deadline = time.monotonic() + linger
+        await asyncio.sleep(min(linger, LEAVE_FLUSH_WALL_S))
+        while not self.core.peers_caught_up() and (left := deadline - time.monotonic()) > 0:
+            self.wake.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self.wake.wait(), left)
         if self._heartbeat is not None:
             self._heartbeat.cancel()
 

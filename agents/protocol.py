@@ -194,6 +194,7 @@ class PeerNode:
         self._news = False  # a change in _changed that only this teammate can tell (see emit_changes)
         self._losses_in_a_row = 0
         self._last_status: dict[str, int] = {}
+        self._peer_done: dict[str, frozenset[str]] = {}  # peer: the behaviors its newest status says are done
         self._lost_to: dict[str, tuple[str, str]] = {}  # node: (the denier, its reason)
         self._sent: dict[str, _Sent] = {}
 
@@ -297,6 +298,7 @@ class PeerNode:
         if not self._known(peer, clock=msg.clock) or msg.clock < self._last_status.get(peer, -1):
             return False
         self._last_status[peer] = msg.clock
+        self._peer_done[peer] = frozenset(msg.done_by)
         self.clock.observe(msg.clock)
         apply_status(self.tree, msg)
         intent = self._intents.get(peer)
@@ -345,6 +347,12 @@ class PeerNode:
             self._changed.clear()
             self._news = False
             self._status(reports, full=False)
+
+    def peers_caught_up(self) -> bool:
+        """Whether every teammate alive has said it knows each behavior this tree knows done: leaving, I then owe
+        no one my last status (it only repeats what they know)."""
+        done = frozenset(n for n, b in self.tree.behaviors.items() if b.done)
+        return all(done <= self._peer_done.get(peer, frozenset()) for peer in self.alive)
 
     def full_status_period(self, base: float) -> float:
         """Seconds between my full statuses: ``base`` in a team of up to ``HEARTBEAT_TEAM``, longer in proportion

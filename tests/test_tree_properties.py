@@ -616,6 +616,27 @@ def test_a_status_delta_carries_news_not_echoes() -> None:
     assert len(_statuses(peer)) == 1, "so is finishing"
 
 
+def test_a_leaving_teammate_owes_its_last_status_only_to_peers_that_know_less() -> None:
+    tree = TaskTree(AndNode("root", place("a"), place("b")))
+    peer = PeerNode("r0", tree, {"r0", "r1", "r2"})
+    for mate in ("r1", "r2"):
+        peer.on_alive(mate, True)
+    tree.set_done("PLACE-a", "r0")
+    tree.set_done("PLACE-b", "r0")
+    assert not peer.peers_caught_up(), "nobody has said anything yet"
+    peer.receive(PeerStatus(agent="r1", clock=3, full=True, nodes=[], done_by={"PLACE-a": "r0", "PLACE-b": "r0"}))
+    peer.receive(PeerStatus(agent="r2", clock=4, full=True, nodes=[], done_by={"PLACE-a": "r0"}))
+    assert not peer.peers_caught_up(), "r2 does not know PLACE-b is done"
+    peer.receive(PeerStatus(agent="r2", clock=2, full=True, nodes=[], done_by={"PLACE-a": "r0", "PLACE-b": "r0"}))
+    assert not peer.peers_caught_up(), "an older status of r2's arriving late says nothing of what it knows now"
+    peer.receive(PeerStatus(agent="r2", clock=6, full=False, nodes=[], done_by={"PLACE-a": "r0", "PLACE-b": "r0"}))
+    assert peer.peers_caught_up()
+    peer.on_alive("r3", True)
+    assert peer.peers_caught_up(), "r3 is no teammate of this team's"
+    peer.on_alive("r2", False)
+    assert peer.peers_caught_up()
+
+
 def test_a_granted_claim_holds_its_behavior_until_resolved() -> None:
     peer, tree = _pair()
     potentials = {"PLACE-a": 1.0, "PLACE-x": 5.0, "PLACE-y": 2.0}
