@@ -285,7 +285,6 @@ class Launch:
         seed = ["--seed", str(opts.seed)]
         world = self.children.start("world", ["world", scen, *common, "--speed", str(opts.speed), *seed],
                                     out_dir / "world.log")
-        await _wait_for(self.world_up, world, "world server", out_dir / "world.log")
         if opts.grasping:
             for name in self.robot_names:
                 self.children.start(f"grasp-{name}", ["grasp", name, scen, *common, *seed],
@@ -301,6 +300,7 @@ class Launch:
                                                     terminal=play))
         self.say(f"hrteam: {self.scenario.name} ({self.metric}): {len(self.children.items)} processes started, "
                  f"events in {out_dir}")
+        await _wait_for(self.world_up, world, "world server", out_dir / "world.log")
 
     def _on_world(self, msg: WorldState, _key: str) -> None:
         self.sim = max(self.sim, msg.sim_time)
