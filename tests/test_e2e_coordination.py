@@ -232,7 +232,8 @@ def _play(proc: subprocess.Popen) -> tuple[list[str], bool]:
 def test_unanswered_question_times_out_as_the_person_continuing(tmp_path: Path) -> None:
     """The person answers only after the scenario's dialog timeout: the robot takes the silence for "I continue",
     stops and moves on, and the record counts one timed-out dialog (the late answer does not count again)."""
-    path = _scenario(tmp_path, {"script": [{"object": "cup", "wait_s": 0.3}], "answer_delay_s": 4.0})
+    path = _scenario(tmp_path, {"script": [{"object": "cup", "after_robot": True, "wait_s": 0.1}],
+                                "answer_delay_s": 4.0})
     doc = yaml.safe_load(path.read_text())
     doc["intent"] = {"dialog_timeout_s": 1.0}
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
