@@ -9,6 +9,7 @@ them before its bus session, so the kernel can end them with it (``PR_SET_PDEATH
 from __future__ import annotations
 
 import ctypes
+import logging
 import os
 import signal
 import socket
@@ -27,6 +28,9 @@ if TYPE_CHECKING:
 RECORDING_FILE = "recording.rrd"
 PORT_WAIT_WALL_S = 10.0  # how long a rerun process may take to listen
 PR_SET_PDEATHSIG = 1
+SEAL_WALL_S = 120.0  # the longest rewriting a recording may take (a 3 MB one takes 0.2 s)
+
+log = logging.getLogger("hrteam.viewer")
 
 
 def rerun_binary() -> Path:
@@ -68,14 +72,17 @@ def _wait_listening(proc: subprocess.Popen, port: int, what: str) -> None:
 
 @dataclass
 class RerunProcess:
-    """One rerun process of ours: its pid, the gRPC address it takes streams on, and what a person opens."""
+    """One rerun process of ours: its pid, the gRPC address it takes streams on, what a person opens, and for the
+    recorder the file it writes."""
 
     proc: subprocess.Popen
     url: str
     address: str = ""
+    saves: Path | None = None
 
     def stop(self, grace: float = 5.0) -> None:
-        """SIGTERM (the recorder writes as it receives, so nothing is lost), then kill if it outlives ``grace``."""
+        """SIGTERM (the recorder writes as it receives, so nothing is lost), then kill if it outlives ``grace``;
+        then the recorder's file is sealed."""
         if self.proc.poll() is None:
             self.proc.terminate()
             try:
@@ -83,6 +90,32 @@ class RerunProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
+        if self.saves is not None:
+            seal(self.saves)
+            self.saves = None
+
+
+def seal(path: Path) -> bool:
+    """Rewrite a recording the recorder streamed as rerun's ``rrd merge`` writes one: the same rows, ending in the
+    footer that ``rerun --save`` does not write when it is stopped (without it ``rerun rrd verify`` fails and every
+    reader scans the whole file). The file stays as it was if that fails; whether it was sealed."""
+    if not path.is_file():
+        return False
+    sealed = path.with_name(path.name + ".sealing")
+    try:
+        done = subprocess.run([str(rerun_binary()), "rrd", "merge", str(path), "-o", str(sealed)],
+                              stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=SEAL_WALL_S,
+                              env={**os.environ, "RUST_LOG": "warn"})
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        done = None
+        why = str(exc)
+    if done is None or done.returncode != 0:
+        sealed.unlink(missing_ok=True)
+        why = why if done is None else (done.stderr.strip().splitlines() or [f"exit {done.returncode}"])[-1]
+        log.warning("%s left unsealed (readers scan it whole): %s", path, why)
+        return False
+    os.replace(sealed, path)
+    return True
 
 
 def _start(args: list[str], log_path: Path | None, port: int, what: str, *, bind: str = "127.0.0.1"
@@ -111,7 +144,7 @@ def start_recorder(out_dir: Path, port: int | None = None, bind: str = "127.0.0.
     port = port or free_port()
     proc = _start(["--port", str(port), "--save", str(out_dir / RECORDING_FILE)], out_dir / "recorder.log", port,
                   "the rerun recorder", bind=bind)
-    return RerunProcess(proc, grpc_url(port))
+    return RerunProcess(proc, grpc_url(port), saves=out_dir / RECORDING_FILE)
 
 
 def start_viewer(source: Path | None = None, *, web: bool | None = None, web_port: int | None = None,

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from agents.viewer import rerun_binary
 from bus import recording as paths
 from scenarios.schema import load_scenario
 from tests.conftest import processes_with
@@ -95,6 +96,16 @@ def test_every_process_logs_into_the_one_recording_of_the_run(run_dir: Path, rec
     for b, who in summary["allocation"].items():
         assert any(f"node={b} state=done" in e and f"agent={who}" in e for e in events), f"no done event of {b}"
     assert recorded.rows.get(paths.SUMMARY)
+
+
+@pytest.mark.timeout(60)
+def test_the_recording_is_sealed_as_rerun_writes_a_file(run_dir: Path) -> None:
+    """The recorder streams to the file and leaves it without rerun's footer when stopped; the run seals it."""
+    path = run_dir / "recording.rrd"
+    verified = subprocess.run([str(rerun_binary()), "rrd", "verify", str(path)], capture_output=True, text=True,
+                              timeout=50)
+    assert verified.returncode == 0, verified.stdout + verified.stderr
+    assert not list(run_dir.glob("*.sealing")), "the rewritten file was left beside the recording"
 
 
 @pytest.mark.timeout(240)
