@@ -20,11 +20,11 @@ from grasping.filters import Reachability, within_payload
 from grasping.grasp_log import zeroed_by
 from grasping.hands import hand_for
 from grasping.module import GraspScorer
-from grasping.nominal import nominal_grasp
+from grasping.nominal import TOPDOWN_TABLE_CLEARANCE, nominal_grasp
 from grasping.survey import Verdict
 from scenarios.schema import ARM_MODELS, GripperSpec, Scenario, ScenarioError, load_scenario, parse_scenario
 from tests.in_process import built_scene
-from world.arms import MODELS, arm_model, load
+from world.arms import MODELS, arm_model, load, through_offset
 from world.geometry import frame_quat, quat_to_matrix, tilt_deg
 from world.ik import IKSolver, orn_error
 from world.motion import ArmMotion, MotionResult, run_to_end
@@ -116,8 +116,75 @@ def test_the_panda_hand_boxes_agree_with_its_description() -> None:
 @pytest.mark.timeout(60)
 def test_derived_hands_differ_where_the_grippers_do() -> None:
     hands = {n: hand_for(GripperSpec(orientation="any", max_opening=0.2), n) for n in ("iiwa", "xarm6")}
-    assert hands["iiwa"].palm_front > hands["xarm6"].palm_front + 0.05  # the iiwa's fingers are long
+    back = {n: h.palm_front + h.palm_depth for n, h in hands.items()}
+    assert back["iiwa"] > back["xarm6"] + 0.05  # the iiwa's fingers are long, slanting in to its palm
     assert hands["iiwa"].max_opening > hands["xarm6"].max_opening + 0.01
+
+
+def _hand_links_in(model_name: str, depth: float) -> list[str]:
+    """The hand's links but the pads that a box as wide as the open jaws take (2 mm inside each), across the pads'
+    width, from the fingertips to ``depth`` behind the grasp frame, would be inside (arm at home, jaws open)."""
+    model = arm_model(model_name)
+    cid = p.connect(p.DIRECT)
+    try:
+        body = load(cid, model_name, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+        for j, q in zip(model.arm_joints, model.home, strict=True):
+            p.resetJointState(body, j, q, physicsClientId=cid)
+        for j, q in zip(model.gripper_joints, model.gripper_targets(model.max_opening), strict=True):
+            p.resetJointState(body, j, q, physicsClientId=cid)
+        s = p.getLinkState(body, model.frame_link, computeForwardKinematics=True, physicsClientId=cid)
+        at, orn = through_offset(model.table, model.frame_offset, s[4], s[5])
+        hand = model.hand
+        half = (hand.finger_width / 2.0, model.max_opening / 2.0 - 0.002, (hand.fingertip + depth) / 2.0)
+        centre, _ = p.multiplyTransforms(at, orn, (0.0, 0.0, (hand.fingertip - depth) / 2.0), (0.0, 0.0, 0.0, 1.0))
+        box = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+        probe = p.createMultiBody(0.0, box, -1, centre, orn, physicsClientId=cid)
+        p.performCollisionDetection(physicsClientId=cid)
+        return sorted({model.link_names.get(c[4], "base") for c in p.getClosestPoints(
+            probe, body, 0.0, physicsClientId=cid) if c[8] < -0.0005 and c[4] not in model.pad_links})
+    finally:
+        p.disconnect(cid)
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("name", ["panda", "iiwa", "xarm6"])
+def test_an_object_as_wide_as_the_jaws_fits_up_to_the_palm_front_and_meets_the_hand_behind(name: str) -> None:
+    """``palm_front`` is where the hand stops an object between the jaws, the grasp module's push-in limit: the
+    iiwa's finger bases slant in to its palm, and they, not its palm link 16 cm back, stop the object."""
+    front = arm_model(name).hand.palm_front
+    assert _hand_links_in(name, front - 0.002) == []
+    assert _hand_links_in(name, front + 0.005) != []
+
+
+@pytest.mark.timeout(120)
+def test_the_iiwa_lets_go_of_a_tall_cylinder_pushed_into_its_hand_as_far_as_the_hand_model_lets() -> None:
+    """The grasp module pushes a top-down hand in until its palm front nearly touches the object's top
+    (``grasping.candidates``). Measured to the iiwa's palm link, that held a 13 cm jar 2 cm above the table: the
+    slanting finger bases pried open on the way down and wedged it, it stayed between them when the jaws opened at
+    the goal, and the arm took it home (bench_execution's iiwa set teapots down a third of a metre off)."""
+    data = SCENARIO.model_dump()
+    data["objects"]["jar"]["size"] = [0.06, 0.06, 0.13]
+    tall = parse_scenario(data, "tall.yaml")
+    spec, team, goal = tall.objects["jar"], tall.robot("kuka"), tall.objects["can"].goal
+    with built_scene(tall) as (world, solver):
+        cid, jar = world.client, world.objects["jar"]
+        x, y = tall.objects["can"].start
+        p.resetBasePositionAndOrientation(world.objects["can"], (3.0, 3.0, 0.1), (0.0, 0.0, 0.0, 1.0),
+                                          physicsClientId=cid)
+        p.resetBasePositionAndOrientation(jar, (x, y, world.table_top + spec.size[2] / 2 + 0.002),
+                                          (0.0, 0.0, 0.0, 1.0), physicsClientId=cid)
+        for _ in range(60):
+            p.stepSimulation(physicsClientId=cid)
+        pos, orn = p.getBasePositionAndOrientation(jar, physicsClientId=cid)
+        hand = hand_for(team.gripper, "iiwa")
+        deepest = world.table_top + spec.size[2] - hand.palm_front + hand.palm_margin
+        nominal = nominal_grasp(pos, orn, spec, team.gripper, team.base, world.table_top)
+        grasp = Pose(position=(pos[0], pos[1], max(deepest, world.table_top + TOPDOWN_TABLE_CLEARANCE)),
+                     orientation=nominal.orientation)
+        (result,) = run_to_end(world, [ArmMotion(world, solver, "kuka", "jar", grasp, goal).run()])
+        at, _ = p.getBasePositionAndOrientation(jar, physicsClientId=cid)
+    assert result.outcome == "placed", result.detail
+    assert at[2] < world.table_top + spec.size[2] and math.hypot(at[0] - goal[0], at[1] - goal[1]) <= 0.01
 
 
 @pytest.mark.timeout(120)

@@ -119,7 +119,8 @@ assert {n for n, t in MODELS.items() if t.mobile} == set(MOBILE_MODELS), "the sc
 @dataclass(frozen=True, slots=True)
 class HandGeometry:
     """The gripper as boxes in the grasp frame with the jaws open (half extents, centres; metres): the pads
-    and the palm, and the wrist behind it, measured from the links' collision shapes."""
+    and the palm, and the wrist behind it, measured from the links' collision shapes. The palm's front is where an
+    object between the jaws meets the hand: nearer than the palm link where the fingers close in before it."""
 
     max_opening: float
     finger_width: float
@@ -465,24 +466,53 @@ def _grasp_frame(cid: int, body: int, table: ModelTable, link: dict[str, int], h
     return (float(centre[0]), float(centre[1]), float(centre[2])), (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 
+_THROAT_INSET = 0.002  # m inside each open jaw: the widest object the jaws take (the grasp module keeps 3 mm spare)
+_THROAT_RAYS = 21  # across the opening, on each of three lines across the pads' width
+_THROAT_REACH = 0.5  # m back from the fingertips the rays look
+
+
+def _throat(cid: int, body: int, pads: tuple[int, int], frame: tuple[Vec3, Quat], opening: float,
+            finger_width: float, fingertip: float) -> float:
+    """How far behind the grasp frame an object as wide as the open jaws take first meets the hand: rays from the
+    fingertips straight back along the approach, across the opening, those meeting a pad first left out (the jaws
+    hold the object there). The palm, or nearer where the fingers close in before it: the iiwa's finger bases slant
+    in to meet at its palm, and an object pushed in as far as its palm wedges between them, prying them open."""
+    at = np.asarray(frame[0], dtype=float)
+    axes = np.asarray(p.getMatrixFromQuaternion(frame[1]), dtype=float).reshape(3, 3)
+    x, y, z = axes[:, 0], axes[:, 1], axes[:, 2]
+    half = opening / 2.0 - _THROAT_INSET
+    starts = [at + z * fingertip + y * s * half + x * d * finger_width
+              for s in np.linspace(-1.0, 1.0, _THROAT_RAYS) for d in (-0.5, 0.0, 0.5)]
+    hits = p.rayTestBatch([s.tolist() for s in starts], [(s - z * _THROAT_REACH).tolist() for s in starts],
+                          physicsClientId=cid)
+    depths = [float(np.dot(at - np.asarray(h[3]), z)) for h in hits if h[0] == body and h[1] not in pads]
+    return min(depths, default=math.inf)
+
+
 def _hand_geometry(cid: int, body: int, table: ModelTable, link: dict[str, int], pads: tuple[int, int],
                    hand_link: int, frame: tuple[Vec3, Quat], opening: float) -> HandGeometry:
     """Boxes of the pads, palm and wrist in the grasp frame, each link's axis-aligned bounds there (conservative for
-    a link turned within the frame); the wrist's in its own frame."""
+    a link turned within the frame); the wrist's in its own frame. Where the fingers close in before the palm link
+    (``_throat``), the palm box starts there, as wide as the open fingers at least, which it stands for."""
     left, right, palm = _boxes_in(cid, body, [pads[0], pads[1], hand_link], frame)
     wrist = _own_box(cid, body, link[table.wrist_link]) if table.wrist_link else palm
     pad_ext = np.maximum(left[1] - left[0], right[1] - right[0])
     fingertip = float(max(left[1][2], right[1][2]))
+    palm_front = float(-palm[1][2])
+    palm_width = float(palm[1][1] - palm[0][1])
+    throat = _throat(cid, body, pads, frame, opening, float(pad_ext[0]), fingertip)
+    if throat < palm_front:
+        palm_front, palm_width = throat, max(palm_width, opening + 2.0 * float(pad_ext[1]))
     return HandGeometry(
         max_opening=opening,
         finger_width=float(pad_ext[0]),
         finger_thickness=float(pad_ext[1]),
         pad_depth=float(min(pad_ext[2], 0.02)),
         fingertip=fingertip,
-        palm_front=float(-palm[1][2]),
-        palm_width=float(palm[1][1] - palm[0][1]),
+        palm_front=palm_front,
+        palm_width=palm_width,
         palm_thickness=float(palm[1][0] - palm[0][0]),
-        palm_depth=float(palm[1][2] - palm[0][2]),
+        palm_depth=float(-palm_front - palm[0][2]),
         wrist_thickness=float(wrist[1][0] - wrist[0][0]),
         wrist_width=float(wrist[1][1] - wrist[0][1]),
         wrist_depth=float(wrist[1][2] - wrist[0][2]),
