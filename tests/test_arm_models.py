@@ -278,11 +278,11 @@ def test_an_object_heavier_than_the_payload_scores_zero_for_that_arm_only() -> N
         "payload")
 
 
-def _lay_down(world: Scene, obj: str, yaw_deg: float) -> None:
+def _lay_down(world: Scene, obj: str, yaw_deg: float, scenario: Scenario = SCENARIO) -> None:
     """``obj`` lying on its side where it stands, its axis ``yaw_deg`` from the world's y axis, at rest."""
     cid, body = world.client, world.objects[obj]
     x, y, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)[0]
-    radius = SCENARIO.objects[obj].size[0] / 2
+    radius = scenario.objects[obj].size[0] / 2
     lying = p.getQuaternionFromEuler((math.pi / 2, 0.0, math.radians(yaw_deg)))
     p.resetBasePositionAndOrientation(body, (x, y, world.table_top + radius + 0.001), lying, physicsClientId=cid)
     for _ in range(240):
@@ -314,6 +314,29 @@ def test_a_cylinder_lying_on_its_side_is_stood_up_at_its_goal(
     at, orn = p.getBasePositionAndOrientation(body, physicsClientId=world.client)
     goal = SCENARIO.objects[obj].goal
     assert tilt_deg(orn) < 10 and math.hypot(at[0] - goal[0], at[1] - goal[1]) <= SCENARIO.world.goal_tolerance
+
+
+def _as_boxes(names: tuple[str, ...]) -> Scenario:
+    data = SCENARIO.model_dump()
+    for name in names:
+        data["objects"][name].update(shape="box", size=[0.05, 0.05, 0.09])
+    return parse_scenario(data, "arm-models-boxes.yaml")
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize(("robot", "obj", "yaw"), [("franka", "tin", 90.0), ("ufactory", "jar", 0.0)])
+def test_a_box_lying_on_a_side_is_stood_up_at_its_goal(robot: str, obj: str, yaw: float) -> None:
+    """The same turn for a box: the axis it stood on is its height, whichever side it fell on."""
+    boxes = _as_boxes(("tin", "jar"))
+    with built_scene(boxes) as (world, solver):
+        _lay_down(world, obj, yaw, boxes)
+        body = world.objects[obj]
+        assert tilt_deg(p.getBasePositionAndOrientation(body, physicsClientId=world.client)[1]) > 80
+        goal = boxes.objects[obj].goal
+        (result,) = run_to_end(world, [ArmMotion(world, solver, robot, obj, _across(world, obj), goal).run()])
+        at, orn = p.getBasePositionAndOrientation(body, physicsClientId=world.client)
+    assert result.outcome == "placed", result.detail
+    assert tilt_deg(orn) < 10 and math.hypot(at[0] - goal[0], at[1] - goal[1]) <= boxes.world.goal_tolerance
 
 
 @pytest.mark.timeout(120)
