@@ -206,6 +206,9 @@ async def test_a_grasp_module_without_a_camera_is_not_waited_for(procs: Procs) -
         os.unlink(log_path)
 
 
+LOSSY_WINDOW_WALL_S = 5.0  # at 40 % loss, 20 scores published in it: a loss in its first half all but certain
+
+
 @pytest.mark.timeout(120)
 async def test_a_world_waiting_on_lost_scores_gets_them_again_at_once(procs: Procs) -> None:
     """pr2's module loses 40 % of what it publishes: each lost scores message would leave the world at the staleness
@@ -229,7 +232,7 @@ async def test_a_world_waiting_on_lost_scores_gets_them_again_at_once(procs: Pro
             assert module.poll() is None and time.monotonic() < deadline, "no scores from the grasp module"
             await asyncio.sleep(0.05)
         t0 = time.monotonic()
-        await asyncio.sleep(8.0)
+        await asyncio.sleep(LOSSY_WINDOW_WALL_S)
         window = [s for s in states if s[0] >= t0]
         assert any(waited for _, _, waited in window), "the world never waited on pr2: nothing was lost"
         stood, since = 0.0, window[0]
@@ -238,6 +241,6 @@ async def test_a_world_waiting_on_lost_scores_gets_them_again_at_once(procs: Pro
                 since = state
             stood = max(stood, state[0] - since[0])
         assert stood < 1.5, f"simulated time stood for {stood:.1f} s of wall time"
-        assert window[-1][1] - window[0][1] > 8.0 * 4 * 0.5
+        assert window[-1][1] - window[0][1] > LOSSY_WINDOW_WALL_S * 4 * 0.5, "under half the asked speed"
     finally:
         bus.close()
