@@ -59,7 +59,6 @@ DISPLACED = 0.04
 AT_GOAL_Z = 0.02
 WORLD_WAIT_WALL_S = 30.0
 ROBOTS_WAIT_WALL_S = 60.0
-LIVELINESS_GRACE_WALL_S = 0.5
 WORLD_SILENT_WALL_S = 15.0
 ROBOT_ON_PATIENCE_SIM_S = 60.0  # simulated s a scripted step waits for a robot to set out for its object (after_robot)
 COMMAND_MARGIN_WALL_S = 60.0
@@ -710,7 +709,6 @@ class Human:
                 await asyncio.wait_for(self.changed.wait(), 0.5)
             except TimeoutError:
                 pass
-        await asyncio.sleep(LIVELINESS_GRACE_WALL_S)
         deadline = time.monotonic() + self.robots_wait
         while not self.robots <= set(self.last_status) and time.monotonic() < deadline:
             await asyncio.sleep(0.05)
