@@ -66,6 +66,7 @@ from __future__ import annotations
 import logging
 import random
 from collections import Counter
+from collections.abc import KeysView
 from dataclasses import dataclass
 
 from agents.claims import ClaimBook, ClaimOutcome, LamportClock, Stamp
@@ -80,6 +81,7 @@ log = logging.getLogger("hrteam.peer")
 CLOCK_HORIZON = MAX_CLOCK // 2
 # Teammates up to which the full-status heartbeat keeps its base period (beyond, it grows with the team).
 HEARTBEAT_TEAM = 8
+_NONE_DONE: KeysView[str] = {}.keys()  # a peer not heard from has said nothing done
 # After k claims lost in a row the hold-off spans 2**(k-1) round trips, at most 2**HOLD_OFF_DOUBLINGS.
 HOLD_OFF_DOUBLINGS = 3
 
@@ -194,7 +196,7 @@ class PeerNode:
         self._news = False  # a change in _changed that only this teammate can tell (see emit_changes)
         self._losses_in_a_row = 0
         self._last_status: dict[str, int] = {}
-        self._peer_done: dict[str, frozenset[str]] = {}  # peer: the behaviors its newest status says are done
+        self._peer_done: dict[str, KeysView[str]] = {}  # peer: the behaviors its newest status says are done
         self._lost_to: dict[str, tuple[str, str]] = {}  # node: (the denier, its reason)
         self._sent: dict[str, _Sent] = {}
 
@@ -298,7 +300,7 @@ class PeerNode:
         if not self._known(peer, clock=msg.clock) or msg.clock < self._last_status.get(peer, -1):
             return False
         self._last_status[peer] = msg.clock
-        self._peer_done[peer] = frozenset(msg.done_by)
+        self._peer_done[peer] = msg.done_by.keys()
         self.clock.observe(msg.clock)
         apply_status(self.tree, msg)
         intent = self._intents.get(peer)
@@ -351,8 +353,8 @@ class PeerNode:
     def peers_caught_up(self) -> bool:
         """Whether every teammate alive has said it knows each behavior this tree knows done: leaving, I then owe
         no one my last status (it only repeats what they know)."""
-        done = frozenset(n for n, b in self.tree.behaviors.items() if b.done)
-        return all(done <= self._peer_done.get(peer, frozenset()) for peer in self.alive)
+        done = {n for n, b in self.tree.behaviors.items() if b.done}
+        return all(done <= self._peer_done.get(peer, _NONE_DONE) for peer in self.alive)
 
     def full_status_period(self, base: float) -> float:
         """Seconds between my full statuses: ``base`` in a team of up to ``HEARTBEAT_TEAM``, longer in proportion

@@ -106,12 +106,11 @@ def seal(path: Path) -> bool:
         done = subprocess.run([str(rerun_binary()), "rrd", "merge", str(path), "-o", str(sealed)],
                               stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=SEAL_WALL_S,
                               env={**os.environ, "RUST_LOG": "warn"})
+        why = "" if done.returncode == 0 else (done.stderr.strip().splitlines() or [f"exit {done.returncode}"])[-1]
     except (OSError, subprocess.TimeoutExpired) as exc:
-        done = None
         why = str(exc)
-    if done is None or done.returncode != 0:
+    if why:
         sealed.unlink(missing_ok=True)
-        why = why if done is None else (done.stderr.strip().splitlines() or [f"exit {done.returncode}"])[-1]
         log.warning("%s left unsealed (readers scan it whole): %s", path, why)
         return False
     os.replace(sealed, path)

@@ -539,15 +539,15 @@ class GraspModule:
                 frame, self.latest = self.latest, None
                 if frame is not None:
                     scores = await self._scored(self._score, frame, self.world)
-            elif (state := self.world) is not None and not self.camera.due(state) and self._waited_on(state):
-                assert self.scores is not None
-                self.resent += 1
-                return self.scores, False
-            elif state is not None and self.camera.due(state):
+            elif (state := self.world) is not None and self.camera.due(state):
                 if (self.camera.still(state) or not self.scorer.frame_needed(state)) and (
                         again := self._republished(state)) is not None:
                     return again, False
                 scores = await self._scored(self._rendered, state)
+            elif state is not None and self._waited_on(state):
+                assert self.scores is not None
+                self.resent += 1
+                return self.scores, False
             if scores is not None:
                 return scores, True
 
