@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import contextlib
 import itertools
 import logging
 import math
@@ -43,6 +44,7 @@ from bus.session import Bus
 from grasping.nominal import box_orientation, nominal_grasp, snap_to_gripper
 from scenarios.goals import at_goal, rest_height
 from scenarios.schema import MOBILE_MODELS, Scenario
+from world.pacing import HUNG_WALL_S, SCORE_STALE_SIM_S
 
 if TYPE_CHECKING:
     from world.mobile import Stations
@@ -456,6 +458,28 @@ class RobotTeammate:
         except TimeoutError:
             log.warning("%s: no grasp scores after %.0fs; using nominal grasps", self.me, self.timing.grasp_wait)
 
+    def scores_age(self) -> float | None:
+        """How much older (simulated s) the grasp scores this robot decides on are than its world state; None when
+        it does not decide on grasp scores."""
+        if self.scenario.metric.mode != "distance-and-grasp" or self.grasps is None or self.world is None:
+            return None
+        return self.world.sim_time - self.grasps.sim_time
+
+    async def _fresh_scores(self) -> None:
+        """After a command, wait for grasp scores of a frame at most ``SCORE_STALE_SIM_S`` older than now: the module
+        renders nothing while its arm works (``world.pacing``), and the world waits on it from the command's end.
+        Bounded by ``HUNG_WALL_S``, as long as the world would wait for a module that has gone silent."""
+        if self.scenario.metric.mode != "distance-and-grasp" or self.grasps is None:
+            return
+        due = self._sim_time() - SCORE_STALE_SIM_S
+        deadline = time.monotonic() + HUNG_WALL_S
+        while self.grasps.sim_time < due and (left := deadline - time.monotonic()) > 0:
+            self.grasps_seen.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self.grasps_seen.wait(), left)
+        if self.grasps.sim_time < due:
+            log.warning("%s: no grasp scores newer than %.1f s simulated; deciding on older ones", self.me, due)
+
     async def run(self) -> None:
         """Run the update loop until the whole task is done in this robot's tree."""
         await self._await_inputs()
@@ -472,7 +496,10 @@ class RobotTeammate:
                 self.peers.emit_changes({choice: f"conceded to {human} (already active)"})
                 continue
             if choice is not None and await self.peers.claim(choice):
+                if (age := self.scores_age()) is not None:
+                    log.info("%s: %s claimed on grasp scores %.2f s old (simulated)", self.me, choice, age)
                 result = await self.perform(choice)
+                await self._fresh_scores()
                 placed = result.outcome == "placed"
                 if result.outcome == "stopped":
                     self.peers.finish(

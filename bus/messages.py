@@ -37,13 +37,15 @@ class Pose(Message):
 
 class EffectorState(Message):
     """An arm's end effector (the grasp frame between the fingertips), whether it is executing a command, the
-    object that command is taking to its goal (none while the arm stops: it puts the object back), and its joint
-    positions (arm joints then fingers, rad and m), from which a simulated camera draws the arm; a mobile
+    object that command is taking to its goal (none while the arm stops: it puts the object back), whether the
+    command's outcome is settled and the arm backs away (``retreating``: its robot decides again soon), and its
+    joint positions (arm joints then fingers, rad and m), from which a simulated camera draws the arm; a mobile
     manipulator's also where its base stands (``base``, the chassis on the floor)."""
 
     pose: Pose
     busy: bool = False
     working_on: Name | None = None
+    retreating: bool = False
     joints: Annotated[list[Finite], Field(max_length=32)] = Field(default_factory=list)
     base: Pose | None = None
 

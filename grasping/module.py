@@ -396,6 +396,7 @@ class GraspScorer:
 
 
 RESEND_WAITED_WALL_S = 0.25  # how often a module resends its last scores to a world that says it waits on them
+RESEND_BUSY_WALL_S = 1.0  # how often a module whose robot is busy sends its last scores again, as a sign of life
 
 
 class HeadCamera:
@@ -470,6 +471,14 @@ class GraspModule:
             if self.camera is not None and (self.camera.due(msg) or self._waited_on(msg)):
                 self.pending.set()
 
+    def _busy(self, state: WorldState) -> bool:
+        """Whether this module's robot executes a command in ``state`` and has not begun to retreat: it decides
+        nothing until the command ends, the world does not wait on its scores meanwhile (``world.pacing``), so no
+        frame is rendered for them; the last ones go again every ``RESEND_BUSY_WALL_S``, unchanged, to show the
+        module alive. From the retreat on, frames are taken as usual, so the robot has fresh scores when it ends."""
+        effector = state.effectors.get(self.scorer.robot)
+        return effector is not None and effector.busy and not effector.retreating
+
     def _waited_on(self, state: WorldState) -> bool:
         """Whether ``state`` says the world waits on this robot's scores while this module has nothing due: its
         last scores were lost on the way, and without them again the world would wait until it counted the module
@@ -539,7 +548,10 @@ class GraspModule:
                 frame, self.latest = self.latest, None
                 if frame is not None:
                     scores = await self._scored(self._score, frame, self.world)
-            elif (state := self.world) is not None and self.camera.due(state):
+            elif (state := self.world) is not None and self._busy(state):
+                if self.scores is not None and time.monotonic() - self.sent_wall >= RESEND_BUSY_WALL_S:
+                    return self.scores, False
+            elif state is not None and self.camera.due(state):
                 if (self.camera.still(state) or not self.scorer.frame_needed(state)) and (
                         again := self._republished(state)) is not None:
                     return again, False

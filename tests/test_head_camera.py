@@ -119,6 +119,25 @@ def test_the_pacer_holds_the_world_to_the_oldest_engaged_module() -> None:
     assert SCORE_STALE_SIM_S >= 2 * max_frame_period()
 
 
+def test_the_pacer_waits_on_no_module_whose_robot_is_at_work() -> None:
+    pacer = ScorePacer(stale_sim_s=2.0, hung_wall_s=10.0)
+    pacer.scored("pr2", 5.0, wall=100.0)
+    pacer.scored("baxter", 6.0, wall=100.0)
+    pacer.working(["pr2"], 5.5)
+    assert pacer.engaged(100.5) == {"baxter": 6.0} and pacer.limit(100.5) == 8.0, "pr2 decides nothing: not waited on"
+    pacer.scored("baxter", 10.5, wall=101.0)
+    assert pacer.limit(101.0) == 12.5, "the world runs beyond pr2's scores while its arm works"
+    pacer.working([], 12.0)  # pr2's arm begins to retreat at 12.0
+    assert pacer.engaged(101.0) == {"baxter": 10.5, "pr2": 12.0}, "waited on again, as if it had scored then"
+    assert pacer.limit(101.0) == 12.5 and pacer.holding(12.5, 101.0, 0.01) == ["baxter"]
+    pacer.scored("pr2", 9.0, wall=101.5)  # a frame from before its work, late: no older than the retreat's start
+    pacer.scored("baxter", 13.0, wall=101.5)
+    assert pacer.limit(101.5) == 14.0 and pacer.holding(14.0, 101.5, 0.01) == ["pr2"]
+    pacer.working(["baxter"], 13.5)
+    pacer.working(["baxter"], 14.0)  # still at work: nothing changes
+    assert pacer.engaged(101.5) == {"pr2": 12.0}
+
+
 @pytest.mark.timeout(120)
 async def test_the_world_waits_for_a_stopped_grasp_module_and_a_still_table_costs_no_render(procs: Procs) -> None:
     """World and pr2's grasp module as processes: on a still table the module's scores keep coming at one per

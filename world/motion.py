@@ -144,6 +144,7 @@ class ArmMotion(Arm):
         self.set_out = False  # has planned and started towards the object (``world.server`` may hold it before)
         self.weld: int | None = None
         self.stopping = False
+        self.retreating = False  # the outcome is settled and the arm backs away: its robot decides again soon
         self.picked_at: Pose | None = None
         self.driven = 0.0  # m a mobile base drove to its station for this pick-and-place
         self.stood_up = False  # the object lay on its side and was put down standing
@@ -216,6 +217,7 @@ class ArmMotion(Arm):
         """Fingers open, straight up ``RETREAT``, then home, or parked there when not ``home``. From an object it
         stood up, the hand first backs off along its approach: it came in sideways, low beside the object, and
         rising there the opening jaws drag on it."""
+        self.retreating = True
         self._fingers(self.release_opening if self.stood_up else self.robot.opening)
         yield from self._wait(60)
         pos, orn = self._hand_pose()

@@ -321,7 +321,8 @@ class WorldServer:
                 at = p.getBasePositionAndOrientation(r.mobile.chassis, physicsClientId=self.scene.client)
                 base = Pose(position=at[0], orientation=at[1])
             effectors[name] = EffectorState(pose=Pose(position=pos, orientation=orn), busy=job is not None,
-                                            working_on=working_on, joints=joints, base=base)
+                                            working_on=working_on, retreating=job is not None and job.arm.retreating,
+                                            joints=joints, base=base)
         self.seq += 1
         return WorldState(
             seq=self.seq, sim_time=self.sim_time, objects=objects, effectors=effectors, hands=self.hands.poses(),
@@ -334,6 +335,7 @@ class WorldServer:
     def _paced(self, target: float, wall: float) -> float:
         """``target`` held back to what the grasp modules' scores allow (``world.pacing``); says when that starts
         and stops holding the world, and for whom."""
+        self.pacer.working([r for r, job in self.jobs.items() if not job.arm.retreating], self.sim_time)
         limit = self.pacer.limit(wall)
         holding = self.pacer.holding(self.sim_time, wall, TIMESTEP) if limit is not None and target >= limit else []
         if holding != self.held_by:
