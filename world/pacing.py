@@ -1,14 +1,14 @@
 """Pacing simulated time to the grasp modules, so that robots decide on grasp scores of bounded simulated age.
 
-A grasp module scores the frame it renders from a world state and publishes the scores stamped with that
-state's simulated time. The world server does not step past ``SCORE_STALE_SIM_S`` beyond the newest scores of any
-engaged module: on a machine too busy for the asked ``--speed``, simulated time slows (it never runs ahead), and
-the scores a robot decides on are at most that old, at any speed and load. A robot decides only while its arm is
-idle (a claimed behavior runs to its end), so a module whose robot executes a command is neither waited on nor
-renders (``grasping.module``) until the arm retreats, its outcome settled; from then the world waits on it again,
-and the robot decides once it has scores within the bound of the command's end (``agents.robot``). A module renders again at the latest
-``SCORE_STALE_SIM_S / 2`` after its last frame (``max_frame_period``), so the world always lets it reach its next
-frame; the scores of that frame may be lost on the way, so the world's states name the modules it waits on
+A grasp module scores the frame it renders from a world state and publishes the scores stamped with that state's
+simulated time. The world server does not step past ``SCORE_STALE_SIM_S`` beyond the newest scores of any engaged
+module: on a machine too busy for the asked ``--speed``, simulated time slows (it never runs ahead), and the scores
+a robot decides on are at most that old, at any speed and load. A robot decides only while its arm is idle (a
+claimed behavior runs to its end), so a module whose robot executes a command is neither waited on nor renders
+(``grasping.module``) until the arm retreats, its outcome settled; from then the world waits on it again, and the
+robot decides once it has scores within the bound of the command's end (``agents.robot``). A module renders again at
+the latest ``SCORE_STALE_SIM_S / 2`` after its last frame (``max_frame_period``), so the world always lets it reach
+its next frame; the scores of that frame may be lost on the way, so the world's states name the modules it waits on
 (``paced_by``) and a module so named sends its last scores again. A module engages when it comes on the bus and
 disengages when it leaves it or publishes nothing for ``HUNG_WALL_S`` of wall time (hung or stopped: the team must
 not stop with it).
