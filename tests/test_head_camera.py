@@ -15,9 +15,11 @@ import pybullet as p
 import pytest
 
 from bus.config import BusConfig, loopback_endpoint
-from bus.messages import GraspScores, WorldState
+from bus.messages import GraspScores, PickPlace, PickPlaceResult, WorldState
 from bus.session import Bus
 from grasping.module import HeadCamera
+from grasping.nominal import nominal_grasp
+from scenarios.goals import rest_height
 from scenarios.schema import load_scenario, resolve
 from tests.conftest import Procs
 from tests.in_process import served_world
@@ -261,5 +263,56 @@ async def test_a_world_waiting_on_lost_scores_gets_them_again_at_once(procs: Pro
             stood = max(stood, state[0] - since[0])
         assert stood < 1.5, f"simulated time stood for {stood:.1f} s of wall time"
         assert window[-1][1] - window[0][1] > LOSSY_WINDOW_WALL_S * 4 * 0.5, "under half the asked speed"
+    finally:
+        bus.close()
+
+
+@pytest.mark.timeout(120)
+async def test_a_module_renders_nothing_while_its_arm_works_and_the_world_runs_on(procs: Procs) -> None:
+    """World and pr2's grasp module as processes; the test commands pr2's arm as its robot would. While the arm
+    executes the command (not yet retreating) the module publishes no new scores and the world runs more than the
+    staleness bound past its newest ones; from the retreat on new frames come, and scores within the bound of the
+    command's end arrive (what the robot waits for before it decides again)."""
+    endpoint, team = loopback_endpoint(), "busytest"
+    procs.python("-m", "cli", "world", str(SCENARIO_PATH), "--listen", endpoint, "--team", team, "--speed", "4",
+                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    module = procs.python("-m", "cli", "grasp", "pr2", str(SCENARIO_PATH), "--connect", endpoint, "--team", team,
+                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    bus = Bus(BusConfig(connect=(endpoint,)), team)
+    states: list[WorldState] = []
+    scores: list[GraspScores] = []
+    results: list[PickPlaceResult] = []
+    try:
+        bus.open()
+        bus.subscribe(bus.keys.world_state(), WorldState, lambda m, _k: states.append(m))
+        bus.subscribe(bus.keys.grasp_scores("pr2"), GraspScores, lambda m, _k: scores.append(m))
+        bus.subscribe(bus.keys.world_reply("pr2"), PickPlaceResult, lambda m, _k: results.append(m))
+        deadline = time.monotonic() + 90
+        while len(scores) < 2:
+            assert module.poll() is None and time.monotonic() < deadline, "no scores from the grasp module"
+            await asyncio.sleep(0.05)
+        pr2 = next(t for t in SCENARIO.teammates if t.name == "pr2")
+        cup = states[-1].objects["cup"]
+        spec = SCENARIO.objects["cup"]
+        grasp = nominal_grasp(cup.position, cup.orientation, spec, pr2.gripper, pr2.base)
+        goal = (spec.goal[0], spec.goal[1], rest_height(SCENARIO, "cup"))
+        bus.publish(bus.keys.world_command("pr2"),
+                    PickPlace(request_id="pr2-t1", robot="pr2", object="cup", grasp=grasp, goal=goal))
+        while not results:
+            assert time.monotonic() < deadline + 30, "the command never ended"
+            await asyncio.sleep(0.05)
+        assert results[0].outcome == "placed", results[0]
+        working = [s for s in states if s.effectors["pr2"].busy and not s.effectors["pr2"].retreating]
+        retreat = next(s.sim_time for s in states if s.effectors["pr2"].retreating)
+        assert working and retreat > working[0].sim_time
+        before = max(m.sim_time for m in scores if m.sim_time <= working[0].sim_time + 1e-9)
+        during = [m for m in scores if working[0].sim_time < m.sim_time < retreat]
+        assert during == [], f"frames of {[m.sim_time for m in during]} while the arm worked"
+        assert max(s.sim_time for s in working) > before + SCORE_STALE_SIM_S, "the world waited on the busy module"
+        end = next(s.sim_time for s in states if s.sim_time > retreat and not s.effectors["pr2"].busy)
+        while not any(m.sim_time >= end - SCORE_STALE_SIM_S for m in scores):
+            assert time.monotonic() < deadline + 60, "no scores within the bound of the command's end"
+            await asyncio.sleep(0.05)
+        assert any(retreat <= m.sim_time for m in scores), "no frame from the retreat on"
     finally:
         bus.close()
