@@ -339,6 +339,42 @@ def test_a_box_lying_on_a_side_is_stood_up_at_its_goal(robot: str, obj: str, yaw
     assert tilt_deg(orn) < 10 and math.hypot(at[0] - goal[0], at[1] - goal[1]) <= boxes.world.goal_tolerance
 
 
+# A lying mug, a mesh (pybullet_data's objects/mug.urdf at 0.7, 7.4 cm tall upright), rolled onto its side with its
+# handle level; grasped this far from its middle towards its rim, the hand holds it 5.7 cm up once it stands
+ABOVE_MIDDLE_M = 0.02
+
+
+@pytest.mark.timeout(120)
+def test_a_mesh_lying_on_its_side_is_stood_up_at_its_goal() -> None:
+    """The turn of a lying cylinder for a mesh: the mug, rolled onto its side, is stood up at its goal by the Panda
+    grasped across it above its middle. Grasped across its middle, the hand that holds it upright would be 3.7 cm
+    above the table, in it: the planner refuses that before the arm moves."""
+    data = SCENARIO.model_dump()
+    data["objects"]["tin"] = {"shape": "mesh", "mesh": "objects/mug.urdf", "scale": 0.7, "mass": 0.2,
+                              "start": [-0.45, -0.25], "goal": [-0.30, -0.20]}
+    mugs = parse_scenario(data, "arm-models-mug.yaml")
+    goal = mugs.objects["tin"].goal
+    with built_scene(mugs) as (world, solver):
+        cid, body = world.client, world.objects["tin"]
+        x, y, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)[0]
+        side = p.getQuaternionFromEuler((0.0, math.pi / 2, 0.0))
+        p.resetBasePositionAndOrientation(body, (x, y, world.table_top + 0.05), side, physicsClientId=cid)
+        for _ in range(480):
+            p.stepSimulation(physicsClientId=cid)
+        orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)[1]
+        assert tilt_deg(orn) > 80
+        middle = _across(world, "tin")
+        (refused,) = run_to_end(world, [ArmMotion(world, solver, "franka", "tin", middle, goal).run()])
+        assert refused.outcome == "refused", refused.detail
+        middle, orn = _across(world, "tin"), p.getBasePositionAndOrientation(body, physicsClientId=cid)[1]
+        rim = Pose(position=tuple(np.add(middle.position, ABOVE_MIDDLE_M * quat_to_matrix(orn)[:, 2]).tolist()),
+                   orientation=middle.orientation)
+        (result,) = run_to_end(world, [ArmMotion(world, solver, "franka", "tin", rim, goal).run()])
+        at, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+    assert result.outcome == "placed", result.detail
+    assert tilt_deg(orn) < 10 and math.hypot(at[0] - goal[0], at[1] - goal[1]) <= mugs.world.goal_tolerance
+
+
 @pytest.mark.timeout(120)
 def test_an_arm_that_cannot_stand_it_up_is_refused_before_it_moves(scene: tuple[Scene, IKSolver]) -> None:
     """The planner plans the turn with the rest of the pick-and-place: the iiwa reaches the lying can's grasp but
