@@ -298,12 +298,13 @@ async def test_a_module_renders_nothing_while_its_arm_works_and_the_world_runs_o
         goal = (spec.goal[0], spec.goal[1], rest_height(SCENARIO, "cup"))
         bus.publish(bus.keys.world_command("pr2"),
                     PickPlace(request_id="pr2-t1", robot="pr2", object="cup", grasp=grasp, goal=goal))
-        while not results:
+        while not (results and not states[-1].effectors["pr2"].busy):
             assert time.monotonic() < deadline + 30, "the command never ended"
-            await asyncio.sleep(0.05)
+            await asyncio.sleep(0.05)  # its reply, then a state that shows the arm idle
         assert results[0].outcome == "placed", results[0]
         working = [s for s in states if s.effectors["pr2"].busy and not s.effectors["pr2"].retreating]
-        retreat = next(s.sim_time for s in states if s.effectors["pr2"].retreating)
+        retreat = next((s.sim_time for s in states if s.effectors["pr2"].retreating), None)
+        assert retreat is not None, "no state showed the arm retreating"
         assert working and retreat > working[0].sim_time
         before = max(m.sim_time for m in scores if m.sim_time <= working[0].sim_time + 1e-9)
         during = [m for m in scores if working[0].sim_time < m.sim_time < retreat]
