@@ -136,10 +136,15 @@ class RobotTeammate:
         self.tree_log = TreeLog(self.recording, name, self.tree)
         self.peers.claim_log = lambda line: self.recording.text(claims_log(name), line, sim_s=self._sim_time())
 
+    @property
+    def grasp_mode(self) -> bool:
+        """Whether this robot decides on grasp scores (the distance-and-grasp metric)."""
+        return self.scenario.metric.mode == "distance-and-grasp"
+
     def connect(self) -> None:
         self.bus.subscribe(self.keys.world_state(), WorldState, self._on_world)
         self.bus.subscribe(self.keys.world_reply(self.me), PickPlaceResult, self._on_result)
-        if self.scenario.metric.mode == "distance-and-grasp":  # whether every live robot scores an object 0
+        if self.grasp_mode:  # whether every live robot scores an object 0
             self.bus.subscribe(self.keys.grasp_scores_all(), GraspScores, self._on_team_grasps)
         else:
             self.bus.subscribe(self.keys.grasp_scores(self.me), GraspScores, self._on_grasps)
@@ -298,7 +303,7 @@ class RobotTeammate:
             zeroed_for=self.zeros.zeroed_for(robots, self.still.since),
             gave_up={self.me: frozenset(n for n, k in self.attempts.items() if k >= self.timing.max_attempts)},
             people=bool(self.peers.core.people_alive),
-            grasp_mode=self.scenario.metric.mode == "distance-and-grasp",
+            grasp_mode=self.grasp_mode,
         )
         return judge(self.tree, self.scenario, view)
 
@@ -461,7 +466,7 @@ class RobotTeammate:
     def scores_age(self) -> float | None:
         """How much older (simulated s) the grasp scores this robot decides on are than its world state; None when
         it does not decide on grasp scores."""
-        if self.scenario.metric.mode != "distance-and-grasp" or self.grasps is None or self.world is None:
+        if not self.grasp_mode or self.grasps is None or self.world is None:
             return None
         return self.world.sim_time - self.grasps.sim_time
 
@@ -469,7 +474,7 @@ class RobotTeammate:
         """After a command, wait for grasp scores of a frame at most ``SCORE_STALE_SIM_S`` older than now: the module
         renders nothing while its arm works (``world.pacing``), and the world waits on it from the command's end.
         Bounded by ``HUNG_WALL_S``, as long as the world would wait for a module that has gone silent."""
-        if self.scenario.metric.mode != "distance-and-grasp" or self.grasps is None:
+        if not self.grasp_mode or self.grasps is None:
             return
         due = self._sim_time() - SCORE_STALE_SIM_S
         deadline = time.monotonic() + HUNG_WALL_S
