@@ -20,6 +20,10 @@ from bus.session import Bus
 from tests.conftest import Procs
 
 SPEED = "5"
+# With no robot to wait for, a person starts as soon as it has a world state; its first scripted reach waits this
+# long (simulated s, 2 s of wall time at SPEED) so that the test's peer, which connects once the person listens, is
+# on the bus before the reach it watches for.
+WATCH_CONNECT_SIM_S = 10.0
 
 
 def _scenario(tmp_path: Path, objects: list[str], script: list[dict] | None, name: str) -> Path:
@@ -31,7 +35,7 @@ def _scenario(tmp_path: Path, objects: list[str], script: list[dict] | None, nam
     }
     policy: dict = {"reaction_s": 0.3, "reaction_sd": 0.05, "answer_delay_s": 0.5, "answer": "continue"}
     if script is not None:
-        policy["script"] = script
+        policy["script"] = [{"wait_s": WATCH_CONNECT_SIM_S, **script[0]}, *script[1:]]
     task = ({"type": "PLACE", "object": objects[0]} if len(objects) == 1 else
             {"type": "AND", "name": "all", "children": [{"type": "PLACE", "object": o} for o in objects]})
     data = {
